@@ -1,0 +1,55 @@
+# metacomp-lite: every entry point a researcher needs, each one creating the environment first.
+# `make reproduce` and `make test` are the two commands of the README.
+
+SHELL := /bin/bash
+PY_BOOT ?= python3
+VENV    := .venv
+PY      := $(VENV)/bin/python
+UV      := $(VENV)/bin/uv
+UV_VERSION := 0.13.8
+PROFILE ?= quick
+OUT     ?= results/$(PROFILE)
+# Tests run single-threaded-deterministic; keep BLAS from oversubscribing the 2 cores.
+export PYTHONHASHSEED := 0
+
+.PHONY: setup test test-fast reproduce notebooks bench lock clean help
+
+help:
+	@echo "make reproduce   - set up .venv, run notebooks 01-09 at PROFILE=$(PROFILE), regenerate paper_figures/"
+	@echo "make test        - set up .venv, run the unit tests and the papermill smoke runs"
+	@echo "make test-fast   - unit tests only (no notebooks)"
+	@echo "make bench       - speed/memory benchmarks -> benchmarks/results/*.json"
+	@echo "make notebooks   - regenerate notebooks/*.ipynb from their jupytext .py twins"
+	@echo "make lock        - re-resolve environment.lock with uv (needs network to PyPI)"
+
+# The stamp depends on the lock and pyproject, so `make setup` is idempotent and cheap when nothing changed.
+$(VENV)/.stamp: environment.lock pyproject.toml
+	@test -x $(PY) || $(PY_BOOT) -m venv $(VENV)
+	@test -x $(UV) || $(PY) -m pip install -q "uv==$(UV_VERSION)"
+	VIRTUAL_ENV=$(abspath $(VENV)) $(UV) pip sync -q environment.lock
+	VIRTUAL_ENV=$(abspath $(VENV)) $(UV) pip install -q --no-deps -e .
+	@touch $@
+
+setup: $(VENV)/.stamp
+
+test: setup
+	$(PY) -m pytest -q
+
+test-fast: setup
+	$(PY) -m pytest -q -m "not notebooks"
+
+reproduce: setup
+	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(OUT) --figures paper_figures
+
+notebooks: setup
+	$(PY) -m metacomp_lite.notebook_sync
+
+bench: setup
+	$(PY) benchmarks/run_all.py --profile quick --out benchmarks/results
+
+lock:
+	@test -x $(UV) || $(MAKE) setup
+	$(UV) pip compile pyproject.toml --extra dev --universal --python-version 3.11 -o environment.lock
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,25 @@
+"""The paper's constants, in one visible place (MetaComp, Sec. III and IV-B).
+
+Every function that uses one of these takes it as a keyword argument whose default is read from here,
+so a notebook can override any of them per call and a profile can override them per run.
+"""
+
+# Loss weights, Eq. (1), (4), (5), (6).
+W_SD = 1.0  # sparse-depth consistency weight on the final depth P_t
+W_PH = 2.0  # photometric weight on the final depth
+W_SM = 0.1  # second-order smoothness weight on the final depth
+W_CSD = 1.0  # sparse-depth weight on the coarse depth C_t
+W_CPH = 2.0  # photometric weight on the coarse depth
+LAMBDA_C = 0.1  # L_{f+c} = L_f + LAMBDA_C * L_c
+SSIM_ALPHA = 0.85  # L_ph = alpha/2 (1 - SSIM) + (1 - alpha) L1 (monodepth2's 0.85 / 0.15 split)
+
+# Optimisation (Sec. IV-B, "Implementation details").
+BASELINE_LR = 1e-4  # Adam, baseline L_f training
+BASELINE_EPOCHS = 15
+META_ALPHA = 1e-7  # inner SGD step of BML / DML
+META_BETA = 1e-4  # outer Adam step of BML / DML
+META_EPOCHS = 10
+ONLINE_LR = 1e-6  # gamma: Adam step per frame during online adaptation
+
+# Training density of the source domain (VKITTI: binomial sampling of 5 % of the valid pixels).
+TRAIN_DENSITY = 0.05
