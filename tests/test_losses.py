@@ -1,0 +1,265 @@
+"""Properties of metacomp_lite.losses (paper Eq. 1, 4, 5, 6)."""
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from skimage.metrics import structural_similarity
+
+from metacomp_lite import defaults
+from metacomp_lite.geometry import pose_vec_to_mat, resize_intrinsics, warp
+from metacomp_lite.losses import loss_c, loss_f, loss_fc, loss_ph, loss_sd, loss_sm, ssim
+
+DT = torch.float64
+
+
+def _gen(seed):
+    return torch.Generator().manual_seed(seed)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# SSIM
+# ---------------------------------------------------------------------------------------------------------
+def test_ssim_of_identical_images_is_one():
+    x = torch.rand(2, 3, 8, 9, generator=_gen(0))
+    s = ssim(x, x)
+    assert s.shape == x.shape
+    torch.testing.assert_close(s, torch.ones_like(s), atol=1e-6, rtol=0)
+
+
+def test_ssim_decreases_with_noise():
+    x = torch.rand(1, 3, 16, 16, dtype=DT, generator=_gen(1))
+    noise = torch.randn(1, 3, 16, 16, dtype=DT, generator=_gen(2))
+    means = [ssim(x, (x + s * noise).clamp(0, 1)).mean().item() for s in (0.0, 0.02, 0.1, 0.3)]
+    assert means[0] == pytest.approx(1.0)
+    assert all(a > b for a, b in zip(means, means[1:])), means
+
+
+def test_ssim_constant_images_closed_form():
+    # no variance: SSIM = (2ab + C1) / (a^2 + b^2 + C1)
+    a, b, c1 = 0.3, 0.7, 0.01**2
+    s = ssim(torch.full((1, 1, 4, 5), a, dtype=DT), torch.full((1, 1, 4, 5), b, dtype=DT))
+    torch.testing.assert_close(s, torch.full_like(s, (2 * a * b + c1) / (a * a + b * b + c1)))
+
+
+def test_ssim_matches_skimage_on_interior():
+    # skimage: uniform 3x3 window, population moments, data range 1 -> same C1, C2. Borders differ only
+    # by the padding rule, so compare pixels whose window lies inside the image.
+    rng = np.random.default_rng(3)
+    x = rng.uniform(size=(12, 13))
+    y = np.clip(x + 0.1 * rng.normal(size=x.shape), 0, 1)
+    _, ref = structural_similarity(
+        x, y, win_size=3, data_range=1.0, use_sample_covariance=False, gaussian_weights=False, full=True
+    )
+    ours = ssim(torch.tensor(x)[None, None], torch.tensor(y)[None, None])[0, 0].numpy()
+    np.testing.assert_allclose(ours[1:-1, 1:-1], ref[1:-1, 1:-1], atol=1e-10)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# L_sd, L_ph, L_sm
+# ---------------------------------------------------------------------------------------------------------
+def test_loss_sd_hand_computation_excludes_empty_pixels():
+    pred = torch.tensor([[[[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]]], [[[2.0, 2.0, 2.0], [2.0, 2.0, 2.0]]]], dtype=DT)
+    sparse = torch.tensor([[[[1.5, 0.0, 1.0], [0.0, 0.0, 8.0]]], [[[0.0, 3.0, 0.0], [0.0, 0.0, 0.0]]]], dtype=DT)
+    item0 = (0.5**2 + 2.0**2 + 2.0**2) / 3  # pixels with sparse > 0 only
+    item1 = 1.0**2
+    assert loss_sd(pred, sparse).item() == pytest.approx((item0 + item1) / 2)
+    assert loss_sd(pred, sparse, reduction="sum").item() == pytest.approx(item0 + item1)
+    torch.testing.assert_close(loss_sd(pred, sparse, reduction="none"), torch.tensor([item0, item1], dtype=DT))
+
+
+def test_loss_sd_without_sparse_points_is_zero_and_connected():
+    pred = torch.rand(2, 1, 4, 4, requires_grad=True)
+    val = loss_sd(pred, torch.zeros(2, 1, 4, 4))
+    assert val.item() == 0.0 and val.requires_grad
+    val.backward()
+    assert torch.isfinite(pred.grad).all() and pred.grad.abs().sum() == 0
+
+
+def test_loss_ph_zero_for_identical_images():
+    x = torch.rand(2, 3, 7, 8, generator=_gen(4))
+    assert loss_ph(x, x, torch.ones(2, 1, 7, 8)).item() == pytest.approx(0.0, abs=1e-7)
+
+
+def test_loss_ph_l1_part_hand_computation_and_masking():
+    g = _gen(5)
+    a, b = torch.rand(1, 3, 5, 6, dtype=DT, generator=g), torch.rand(1, 3, 5, 6, dtype=DT, generator=g)
+    valid = (torch.rand(1, 1, 5, 6, dtype=DT, generator=g) > 0.4).to(DT)
+    # alpha = 0: pure L1, channel mean, mean over valid pixels only
+    expected = (a - b).abs().mean(dim=1)[valid[:, 0].bool()].mean()
+    torch.testing.assert_close(loss_ph(a, b, valid, alpha=0.0), expected)
+    # changing invalid pixels does not change the L1 loss
+    a2 = torch.where(valid.bool(), a, torch.zeros_like(a))
+    torch.testing.assert_close(loss_ph(a2, b, valid, alpha=0.0), expected)
+    # full formula: alpha/2 (1 - SSIM) + (1 - alpha) L1
+    alpha = defaults.SSIM_ALPHA
+    per_px = 0.5 * alpha * (1 - ssim(a, b)).mean(dim=1) + (1 - alpha) * (a - b).abs().mean(dim=1)
+    torch.testing.assert_close(loss_ph(a, b, valid), per_px[valid[:, 0].bool()].mean())
+
+
+def test_loss_ph_without_valid_pixels_is_zero_and_connected():
+    a = torch.rand(1, 3, 5, 6, requires_grad=True)
+    val = loss_ph(a, torch.rand(1, 3, 5, 6), torch.zeros(1, 1, 5, 6))
+    assert val.item() == 0.0 and val.requires_grad
+    val.backward()
+    assert torch.isfinite(a.grad).all()
+
+
+def test_loss_sm_zero_on_plane_and_hand_computation():
+    v, u = torch.meshgrid(torch.arange(6, dtype=DT), torch.arange(7, dtype=DT), indexing="ij")
+    plane = (3.0 + 0.5 * u - 0.25 * v)[None, None]
+    assert loss_sm(plane).item() == pytest.approx(0.0, abs=1e-12)
+    x = np.array([[1.0, 2.0, 4.0, 7.0], [0.0, 3.0, 1.0, 2.0], [5.0, 1.0, 0.0, 2.0]])
+    terms = []
+    for i in (1,):
+        for j in (1, 2):
+            terms.append(abs(2 * x[i, j] - x[i, j - 1] - x[i, j + 1]) + abs(2 * x[i, j] - x[i - 1, j] - x[i + 1, j]))
+    # (1,1): |6-0-1| + |6-2-1| = 5 + 3; (1,2): |2-3-2| + |2-4-0| = 3 + 2
+    assert terms == [8.0, 5.0]
+    assert loss_sm(torch.tensor(x)[None, None]).item() == pytest.approx(np.mean(terms))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# L_f, L_c, L_{f+c}
+# ---------------------------------------------------------------------------------------------------------
+def _pair(batch=2, h=10, w=12, seed=6):
+    g = _gen(seed)
+    K = torch.tensor([[8.0, 0, 5.6], [0, 8.2, 4.7], [0, 0, 1]], dtype=DT).expand(batch, 3, 3)
+    D = {
+        "image_prev": torch.rand(batch, 3, h, w, dtype=DT, generator=g),
+        "image": torch.rand(batch, 3, h, w, dtype=DT, generator=g),
+        "sparse": torch.where(
+            torch.rand(batch, 1, h, w, generator=g, dtype=DT) < 0.2,
+            2 + 3 * torch.rand(batch, 1, h, w, generator=g, dtype=DT),
+            torch.zeros(batch, 1, h, w, dtype=DT),
+        ),
+        "K": K,
+    }
+    vec = torch.tensor([[0.01, -0.02, 0.01, 0.05, 0.0, 0.1]], dtype=DT).expand(batch, 6)
+    out = {
+        "depth": (2 + 3 * torch.rand(batch, 1, h, w, dtype=DT, generator=g)).requires_grad_(),
+        "coarse": (2 + 3 * torch.rand(batch, 1, h, w, dtype=DT, generator=g)).requires_grad_(),
+        "T_t_to_s": pose_vec_to_mat(vec),
+    }
+    return out, D
+
+
+def _ph(depth, out, D, alpha=defaults.SSIM_ALPHA):
+    warped, valid = warp(D["image_prev"], depth, out["T_t_to_s"], D["K"])
+    return loss_ph(warped, D["image"], valid, alpha=alpha)
+
+
+def test_loss_f_c_fc_combine_their_terms():
+    out, D = _pair()
+    P, C = out["depth"], out["coarse"]
+    sd, ph, sm = loss_sd(P, D["sparse"]), _ph(P, out, D), loss_sm(P)
+    csd, cph = loss_sd(C, D["sparse"]), _ph(C, out, D)
+    assert min(sd.item(), ph.item(), sm.item(), csd.item(), cph.item()) > 0
+
+    total, t = loss_f(out, D, w_sd=0.3, w_ph=1.7, w_sm=0.05, return_terms=True)
+    torch.testing.assert_close(total, 0.3 * sd + 1.7 * ph + 0.05 * sm)
+    for k, ref in (("sd", sd), ("ph", ph), ("sm", sm)):
+        torch.testing.assert_close(t[k], ref)
+    torch.testing.assert_close(
+        loss_f(out, D), defaults.W_SD * sd + defaults.W_PH * ph + defaults.W_SM * sm
+    )
+
+    lc, tc = loss_c(out, D, w_csd=0.7, w_cph=1.3, return_terms=True)
+    torch.testing.assert_close(lc, 0.7 * csd + 1.3 * cph)
+    torch.testing.assert_close(tc["csd"], csd)
+    torch.testing.assert_close(tc["cph"], cph)
+
+    lfc, tfc = loss_fc(out, D, lam=0.25, w_sd=0.3, w_ph=1.7, w_sm=0.05, w_csd=0.7, w_cph=1.3, return_terms=True)
+    torch.testing.assert_close(lfc, (0.3 * sd + 1.7 * ph + 0.05 * sm) + 0.25 * (0.7 * csd + 1.3 * cph))
+    assert {"sd", "ph", "sm", "csd", "cph", "f", "c", "total"} <= set(tfc)
+    assert all(isinstance(float(v), float) for v in tfc.values())
+    assert lfc.requires_grad and not any(v.requires_grad for v in tfc.values())  # components are for logging
+    lf_def, lc_def = loss_f(out, D), loss_c(out, D)
+    torch.testing.assert_close(loss_fc(out, D), lf_def + defaults.LAMBDA_C * lc_def)
+
+
+def test_reduction_sum_is_sum_of_per_item_losses():
+    out, D = _pair(batch=3)
+    singles = []
+    for i in range(3):
+        o = {k: v[i : i + 1] for k, v in out.items()}
+        d = {k: v[i : i + 1] for k, v in D.items()}
+        singles.append(loss_fc(o, d))
+    torch.testing.assert_close(loss_fc(out, D, reduction="sum"), torch.stack(singles).sum())
+    torch.testing.assert_close(loss_fc(out, D, reduction="mean"), torch.stack(singles).mean())
+    torch.testing.assert_close(loss_fc(out, D, reduction="none"), torch.stack(singles))
+
+
+def test_loss_c_requires_coarse():
+    out, D = _pair()
+    out["coarse"] = None
+    with pytest.raises(ValueError, match="coarse"):
+        loss_c(out, D)
+    with pytest.raises(ValueError, match="coarse"):
+        loss_fc(out, D)
+    loss_f(out, D)  # L_f does not need it
+
+
+def test_zero_sparse_and_zero_valid_give_finite_zero_terms():
+    out, D = _pair()
+    D["sparse"] = torch.zeros_like(D["sparse"])
+    out["T_t_to_s"] = out["T_t_to_s"].clone()
+    out["T_t_to_s"][:, 2, 3] = -100.0  # every point ends up behind the source camera: no valid pixel
+    total, t = loss_fc(out, D, return_terms=True)
+    for k in ("sd", "ph", "csd", "cph"):
+        assert t[k].item() == 0.0, k
+    assert torch.isfinite(total)
+    torch.testing.assert_close(total, defaults.W_SM * loss_sm(out["depth"]))
+    total.backward()
+    assert torch.isfinite(out["depth"].grad).all() and torch.isfinite(out["coarse"].grad).all()
+
+
+def test_exclude_sparse_drops_lidar_pixels_from_photometric_mask():
+    out, D = _pair(batch=1)
+    warped, valid = warp(D["image_prev"], out["depth"], out["T_t_to_s"], D["K"])
+    keep = valid * (D["sparse"] <= 0)
+    expected = (warped - D["image"]).abs().mean(dim=1, keepdim=True)[keep.bool()].mean()
+    _, t = loss_f(out, D, alpha=0.0, exclude_sparse=True, return_terms=True)
+    torch.testing.assert_close(t["ph"], expected)
+    _, t_all = loss_f(out, D, alpha=0.0, exclude_sparse=False, return_terms=True)
+    assert not torch.isclose(t_all["ph"], expected)
+
+
+def test_multiscale_is_mean_of_pyramid_levels():
+    out, D = _pair(batch=1, h=12, w=16)
+    full = _ph(out["depth"], out, D)
+    half_out = {"T_t_to_s": out["T_t_to_s"]}
+    half_D = {
+        "image_prev": F.avg_pool2d(D["image_prev"], 2),
+        "image": F.avg_pool2d(D["image"], 2),
+        "K": resize_intrinsics(D["K"], 0.5, 0.5),
+    }
+    half = _ph(F.avg_pool2d(out["depth"], 2), half_out, half_D)
+    _, t = loss_f(out, D, num_scales=2, return_terms=True)
+    torch.testing.assert_close(t["ph"], (full + half) / 2)
+
+
+def test_identity_warp_of_same_image_has_zero_photometric_loss():
+    out, D = _pair(batch=1)
+    D["image_prev"] = D["image"]
+    out["T_t_to_s"] = torch.eye(4, dtype=DT)[None]
+    for scales in (1, 2):
+        _, t = loss_f(out, D, num_scales=scales, return_terms=True)
+        assert t["ph"].item() == pytest.approx(0.0, abs=1e-7)
+
+
+def test_second_order_gradient_through_loss_f():
+    out, D = _pair(batch=1, h=8, w=9)
+    vec = torch.tensor([[0.01, 0.0, -0.01, 0.05, 0.02, 0.1]], dtype=DT, requires_grad=True)
+    out["T_t_to_s"] = pose_vec_to_mat(vec)
+    (g_d, g_v) = torch.autograd.grad(loss_f(out, D), (out["depth"], vec), create_graph=True)
+    (h,) = torch.autograd.grad(g_d.square().sum() + g_v.square().sum(), vec)
+    assert torch.isfinite(h).all() and h.abs().sum() > 0
+
+
+def test_image_range_is_checked():
+    out, D = _pair(batch=1)
+    D["image"] = D["image"] * 255
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        loss_f(out, D)
+    loss_f(out, D, check_image_range=False)
