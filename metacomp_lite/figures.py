@@ -1,0 +1,572 @@
+"""The paper's figures as matplotlib :class:`~matplotlib.figure.Figure` objects, and the ``paper_figures`` README.
+
+- :func:`figure_4` — qualitative depth maps (Image, L_f, L_f+OA, BML+OA, DML+OA), one colour scale per row.
+- :func:`figure_5` — RMSE (mm) vs adaptation step on a short video, four panels (a)-(d) as the paper.
+- :func:`figure_6` — RMSE vs step on a long video (raw and running mean).
+- :func:`figure_network`, :func:`figure_dml`, :func:`figure_online` — the schematics of Figs. 1-3, drawn with
+  patches (no image files).
+- :func:`save_figure` — PNG + PDF, atomically; :func:`write_readme` — ``paper_figures/README.md``.
+
+Figures are built with ``matplotlib.figure.Figure`` directly: no pyplot, no global backend state, nothing
+left open. Per-frame tables come from the result store (:func:`frames_from_store`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
+
+from . import atomic
+
+__all__ = ["FIG4_LABELS", "CURVE_LABELS", "FIGURE_TEXT", "figure_4", "figure_5", "figure_6", "figure_network",
+           "figure_dml", "figure_online", "save_figure", "frames_from_store", "write_readme"]
+
+FIG4_LABELS = ("L_f", "L_f+OA", "BML+OA", "DML+OA")
+CURVE_LABELS = ("L_f", "L_f+OA", "DML", "DML+OA")
+_METHOD_COLOURS = {"L_f": "tab:blue", "BML": "tab:green", "DML": "tab:red"}
+
+FIGURE_TEXT = {
+    "figure_network": "The self-supervised framework (paper Fig. 1): CoarseNet turns the sparse depth S_t into a "
+                      "coarse dense map C_t, DepthNet predicts the final depth P_t from I_t and C_t, PoseNet "
+                      "estimates T_{t->t-1} from I_{t-1}, I_t; I_{t-1} warped by P_t and T gives the reconstructed "
+                      "image for the photometric loss. L_f = w_sd L_sd + w_ph L_ph + w_sm L_sm, L_c on C_t.",
+    "figure_dml": "Disentangled meta-learning (paper Fig. 2, Alg. 2): the inner loop adapts CoarseNet with L_c on "
+                  "D_t, then DepthNet and PoseNet with L_f computed through the adapted CoarseNet (SGD, alpha); "
+                  "the outer loop scores the adapted weights with L_f on D_{t+1} and updates the original weights "
+                  "(Adam, beta).",
+    "figure_online": "Online adaptation on a target video (paper Fig. 3, Eq. 7): each frame is scored first, then "
+                     "PoseNet gives T_t, CoarseNet is updated by L_c and DepthNet and PoseNet by L_f (gamma); the "
+                     "model is reset to the pre-trained weights at the start of every video.",
+    "figure_4": "Qualitative comparison (paper Fig. 4): RGB image and the depth predicted by L_f, L_f+OA, BML+OA "
+                "and DML+OA on the same frames; one colour scale per row (metres).",
+    "figure_5": "RMSE (mm) against the adaptation step on a short target video (paper Fig. 5): (a) L_f with and "
+                "without OA, (b) DML with and without OA, (c) L_f and DML without OA, (d) both with OA.",
+    "figure_6": "RMSE (mm) against the adaptation step on a long target video (paper Fig. 6): L_f, L_f+OA, DML and "
+                "DML+OA, thin lines per frame and thick lines the running mean.",
+}
+
+
+# ============================================================================ helpers
+
+def _np(x: Any) -> np.ndarray:
+    if hasattr(x, "detach"):
+        x = x.detach().to("cpu").numpy()
+    return np.asarray(x, dtype=np.float64)
+
+
+def _image_hwc(img: Any, i: int) -> np.ndarray:
+    a = _np(img)
+    while a.ndim > 3 and a.shape[0] == 1:
+        a = a[0]
+    if a.ndim == 3 and a.shape[0] == 3:
+        a = np.transpose(a, (1, 2, 0))
+    if a.ndim != 3 or a.shape[2] != 3:
+        raise ValueError(f"figure_4: image {i} must be (3,H,W) or (H,W,3) RGB in [0,1], got shape {_np(img).shape}")
+    return np.clip(a, 0.0, 1.0)
+
+
+def _depth_hw(d: Any, what: str) -> np.ndarray:
+    a = _np(d)
+    while a.ndim > 2 and a.shape[0] == 1:
+        a = a[0]
+    if a.ndim != 2:
+        raise ValueError(f"figure_4: {what} must be a depth map (H,W), (1,H,W) or (1,1,H,W), got {_np(d).shape}")
+    return a
+
+
+def _style(label: str) -> dict[str, Any]:
+    method = label.replace("(-)", "").replace("+OA", "")
+    return {"color": _METHOD_COLOURS.get(method, "tab:gray"), "linestyle": "-" if label.endswith("+OA") else "--"}
+
+
+def _tex(label: str) -> str:
+    """``L_f+OA`` -> ``$\\mathcal{L}_f$+OA`` (mathtext, as the paper writes it)."""
+    return label.replace("L_f", r"$\mathcal{L}_f$")
+
+
+def _check_frames(frames: Any, label: str) -> pd.DataFrame:
+    if not isinstance(frames, pd.DataFrame):
+        raise ValueError(f"frames of {label!r} must be a DataFrame with columns video, index, rmse, "
+                         f"got {type(frames).__name__}")
+    missing = {"video", "index", "rmse"} - set(frames.columns)
+    if missing:
+        raise ValueError(f"frames of {label!r} lack the columns {sorted(missing)} (expected video, index, rmse)")
+    return frames
+
+
+def _curve(frames: pd.DataFrame, video: Any) -> pd.DataFrame:
+    sel = frames[frames["video"].astype(str) == str(video)].sort_values("index")
+    return sel
+
+
+def _pick_video(frames_by_label: Mapping[str, pd.DataFrame], labels: Sequence[str], longest: bool) -> str:
+    """The shortest (figure 5) or longest (figure 6) video present for every given label."""
+    present = [lab for lab in labels if lab in frames_by_label]
+    if not present:
+        raise ValueError(f"no per-frame table for any of {list(labels)}; got {sorted(frames_by_label)}")
+    common: set[str] | None = None
+    for lab in present:
+        vids = set(_check_frames(frames_by_label[lab], lab)["video"].astype(str))
+        common = vids if common is None else common & vids
+    if not common:
+        raise ValueError(f"no video is shared by the per-frame tables of {present}")
+    lengths = frames_by_label[present[0]].assign(video=lambda d: d["video"].astype(str)).groupby("video").size()
+    lengths = lengths[sorted(common)]
+    order = lengths.sort_values(kind="stable")
+    return str(order.index[-1] if longest else order.index[0])
+
+
+def _no_data(ax: Any, text: str = "not in the store") -> None:
+    ax.text(0.5, 0.5, text, ha="center", va="center", transform=ax.transAxes, color="0.4")
+
+
+# ============================================================================ Fig. 4
+
+def figure_4(images: Any, predictions: Mapping[str, Sequence[Any]], gts: Sequence[Any] | None = None, *,
+             labels: Sequence[str] = FIG4_LABELS, cmap: str = "magma_r", percentiles: tuple[float, float] = (1, 99),
+             panel_width: float = 2.6, show_gt: bool = False) -> Figure:
+    """Qualitative comparison: one row per frame, columns Image, then one depth map per label.
+
+    Args:
+        images: ``(N,3,H,W)`` array/tensor or a list of ``(3,H,W)`` / ``(H,W,3)`` RGB images in [0, 1].
+        predictions: ``{label: list of N depth maps}``, each ``(H,W)`` or ``(1,H,W)``, metres. A label missing
+            here is drawn as an empty panel ("not in the store").
+        gts: optional list of N ground-truth maps (metres, 0 = none): the row's colour range is
+            [min, max] of its valid ground truth; without it, the ``percentiles`` of the row's predictions.
+        labels: the depth columns, in order (paper: L_f, L_f+OA, BML+OA, DML+OA).
+        cmap: matplotlib colour map (near = bright with ``magma_r``).
+        percentiles: colour range from predictions when ``gts`` is None.
+        panel_width: inches per panel.
+        show_gt: add a ground-truth column after the image (needs ``gts``).
+    Returns:
+        A Figure with ``N * (1 + show_gt + len(labels))`` image axes and N colour bars (metres).
+    Raises:
+        ValueError: shapes disagree, a label has not N maps, or ``show_gt`` without ``gts``.
+    """
+    imgs = [images[i] for i in range(len(images))]
+    n = len(imgs)
+    if n == 0:
+        raise ValueError("figure_4: no images given")
+    if show_gt and gts is None:
+        raise ValueError("figure_4: show_gt=True needs gts")
+    if gts is not None and len(gts) != n:
+        raise ValueError(f"figure_4: {n} images but {len(gts)} ground-truth maps")
+    for lab in labels:
+        if lab in predictions and len(predictions[lab]) != n:
+            raise ValueError(f"figure_4: {n} images but {len(predictions[lab])} predictions for {lab!r}")
+    rgb = [_image_hwc(im, i) for i, im in enumerate(imgs)]
+    h, w = rgb[0].shape[:2]
+    cols = 1 + int(show_gt) + len(labels)
+    fig = Figure(figsize=(panel_width * cols + 0.8, panel_width * h / w * n + 0.5), layout="constrained")
+    axes = fig.subplots(n, cols, squeeze=False)
+    titles = ["Image"] + (["Ground truth"] if show_gt else []) + [_tex(lab) for lab in labels]
+    for i in range(n):
+        row_maps = {lab: _depth_hw(predictions[lab][i], f"prediction {i} of {lab!r}") for lab in labels
+                    if lab in predictions}
+        for lab, d in row_maps.items():
+            if d.shape != (h, w):
+                raise ValueError(f"figure_4: prediction {i} of {lab!r} is {d.shape}, image is {(h, w)}")
+        gt = _depth_hw(gts[i], f"ground truth {i}") if gts is not None else None
+        if gt is not None and np.any(gt > 0):
+            vmin, vmax = float(gt[gt > 0].min()), float(gt[gt > 0].max())
+        else:
+            vals = np.concatenate([d[np.isfinite(d)].ravel() for d in row_maps.values()]) if row_maps else np.ones(1)
+            vmin, vmax = (float(v) for v in np.percentile(vals, percentiles))
+        if not vmax > vmin:
+            vmax = vmin + 1e-3
+        axes[i, 0].imshow(rgb[i])
+        j0 = 1
+        im = None
+        if show_gt:
+            masked = np.ma.masked_where(gt <= 0, gt)
+            im = axes[i, 1].imshow(masked, cmap=cmap, vmin=vmin, vmax=vmax, interpolation="nearest")
+            j0 = 2
+        for j, lab in enumerate(labels, start=j0):
+            if lab in row_maps:
+                im = axes[i, j].imshow(row_maps[lab], cmap=cmap, vmin=vmin, vmax=vmax)
+            else:
+                _no_data(axes[i, j])
+        for ax in axes[i]:
+            ax.set_xticks([])
+            ax.set_yticks([])
+        if im is None:  # no depth panel drawn in this row: a bar of the range still documents the scale
+            from matplotlib.cm import ScalarMappable
+            from matplotlib.colors import Normalize
+            im = ScalarMappable(norm=Normalize(vmin, vmax), cmap=cmap)
+        fig.colorbar(im, ax=list(axes[i, 1:]) if cols > 1 else axes[i, 0], label="depth (m)", shrink=0.95,
+                     aspect=8, pad=0.01)
+    for j, t in enumerate(titles):
+        axes[0, j].set_title(t, fontsize=9)
+    return fig
+
+
+# ============================================================================ Figs. 5 and 6
+
+def figure_5(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *, sharey: bool = True,
+             panel_width: float = 3.4) -> Figure:
+    """RMSE (mm) vs adaptation step on one short video, four panels as the paper's Fig. 5.
+
+    (a) L_f with and without OA, (b) DML with and without OA, (c) L_f and DML (no OA), (d) L_f+OA and DML+OA.
+
+    Args:
+        frames_by_label: ``{label: per-frame DataFrame}`` with columns ``video``, ``index`` (step), ``rmse``
+            (mm); labels used: ``L_f``, ``L_f+OA``, ``DML``, ``DML+OA`` (a missing one leaves its curve out).
+        video: the video name; None = the shortest video present for every label.
+        sharey: one RMSE axis range for the four panels.
+        panel_width: inches per panel.
+    Returns:
+        A Figure with 4 axes.
+    Raises:
+        ValueError: no usable table, or ``video`` not in any of them.
+    """
+    video = _pick_video(frames_by_label, CURVE_LABELS, longest=False) if video is None else video
+    panels = [("(a) $\\mathcal{L}_f$ with and without OA", ["L_f", "L_f+OA"]),
+              ("(b) DML with and without OA", ["DML", "DML+OA"]),
+              ("(c) $\\mathcal{L}_f$ and DML", ["L_f", "DML"]),
+              ("(d) $\\mathcal{L}_f$ and DML with OA", ["L_f+OA", "DML+OA"])]
+    fig = Figure(figsize=(panel_width * 4, 3.0), layout="constrained")
+    axes = fig.subplots(1, 4, sharey=sharey)
+    n_drawn = 0
+    for ax, (title, labs) in zip(axes, panels):
+        drawn = 0
+        for lab in labs:
+            if lab not in frames_by_label:
+                continue
+            c = _curve(_check_frames(frames_by_label[lab], lab), video)
+            if len(c):
+                ax.plot(c["index"], c["rmse"], label=_tex(lab), lw=1.4, **_style(lab))
+                drawn += 1
+        if drawn:
+            ax.legend(fontsize=8)
+        else:
+            _no_data(ax)
+        n_drawn += drawn
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("adaptation step")
+        ax.grid(alpha=0.3)
+    if n_drawn == 0:
+        raise ValueError(f"figure_5: video {video!r} is in none of the per-frame tables")
+    axes[0].set_ylabel("RMSE (mm)")
+    fig.suptitle(f"RMSE w.r.t. adaptation steps on video {video}", fontsize=10)
+    return fig
+
+
+def figure_6(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *,
+             labels: Sequence[str] = CURVE_LABELS, window: int = 20, size: tuple[float, float] = (9.0, 3.4)) -> Figure:
+    """RMSE (mm) vs adaptation step on one long video: each label raw (thin) and running mean (thick).
+
+    Args:
+        frames_by_label: ``{label: per-frame DataFrame}`` (columns ``video``, ``index``, ``rmse``).
+        video: the video; None = the longest video present for every label.
+        labels: curves drawn (paper: L_f, L_f+OA, DML, DML+OA).
+        window: frames of the trailing running mean (``min_periods=1``, so it starts at step 0).
+        size: figure size in inches.
+    Returns:
+        A Figure with 1 axis.
+    """
+    if window < 1:
+        raise ValueError(f"figure_6: window must be >= 1 frame, got {window}")
+    video = _pick_video(frames_by_label, labels, longest=True) if video is None else video
+    fig = Figure(figsize=size, layout="constrained")
+    ax = fig.subplots()
+    drawn = 0
+    for lab in labels:
+        if lab not in frames_by_label:
+            continue
+        c = _curve(_check_frames(frames_by_label[lab], lab), video)
+        if not len(c):
+            continue
+        st = _style(lab)
+        ax.plot(c["index"], c["rmse"], lw=0.6, alpha=0.35, color=st["color"], linestyle=st["linestyle"])
+        ax.plot(c["index"], c["rmse"].rolling(window, min_periods=1).mean(), lw=1.8,
+                label=f"{_tex(lab)} (mean of {window})", **st)
+        drawn += 1
+    if not drawn:
+        raise ValueError(f"figure_6: video {video!r} is in none of the per-frame tables of {list(labels)}")
+    ax.set_xlabel("adaptation step")
+    ax.set_ylabel("RMSE (mm)")
+    ax.set_title(f"RMSE w.r.t. adaptation steps on video {video}", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    return fig
+
+
+# ============================================================================ schematics
+
+def _canvas(size: tuple[float, float], xlim: tuple[float, float], ylim: tuple[float, float]) -> tuple[Figure, Any]:
+    fig = Figure(figsize=size)
+    ax = fig.add_axes((0.01, 0.01, 0.98, 0.98))
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_aspect("equal")
+    ax.axis("off")
+    return fig, ax
+
+
+def _box(ax: Any, x: float, y: float, w: float, h: float, text: str, colour: str = "#dbe8f6",
+         fontsize: float = 9) -> dict[str, tuple[float, float]]:
+    """A rounded box with centred text; returns its anchor points (l, r, t, b, c)."""
+    ax.add_patch(FancyBboxPatch((x, y), w, h, boxstyle="round,pad=0.02,rounding_size=0.12", fc=colour, ec="0.25",
+                                lw=1.0))
+    ax.text(x + w / 2, y + h / 2, text, ha="center", va="center", fontsize=fontsize)
+    return {"l": (x, y + h / 2), "r": (x + w, y + h / 2), "t": (x + w / 2, y + h), "b": (x + w / 2, y),
+            "c": (x + w / 2, y + h / 2)}
+
+
+def _arrow(ax: Any, p0: tuple[float, float], p1: tuple[float, float], text: str | None = None, *,
+           colour: str = "0.2", rad: float = 0.0, ls: str = "-", fontsize: float = 8,
+           offset: tuple[float, float] = (0.0, 0.12)) -> None:
+    ax.add_patch(FancyArrowPatch(p0, p1, arrowstyle="-|>", mutation_scale=11, color=colour, lw=1.1, linestyle=ls,
+                                 connectionstyle=f"arc3,rad={rad}", shrinkA=2, shrinkB=2))
+    if text:
+        ax.text((p0[0] + p1[0]) / 2 + offset[0], (p0[1] + p1[1]) / 2 + offset[1], text, ha="center", va="bottom",
+                fontsize=fontsize, color=colour)
+
+
+def figure_network() -> Figure:
+    """The self-supervised framework of the paper's Fig. 1 (CoarseNet, DepthNet, PoseNet, warp, losses).
+
+    Returns:
+        A Figure with 1 axis (a drawing; no data).
+    """
+    fig, ax = _canvas((10.0, 5.0), (0, 13), (0, 6.8))
+    s = _box(ax, 0.2, 4.4, 1.8, 0.9, "sparse depth\n$S_t$", "#f3f3f3")
+    it = _box(ax, 0.2, 2.7, 1.8, 0.9, "image $I_t$", "#f3f3f3")
+    ip = _box(ax, 0.2, 0.6, 1.8, 0.9, "image $I_{t-1}$", "#f3f3f3")
+    cn = _box(ax, 3.0, 4.4, 2.0, 0.9, "CoarseNet\n(normalized conv.)", "#fde2c8")
+    dn = _box(ax, 6.0, 3.3, 2.0, 0.9, "DepthNet", "#d8ecd2")
+    pn = _box(ax, 3.0, 0.6, 2.0, 0.9, "PoseNet", "#e5daf1")
+    wp = _box(ax, 8.6, 0.6, 1.7, 0.9, "warp\n$\\hat I_t(P_t, I_{t-1}, T)$", "#f3f3f3", fontsize=8)
+    pt = _box(ax, 8.6, 3.3, 1.7, 0.9, "final depth\n$P_t$", "#f3f3f3")
+    lf = _box(ax, 11.0, 2.0, 1.9, 2.2, "$\\mathcal{L}_f$:\n$w_{sd}\\mathcal{L}_{sd}(P_t,S_t)$\n"
+              "$w_{ph}\\mathcal{L}_{ph}(\\hat I_t, I_t)$\n$w_{sm}\\mathcal{L}_{sm}(P_t)$", "#fbe3e3", fontsize=7.5)
+    lc = _box(ax, 11.0, 4.6, 1.9, 1.2, "$\\mathcal{L}_c$:\n$\\mathcal{L}_{sd}(C_t,S_t)$,\n"
+              "$\\mathcal{L}_{ph}(\\hat I_t(C_t), I_t)$", "#fbe3e3", fontsize=7.5)
+    _arrow(ax, s["r"], cn["l"])
+    _arrow(ax, cn["r"], dn["t"], "coarse $C_t$", rad=-0.25, offset=(1.0, 0.05))
+    _arrow(ax, it["r"], dn["l"])
+    _arrow(ax, it["r"], pn["t"], rad=0.2)
+    _arrow(ax, ip["r"], pn["l"])
+    _arrow(ax, dn["r"], pt["l"])
+    _arrow(ax, pn["r"], wp["l"], "$T_{t\\rightarrow t-1}$")
+    _arrow(ax, pt["b"], wp["t"])
+    _arrow(ax, ip["b"], (wp["b"][0], wp["b"][1]), rad=0.12, ls="--")
+    _arrow(ax, pt["r"], lf["l"])
+    _arrow(ax, wp["r"], lf["l"])
+    _arrow(ax, cn["t"], lc["l"], rad=-0.15, ls="--")
+    ax.text(6.5, 6.45, "Self-supervised framework (paper Fig. 1)", ha="center", fontsize=10, weight="bold")
+    return fig
+
+
+def figure_dml() -> Figure:
+    """Disentangled meta-learning, the paper's Fig. 2 / Alg. 2: two inner steps, one outer step.
+
+    Returns:
+        A Figure with 1 axis.
+    """
+    fig, ax = _canvas((10.0, 3.6), (0, 13), (0, 4.7))
+    th = _box(ax, 0.2, 2.0, 1.6, 1.0, "$\\theta = \\{\\theta^c, \\theta^d, \\theta^p\\}$", "#f3f3f3")
+    s1 = _box(ax, 2.6, 2.0, 2.6, 1.0, "inner step 1: $\\mathcal{L}_c$ on $\\mathcal{D}_t$\n"
+              "$\\theta^c_{t+1} = \\theta^c_t - \\alpha\\nabla\\mathcal{L}_c$", "#fde2c8", fontsize=8)
+    s2 = _box(ax, 6.0, 2.0, 2.9, 1.0, "inner step 2: $\\mathcal{L}_f(\\theta^c_{t+1})$ on $\\mathcal{D}_t$\n"
+              "$\\theta^{d,p}_{t+1} = \\theta^{d,p}_t - \\alpha\\nabla\\mathcal{L}_f$", "#d8ecd2", fontsize=8)
+    out = _box(ax, 9.8, 2.0, 3.0, 1.0, "outer: $\\mathcal{L}_f(\\theta_{t+1})$ on $\\mathcal{D}_{t+1}$",
+               "#fbe3e3", fontsize=8)
+    _arrow(ax, th["r"], s1["l"], "$\\theta_t$")
+    _arrow(ax, s1["r"], s2["l"], "$\\theta^c_{t+1}$")
+    _arrow(ax, s2["r"], out["l"], "$\\theta_{t+1}$")
+    _arrow(ax, out["b"], th["b"], "$\\theta \\leftarrow \\theta - \\beta\\nabla_\\theta\\mathcal{L}_{out}$ (Adam)",
+           rad=-0.35, colour="tab:red", offset=(0.0, -1.55))
+    ax.text(5.75, 3.45, "inner loop (SGD, $\\alpha$): meta-training on $\\mathcal{D}_t=\\{I_{t-1}, I_t, S_t\\}$",
+            ha="center", fontsize=9)
+    ax.text(11.3, 3.45, "outer loop (meta-testing)", ha="center", fontsize=9)
+    ax.text(6.5, 4.2, "Disentangled meta-learning, DML (paper Fig. 2)", ha="center", fontsize=10, weight="bold")
+    return fig
+
+
+def figure_online(n_frames: int = 3) -> Figure:
+    """Online adaptation on a target video, the paper's Fig. 3 / Eq. 7 (score, then adapt, frame by frame).
+
+    Args:
+        n_frames: frames drawn (>= 2).
+    Returns:
+        A Figure with 1 axis.
+    """
+    if n_frames < 2:
+        raise ValueError(f"figure_online: n_frames must be >= 2, got {n_frames}")
+    width = 4.2 * n_frames - 0.6
+    fig, ax = _canvas((min(2.9 * n_frames + 1.5, 14.0), 4.0), (0, width), (0, 5.6))
+    prev = None
+    for k in range(n_frames):
+        x = 0.4 + 4.2 * k
+        t = "t" if k == 0 else f"t+{k}"
+        fr = _box(ax, x, 3.8, 2.8, 0.8, f"frame ${t}$: $I_{{{t}}}, S_{{{t}}}$", "#f3f3f3", fontsize=8)
+        st = _box(ax, x, 0.4, 2.8, 2.6, f"1. score $P_{{{t}}}$ (then adapt)\n2. PoseNet: $T_{{{t}}}$\n"
+                  f"3. $\\theta^c \\leftarrow \\theta^c - \\gamma\\nabla\\mathcal{{L}}_c$\n"
+                  f"4. $\\theta^{{d,p}} \\leftarrow \\theta^{{d,p}} - \\gamma\\nabla\\mathcal{{L}}_f$",
+                  "#d8ecd2", fontsize=8)
+        _arrow(ax, fr["b"], st["t"])
+        if prev is not None:
+            _arrow(ax, prev["r"], st["l"], f"$\\theta_{{{k}}}$")
+        prev = st
+    ax.text(width / 2, 5.1, "Online adaptation on a target video (paper Fig. 3); the model is reset to the "
+            "pre-trained $\\theta_0$ for every video", ha="center", fontsize=9, weight="bold")
+    return fig
+
+
+# ============================================================================ files
+
+def save_figure(fig: Figure, path_stem: str | os.PathLike, *, dpi: int = 150,
+                formats: Iterable[str] = ("png", "pdf")) -> list[Path]:
+    """Write ``<path_stem>.png`` (``dpi``) and ``<path_stem>.pdf``, each atomically.
+
+    Args:
+        fig: the Figure.
+        path_stem: destination without extension (a ``.png`` / ``.pdf`` suffix is dropped).
+        dpi: raster resolution of the PNG.
+        formats: file formats (matplotlib names).
+    Returns:
+        The written paths, in ``formats`` order.
+    """
+    stem = Path(path_stem)
+    if stem.suffix.lower() in (".png", ".pdf", ".svg"):
+        stem = stem.with_suffix("")
+    paths = []
+    for ext in formats:
+        path = stem.parent / f"{stem.name}.{ext}"
+        with atomic.atomic_path(path, suffix=f".{ext}") as tmp:
+            fig.savefig(tmp, format=ext, dpi=dpi, bbox_inches="tight", metadata=_metadata(ext))
+        paths.append(path)
+    return paths
+
+
+def _metadata(ext: str) -> dict[str, Any] | None:
+    # no creation dates: the same figure gives the same bytes (reviewable diffs)
+    if ext == "pdf":
+        return {"CreationDate": None}
+    if ext == "png":
+        return {"Software": None}
+    return None
+
+
+def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
+                      labels: Sequence[str] = CURVE_LABELS, source: str = "vkitti2", train_density: float = 0.05,
+                      target: str = "kitti", test_density: float | None = None, condition: str = "",
+                      seed: int | None = None) -> dict[str, pd.DataFrame]:
+    """The per-frame tables of one store cell per label (the inputs of :func:`figure_5` / :func:`figure_6`).
+
+    Args:
+        store: the result store DataFrame.
+        results_dir: the results folder the store's ``frames_csv`` paths are relative to.
+        labels: row labels wanted; a label not in the store is left out of the result.
+        source, train_density, target, test_density, condition: the cell (defaults: Table I's).
+        seed: which seed; None = the smallest seed of each cell.
+    Returns:
+        ``{label: DataFrame}`` with columns video, frame, index, mae, rmse, imae, irmse, loss, skipped, seconds.
+    Raises:
+        FileNotFoundError: a per-frame table named by the store is missing.
+    """
+    from .report import _index, _pick
+
+    df = _index(store)
+    out: dict[str, pd.DataFrame] = {}
+    for lab in labels:
+        rows = _pick(df, lab, source=source, target=target, train_density=train_density, test_density=test_density,
+                     condition=condition)
+        if seed is not None:
+            rows = rows[rows["seed"] == seed]
+        if rows.empty:
+            continue
+        row = rows.sort_values("seed").iloc[0]
+        path = Path(results_dir) / str(row["frames_csv"])
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: per-frame table of store row {lab!r} (seed {row['seed']}) is missing")
+        out[lab] = pd.read_csv(path)
+    return out
+
+
+def _provenance_line(provenance: Mapping[str, Any] | str | None) -> str:
+    if provenance is None:
+        return "Provenance: not given."
+    if isinstance(provenance, str):
+        return f"Provenance: {provenance}"
+    parts = []
+    for k, v in provenance.items():
+        if isinstance(v, float):
+            v = f"{v:.0f}" if k.endswith("seconds") and math.isfinite(v) else f"{v:g}"
+        parts.append(f"{k} = {v}")
+    return "Provenance: " + ", ".join(parts) + "."
+
+
+def _verdict(x: Any) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else ("holds" if x else "fails")
+
+
+def write_readme(out_dir: str | os.PathLike, tables: Mapping[str, Any], claims: Sequence[Mapping[str, Any]],
+                 figures: Mapping[str, Any], provenance: Mapping[str, Any] | str | None = None, *,
+                 title: str = "MetaComp-lite: the paper's tables and figures, reproduced") -> Path:
+    """Write ``<out_dir>/README.md``: every table inline, every figure linked, the claims, the provenance.
+
+    Args:
+        out_dir: the figures folder (``paper_figures``); links are relative to it.
+        tables: ``{name: Table}`` (:class:`metacomp_lite.report.Table`: ``title``, ``caption``, ``summary``,
+            ``to_markdown()``); its files are expected as ``<name>.csv`` / ``.tex`` beside the README.
+        claims: the list of :func:`metacomp_lite.report.claims`.
+        figures: ``{name: path}`` (the PNG or the stem written by :func:`save_figure`) or
+            ``{name: {"path": ..., "text": ...}}``; without a text the paper's figure text of
+            :data:`FIGURE_TEXT` is used.
+        provenance: ``{"profile", "commit", "date", "seconds", ...}`` or a line of text.
+        title: the page title.
+    Returns:
+        The README path.
+    """
+    out = Path(out_dir)
+    lines = [f"# {title}", "", _provenance_line(provenance), ""]
+    if claims:
+        n = len(claims)
+        ours = sum(c.get("holds") is True for c in claims)
+        fails = sum(c.get("holds") is False for c in claims)
+        paper = sum(c.get("paper_holds") is True for c in claims)
+        lines += ["## Claims of Sec. IV", "",
+                  f"On our numbers {ours} of {n} claims hold, {fails} fail and {n - ours - fails} lack cells; "
+                  f"on the paper's own numbers {paper} of {n} hold.", "",
+                  "| id | claim | table | ours | evidence (ours) | paper |", "|---|---|---|---|---|---|"]
+        for c in claims:
+            cells = [str(c.get("id", "")), str(c.get("claim", "")), str(c.get("table", "")), _verdict(c.get("holds")),
+                     str(c.get("evidence", "")), _verdict(c.get("paper_holds"))]
+            lines.append("| " + " | ".join(x.replace("|", "/") for x in cells) + " |")
+        lines.append("")
+    lines += ["## Tables", ""]
+    for name, t in tables.items():
+        lines += [f"### {getattr(t, 'title', name)} (`{name}`)", "", getattr(t, "caption", ""), "",
+                  getattr(t, "summary", ""), "", t.to_markdown(), "",
+                  f"Files: [{name}.csv]({name}.csv) (numbers, long form) · [{name}.md]({name}.md) · "
+                  f"[{name}.tex]({name}.tex)", ""]
+    lines += ["## Figures", ""]
+    for name, spec in figures.items():
+        if isinstance(spec, Mapping):
+            path, text = spec.get("path"), spec.get("text")
+        else:
+            path, text = spec, None
+        if path is None:
+            raise ValueError(f"write_readme: figure {name!r} has no path")
+        p = Path(path)
+        png = p if p.suffix.lower() == ".png" else p.with_name(p.name + ".png") if p.suffix == "" else p
+        try:
+            rel = Path(os.path.relpath(png, out))
+        except ValueError:  # another drive (Windows)
+            rel = png
+        pdf = rel.with_suffix(".pdf")
+        text = text or FIGURE_TEXT.get(name, "")
+        lines += [f"### {name}", "", f"![{name}]({rel.as_posix()})", "", text, "",
+                  f"Files: [{rel.name}]({rel.as_posix()}) · [{pdf.name}]({pdf.as_posix()})", ""]
+    path = out / "README.md"
+    atomic.write_text(path, "\n".join(lines).rstrip() + "\n")
+    return path

@@ -1,0 +1,812 @@
+"""The paper's Tables I-V and the claims of its Sec. IV, built from the tidy result store.
+
+Every builder is a pure function of the store DataFrame (:func:`metacomp_lite.experiments.read_store`):
+it selects the evaluations of its cells, averages them over seeds, puts the paper's number beside ours and
+returns a :class:`Table`. Nothing is written by the builders; :func:`write_tables` writes the files.
+
+Conventions (docs/decisions/report.md):
+
+- **ours** = mean over seeds; the std over seeds uses ``ddof=1`` and is shown as ``mean ± std`` only when a
+  cell has >= 2 seeds (a value without ``±`` comes from 1 seed; captions give the seed counts).
+- **(*)** marks an ``X+OA`` cell whose value is not lower than the same method's no-OA cell in the same column
+  (same selection), whenever that no-OA cell is in the store, shown in the table or not.
+- **—** marks a cell that is not in the store; nothing is ever filled in.
+- Units: RMSE and MAE in mm, iRMSE and iMAE in 1/km (as the store).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+
+from . import atomic
+from . import paper_numbers as P
+
+__all__ = ["MISSING", "Table", "normalise_store", "table_1", "table_2", "table_3", "table_4", "table_5",
+           "build_tables", "claims", "claims_from_tables", "claims_frame", "write_tables"]
+
+MISSING = "—"
+METRIC_TITLES = {"rmse": "RMSE", "mae": "MAE", "irmse": "iRMSE", "imae": "iMAE"}
+CONDITION_TITLES = {c: c.capitalize() for c in P.CONDITIONS}
+MEAN_COL, STD_COL = "Mean", "Standard deviation"
+_ANY = object()  # "do not filter on this field"
+_REQUIRED = ["label", "method", "use_coarse", "oa", "source", "train_density", "target", "test_density",
+             "condition", "seed", "mae", "rmse", "imae", "irmse"]
+_CELL_KEYS = ["label", "method", "use_coarse", "oa", "source", "train_density", "target", "test_density",
+              "condition"]
+_LONG_COLUMNS = ["group", "row", "column", "metric", "paper", "paper_star", "mean", "std", "n_seeds", "star",
+                 "no_oa_mean", "paper_text", "ours"]
+
+
+def _pct(d: float) -> str:
+    return f"{d * 100:g}%"
+
+
+# ============================================================================ the Table object
+
+@dataclass
+class Table:
+    """One paper table, ours beside the paper's.
+
+    Attributes:
+        name: file stem (``table_1``, ``table_1_real``, ``table_2`` ... ``table_5``).
+        title: ``Table I`` ...
+        numeric: the long (tidy) frame, one row per cell: ``group`` (Table III: training density, else ""),
+            ``row`` (paper row name), ``column`` (column title), ``metric``, ``paper`` (float, NaN where the
+            paper has no number), ``paper_star`` (the paper's own (*)), ``mean``, ``std`` (over seeds, ddof=1;
+            NaN with < 2 seeds), ``n_seeds``, ``star`` (ours: OA not better), ``no_oa_mean`` (the compared
+            no-OA value), ``paper_text`` and ``ours`` (display strings).
+        display: the wide frame for reading: row-name columns, then ``<column> paper`` / ``<column> ours``.
+        caption: what the table shows, the selection, units, seeds and marks.
+        summary: one paragraph computed from the numbers (used by the README).
+    """
+
+    name: str
+    title: str
+    numeric: pd.DataFrame
+    display: pd.DataFrame
+    caption: str
+    summary: str = ""
+
+    def value(self, row: str, column: str, group: str = "", which: str = "mean") -> float:
+        """One number of the table: ``which`` = ``mean`` (ours), ``std``, ``n_seeds`` or ``paper``; NaN if absent."""
+        if which not in ("mean", "std", "n_seeds", "paper", "no_oa_mean"):
+            raise ValueError(f"which must be mean, std, n_seeds, paper or no_oa_mean, got {which!r}")
+        key = (id(self.numeric), len(self.numeric))
+        if getattr(self, "_index_key", None) != key:
+            self._index = {(r["group"], r["row"], r["column"]): r for r in self.numeric.to_dict("records")}
+            self._index_key = key
+        hit = self._index.get((group, row, column))
+        return math.nan if hit is None else float(hit[which])
+
+    def to_markdown(self) -> str:
+        """The display frame as a GitHub Markdown table (pandas/tabulate)."""
+        return self.display.to_markdown(index=False, disable_numparse=True)
+
+    def to_latex(self) -> str:
+        """The display frame as a LaTeX ``table`` (booktabs rules), caption and ``\\label{tab:<name>}``."""
+        body = self.display.to_latex(index=False, escape=True, caption=_latex_escape(self.caption),
+                                     label=f"tab:{self.name}")
+        for a, b in (("±", r"$\pm$"), ("≥", r"$\geq$"), ("–", "--"), ("`", ""), (MISSING, "---")):
+            body = body.replace(a, b)
+        return body
+
+    def to_csv(self) -> str:
+        """The numeric (long) frame as CSV: numbers in their own columns, ready for other tools."""
+        return self.numeric.to_csv(index=False)
+
+
+def _latex_escape(text: str) -> str:
+    out = text.replace("\\", r"\textbackslash{}")
+    for ch in "&%$#_{}":
+        out = out.replace(ch, "\\" + ch)
+    return out.replace("~", r"\textasciitilde{}").replace("^", r"\textasciicircum{}")
+
+
+# ============================================================================ store access
+
+def _as_bool(x: Any) -> bool:
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, str):
+        s = x.strip().lower()
+        if s in ("true", "1", "yes"):
+            return True
+        if s in ("false", "0", "no", ""):
+            return False
+        raise ValueError(f"result store: cannot read {x!r} as a boolean (use_coarse / oa)")
+    if isinstance(x, (int, float, np.integer, np.floating)) and not (isinstance(x, float) and math.isnan(x)):
+        return bool(x)
+    raise ValueError(f"result store: cannot read {x!r} as a boolean (use_coarse / oa)")
+
+
+def normalise_store(store: pd.DataFrame) -> pd.DataFrame:
+    """The store with clean dtypes: booleans, float densities (NaN = native), ``condition`` "" not NaN.
+
+    A CSV round trip turns ``condition ""`` into NaN and may read booleans as strings; this undoes both.
+    When the same cell and seed appear more than once (an evaluation redone under a changed configuration),
+    the **last** row wins.
+
+    Args:
+        store: DataFrame with at least the columns label, method, use_coarse, oa, source, train_density,
+            target, test_density, condition, seed, mae, rmse, imae, irmse.
+    Returns:
+        A new DataFrame (the input is not modified).
+    Raises:
+        ValueError: a required column is missing or a value cannot be read.
+    """
+    if not isinstance(store, pd.DataFrame):
+        raise ValueError(f"result store must be a pandas DataFrame, got {type(store).__name__}")
+    missing = [c for c in _REQUIRED if c not in store.columns]
+    if missing:
+        raise ValueError(f"result store lacks the columns {missing}; expected metacomp_lite.experiments."
+                         f"STORE_COLUMNS (got {list(store.columns)})")
+    df = store.copy()
+    df["condition"] = df["condition"].fillna("").astype(str).str.strip()
+    for c in ("label", "method", "source", "target"):
+        df[c] = df[c].astype(str)
+    for c in ("use_coarse", "oa"):
+        df[c] = df[c].map(_as_bool).astype(bool)
+    for c in ("train_density", "test_density", "mae", "rmse", "imae", "irmse"):
+        df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
+    df["seed"] = pd.to_numeric(df["seed"], errors="raise").astype(int)
+    return df.drop_duplicates(subset=_CELL_KEYS + ["seed"], keep="last").reset_index(drop=True)
+
+
+def _density_mask(values: np.ndarray, d: Any) -> np.ndarray:
+    if d is _ANY:
+        return np.ones(len(values), dtype=bool)
+    if d is None or (isinstance(d, float) and math.isnan(d)):
+        return np.isnan(values)
+    return np.isclose(values, float(d), rtol=0.0, atol=1e-9)
+
+
+class _Indexed:
+    """A normalised store grouped by (label, source, target, condition) for fast cell look-ups."""
+
+    def __init__(self, df: pd.DataFrame) -> None:
+        self.df = df
+        self.empty = df.iloc[0:0]
+        self.groups = {k: (g, g["train_density"].to_numpy(float), g["test_density"].to_numpy(float))
+                       for k, g in df.groupby(["label", "source", "target", "condition"], sort=False)}
+
+
+def _index(store: pd.DataFrame) -> _Indexed:
+    return _Indexed(normalise_store(store))
+
+
+def _pick(st: _Indexed, label: str, *, source: str, target: str, train_density: Any = _ANY,
+          test_density: Any = None, condition: str = "", native_as: float | None = None) -> pd.DataFrame:
+    """The store rows (one per seed) of one cell.
+
+    ``test_density=None`` selects native-density rows (NaN). With ``native_as`` equal to ``test_density``, a
+    cell that has no row at that explicit density takes its native-density rows instead.
+    """
+    hit = st.groups.get((label, source, target, condition))
+    if hit is None:
+        return st.empty
+    g, tr, te = hit
+    base = _density_mask(tr, train_density)
+    mask = base & _density_mask(te, test_density)
+    if (not mask.any() and native_as is not None and test_density is not None and test_density is not _ANY
+            and math.isclose(float(test_density), float(native_as), abs_tol=1e-9)):
+        mask = base & np.isnan(te)
+    return g[mask]
+
+
+def _stats(values: Iterable[float]) -> tuple[float, float, int]:
+    """(mean, std with ddof=1 or NaN below 2 values, count) of the finite values."""
+    v = np.asarray([x for x in values if x is not None and np.isfinite(x)], dtype=float)
+    if v.size == 0:
+        return math.nan, math.nan, 0
+    return float(v.mean()), (float(v.std(ddof=1)) if v.size >= 2 else math.nan), int(v.size)
+
+
+def _fmt(x: float, digits: int = 2) -> str:
+    return MISSING if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _ours_text(mean: float, std: float, n: int, star: bool, digits: int) -> str:
+    if n == 0:
+        return MISSING
+    text = _fmt(mean, digits)
+    if n >= 2 and np.isfinite(std):
+        text += f" ± {_fmt(std, digits)}"
+    return text + ("*" if star else "")
+
+
+def _paper_text(value: float, star: bool, digits: int) -> str:
+    return MISSING if not np.isfinite(value) else _fmt(value, digits) + ("*" if star else "")
+
+
+def _no_oa(label: str) -> str | None:
+    return label[:-3] if label.endswith("+OA") else None
+
+
+def _cell_record(df: _Indexed, *, group: str, row: str, column: str, metric: str, where: dict[str, Any],
+                 paper: float, paper_star: bool, digits: int) -> tuple[dict[str, Any], pd.DataFrame]:
+    sel = _pick(df, row, **where)
+    mean, std, n = _stats(sel[metric])
+    star, base_mean = False, math.nan
+    base_label = _no_oa(row)
+    if base_label is not None and n:
+        # compare like with like: an OA cell read from native-density rows (the ``native_as`` stand-in) is
+        # compared with the no-OA native rows, an explicitly resampled one with explicitly resampled rows
+        base_where = {**where, "native_as": None}
+        td = where.get("test_density")
+        if td is not None and td is not _ANY and sel["test_density"].isna().all():
+            base_where["test_density"] = None
+        base_mean, _, bn = _stats(_pick(df, base_label, **base_where)[metric])
+        star = bool(bn) and not (mean < base_mean)
+    rec = {"group": group, "row": row, "column": column, "metric": metric, "paper": float(paper),
+           "paper_star": bool(paper_star), "mean": mean, "std": std, "n_seeds": n, "star": star,
+           "no_oa_mean": base_mean, "paper_text": _paper_text(float(paper), paper_star, digits),
+           "ours": _ours_text(mean, std, n, star, digits)}
+    return rec, sel
+
+
+def _display(long: pd.DataFrame, *, rows: list[str], columns: list[str], groups: list[str] | None = None,
+             group_title: str | None = None, row_title: str = "Method",
+             row_names: Mapping[str, str] | None = None) -> pd.DataFrame:
+    idx = {(r.group, r.row, r.column): r for r in long.itertuples(index=False)}
+    recs = []
+    for g in groups or [""]:
+        for r in rows:
+            rec: dict[str, str] = {}
+            if group_title is not None:
+                rec[group_title] = g
+            rec[row_title] = (row_names or {}).get(r, r)
+            for c in columns:
+                cell = idx.get((g, r, c))
+                rec[f"{c} paper"] = cell.paper_text if cell is not None else MISSING
+                rec[f"{c} ours"] = cell.ours if cell is not None else MISSING
+            recs.append(rec)
+    return pd.DataFrame(recs)
+
+
+def _seed_note(long: pd.DataFrame, used: list[pd.DataFrame]) -> str:
+    filled = long[long["n_seeds"] > 0]
+    total = len(long)
+    if filled.empty:
+        return f"No cell of this table is in the result store yet (0/{total} cells; every cell shows {MISSING})."
+    lo, hi = int(filled["n_seeds"].min()), int(filled["n_seeds"].max())
+    seeds = f"{lo} seed" + ("s" if lo != 1 else "") if lo == hi else f"{lo}–{hi} seeds"
+    note = (f"Ours: mean over seeds, ± the std over seeds (ddof=1) where a cell has ≥ 2 seeds; a value without ± "
+            f"comes from 1 seed. Seeds per cell: {seeds}. Cells in the store: {len(filled)}/{total}.")
+    rows = pd.concat(used) if used else pd.DataFrame()
+    if not rows.empty and {"n_videos", "n_frames"} <= set(rows.columns):
+        nv = pd.to_numeric(rows["n_videos"], errors="coerce").dropna()
+        nf = pd.to_numeric(rows["n_frames"], errors="coerce").dropna()
+        if len(nv) and len(nf):
+            note += f" Each evaluation: {_span(nv)} videos, {_span(nf)} frames."
+    return note
+
+
+def _span(s: pd.Series) -> str:
+    lo, hi = int(s.min()), int(s.max())
+    return f"{lo}" if lo == hi else f"{lo}–{hi}"
+
+
+_MARKS = (f"(*) marks an OA cell not better than the same method without OA (ours: computed from the store, "
+          f"also against no-OA cells the table does not show; paper: as printed). {MISSING} = not in the store "
+          f"(never filled in).")
+
+
+def _summary(long: pd.DataFrame, *, skip_columns: Iterable[str] = (), focus: str = "DML+OA",
+             what: str = "lowest value") -> str:
+    """A paragraph computed from a table: which row is lowest per column, ours and paper, and (*) counts."""
+    skip = set(skip_columns)
+    agree = n_cols = ours_focus = paper_focus = paper_cols = 0
+    for (_, col), cell in long.groupby(["group", "column"], sort=False):
+        if col in skip:
+            continue
+        ours = cell[cell["n_seeds"] > 0]
+        paper = cell[np.isfinite(cell["paper"])]
+        if len(paper):
+            paper_cols += 1
+            pbest = paper.loc[paper["paper"].idxmin(), "row"]
+            paper_focus += int(pbest == focus)
+        if len(ours) == len(cell) and len(cell):
+            n_cols += 1
+            obest = ours.loc[ours["mean"].idxmin(), "row"]
+            ours_focus += int(obest == focus)
+            agree += int(len(paper) and obest == pbest)
+    filled = int((long["n_seeds"] > 0).sum())
+    if filled == 0:
+        return f"No cell of this table is in the result store yet; the table shows the paper's numbers only."
+    text = f"{filled} of {len(long)} cells are in the store. "
+    if n_cols:
+        text += (f"In the {n_cols} column(s) where every row is filled, {focus} has the {what} in {ours_focus} "
+                 f"(paper: {paper_focus} of {paper_cols} columns), and our best row equals the paper's in {agree}.")
+    else:
+        text += (f"No column has every row filled yet (paper: {focus} has the {what} in {paper_focus} of "
+                 f"{paper_cols} columns).")
+    stars = long[(long["n_seeds"] > 0) & long["star"]]
+    pstars = long[long["paper_star"]]
+    text += f" (*) cells: ours {len(stars)}"
+    if len(stars):
+        text += " (" + ", ".join(_cell_name(r) for r in stars.itertuples(index=False)) + ")"
+    text += f"; paper {len(pstars)}"
+    if len(pstars):
+        text += " (" + ", ".join(_cell_name(r) for r in pstars.itertuples(index=False)) + ")"
+    return text + "."
+
+
+def _cell_name(r: Any) -> str:
+    return f"{r.row} @ {r.group + ' / ' if r.group else ''}{r.column}"
+
+
+# ============================================================================ Tables I-V
+
+def table_1(store: pd.DataFrame, target: str = "kitti", *, source: str = "vkitti2", train_density: float = 0.05,
+            test_density: float | None = None, digits: int = 2) -> Table:
+    """Table I: rows (a)-(j) × RMSE, MAE, iRMSE, iMAE; pre-trained on VKITTI (5 %), tested on KITTI.
+
+    Args:
+        store: the result store DataFrame (:func:`metacomp_lite.experiments.read_store`).
+        target: ``kitti`` (the kitti-like world; file ``table_1``) or ``kitti_real`` (the real KITTI frames;
+            file ``table_1_real``; the paper column is still the paper's full-KITTI-val Table I).
+        source: training domain of the selection.
+        train_density: training density (fraction).
+        test_density: test density (fraction; None = native, as the paper).
+        digits: decimals shown.
+    Returns:
+        :class:`Table`; ``numeric`` columns are the metric titles (``RMSE``...), rows the paper's row names.
+    """
+    df = _index(store)
+    where = dict(source=source, target=target, train_density=train_density, test_density=test_density,
+                 condition="")
+    recs, used = [], []
+    for row in P.TABLE_1_ROWS:
+        for m in P.METRICS:
+            rec, sel = _cell_record(df, group="", row=row, column=METRIC_TITLES[m], metric=m, where=where,
+                                    paper=P.TABLE_1[row][m], paper_star=False, digits=digits)
+            recs.append(rec)
+            used.append(sel)
+    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
+    names = {r: f"({P.TABLE_1_LETTERS[r]}) {r}" for r in P.TABLE_1_ROWS}
+    display = _display(long, rows=P.TABLE_1_ROWS, columns=[METRIC_TITLES[m] for m in P.METRICS], row_names=names)
+    real = target == "kitti_real"
+    where_txt = "the real KITTI frames (data/kitti_snippet)" if real else f"target `{target}` (KITTI stand-in)"
+    caption = (f"Table I{' (real KITTI frames)' if real else ''} — quantitative results on {where_txt}, pre-trained "
+               f"on `{source}` (VKITTI stand-in) at {_pct(train_density)} training density, "
+               f"{'native' if test_density is None else _pct(test_density)} test density. RMSE, MAE in mm; "
+               f"iRMSE, iMAE in 1/km. (-) = no CoarseNet, +OA = online adaptation. ")
+    if real:
+        caption += ("The paper column is the paper's Table I, measured on the full KITTI validation set (26 videos, "
+                    "about 7k frames), not on these frames. ")
+    caption += _seed_note(long, used) + " " + _MARKS
+    return Table(name="table_1_real" if real else "table_1", title="Table I" + (" (real KITTI)" if real else ""),
+                 numeric=long, display=display, caption=caption,
+                 summary=_summary(long, what="lowest error (per metric column)"))
+
+
+def table_2(store: pd.DataFrame, *, source: str = "void", target: str = "kitti", test_density: float | None = None,
+            digits: int = 2) -> Table:
+    """Table II: pre-trained on VOID, tested on KITTI; rows L_f ... DML+OA × RMSE, MAE, iRMSE, iMAE.
+
+    Args:
+        store: the result store DataFrame.
+        source, target: the selection (VOID stand-in -> KITTI stand-in).
+        test_density: None = native (the paper).
+        digits: decimals shown.
+    Returns:
+        :class:`Table` (``numeric`` columns: metric titles).
+    """
+    df = _index(store)
+    where = dict(source=source, target=target, train_density=_ANY, test_density=test_density, condition="")
+    recs, used = [], []
+    for row in P.TABLE_2_ROWS:
+        for m in P.METRICS:
+            rec, sel = _cell_record(df, group="", row=row, column=METRIC_TITLES[m], metric=m, where=where,
+                                    paper=P.TABLE_2[row][m], paper_star=False, digits=digits)
+            recs.append(rec)
+            used.append(sel)
+    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
+    display = _display(long, rows=P.TABLE_2_ROWS, columns=[METRIC_TITLES[m] for m in P.METRICS])
+    caption = (f"Table II — quantitative results on `{target}` (KITTI stand-in) pre-trained on `{source}` (VOID "
+               f"stand-in, native density), native test density. RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
+               + _seed_note(long, used) + " " + _MARKS)
+    return Table(name="table_2", title="Table II", numeric=long, display=display, caption=caption,
+                 summary=_summary(long, what="lowest error (per metric column)"))
+
+
+def table_3(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitti",
+            train_densities: Iterable[float] = P.TRAIN_DENSITIES, test_densities: Iterable[float] = P.TEST_DENSITIES,
+            native_as: float | None = 0.05, digits: int = 2) -> Table:
+    """Table III: RMSE on KITTI by training density (groups) × row × test density (columns).
+
+    Args:
+        store: the result store DataFrame.
+        source, target: the selection (VKITTI stand-in -> KITTI stand-in).
+        train_densities: training densities (fractions), one group each.
+        test_densities: test densities (fractions), one column each.
+        native_as: a cell with no row at this explicit test density uses its native-density rows instead (the
+            paper's 5 % column repeats Table I's native-density numbers); None = never.
+        digits: decimals shown.
+    Returns:
+        :class:`Table`; ``group`` = training density title (``1%``), ``column`` = test density title.
+    """
+    df = _index(store)
+    trs, tes = list(train_densities), list(test_densities)
+    recs, used = [], []
+    for tr in trs:
+        for row in P.TABLE_3_ROWS:
+            for te in tes:
+                paper = P.TABLE_3.get(tr, {}).get(row, {}).get(te, math.nan)
+                where = dict(source=source, target=target, train_density=tr, test_density=te, condition="",
+                             native_as=native_as)
+                rec, sel = _cell_record(df, group=_pct(tr), row=row, column=_pct(te), metric="rmse", where=where,
+                                        paper=paper, paper_star=(tr, row, te) in P.TABLE_3_STARS, digits=digits)
+                recs.append(rec)
+                used.append(sel)
+    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
+    display = _display(long, rows=P.TABLE_3_ROWS, columns=[_pct(t) for t in tes], groups=[_pct(t) for t in trs],
+                       group_title="Training density")
+    caption = (f"Table III — RMSE (mm) on `{target}` (KITTI stand-in) for the sensitivity to sparsity: trained on "
+               f"`{source}` (VKITTI stand-in) at each training density (rows), tested at each test density "
+               f"(columns: fraction of pixels kept from the sparse input). "
+               + (f"A {_pct(native_as)} cell with no explicitly resampled evaluation uses the native-density one. "
+                  if native_as is not None else "")
+               + "Our (*) for BML+OA and DML+OA compares with BML and DML when those are in the store. "
+               + _seed_note(long, used) + " " + _MARKS)
+    return Table(name="table_3", title="Table III", numeric=long, display=display, caption=caption,
+                 summary=_summary(long, what="lowest RMSE"))
+
+
+def table_4(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitti",
+            train_densities: Iterable[float] = P.TRAIN_DENSITIES, test_density: float = 0.05,
+            native_as: float | None = 0.05, digits: int = 2) -> Table:
+    """Table IV: RMSE on KITTI without CoarseNet; rows L_f(-), L_f(-)+OA, BML(-), BML(-)+OA × training density.
+
+    Args:
+        store: the result store DataFrame.
+        source, target: the selection.
+        train_densities: one column each (fractions).
+        test_density: fixed test density (paper: 5 %).
+        native_as: as in :func:`table_3`.
+        digits: decimals shown.
+    Returns:
+        :class:`Table`; ``column`` = training density title.
+    """
+    df = _index(store)
+    trs = list(train_densities)
+    recs, used = [], []
+    for row in P.TABLE_4_ROWS:
+        for tr in trs:
+            where = dict(source=source, target=target, train_density=tr, test_density=test_density, condition="",
+                         native_as=native_as)
+            rec, sel = _cell_record(df, group="", row=row, column=_pct(tr), metric="rmse", where=where,
+                                    paper=P.TABLE_4.get(row, {}).get(tr, math.nan),
+                                    paper_star=(row, tr) in P.TABLE_4_STARS, digits=digits)
+            recs.append(rec)
+            used.append(sel)
+    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
+    display = _display(long, rows=P.TABLE_4_ROWS, columns=[_pct(t) for t in trs])
+    caption = (f"Table IV — RMSE (mm) on `{target}` (KITTI stand-in) without CoarseNet ((-)): trained on `{source}` "
+               f"(VKITTI stand-in) at each training density (columns), tested at {_pct(test_density)}. "
+               + (f"A cell with no explicitly resampled {_pct(test_density)} evaluation uses the native-density one. "
+                  if native_as is not None else "")
+               + _seed_note(long, used) + " " + _MARKS)
+    return Table(name="table_4", title="Table IV", numeric=long, display=display, caption=caption,
+                 summary=_summary(long, focus="BML(-)+OA", what="lowest RMSE"))
+
+
+def _condition_stats(df: _Indexed, label: str, where: dict[str, Any], conditions: list[str],
+                     ddof: int) -> tuple[tuple[float, float, int], tuple[float, float, int]]:
+    """((mean, std, n) over seeds of the across-condition mean, same of the across-condition std).
+
+    Only seeds with all conditions count; the across-condition std uses ``ddof`` (the paper's: 1).
+    """
+    per_seed: dict[int, dict[str, float]] = {}
+    for c in conditions:
+        for r in _pick(df, label, **where, condition=c).itertuples(index=False):
+            if np.isfinite(r.rmse):
+                per_seed.setdefault(int(r.seed), {})[c] = float(r.rmse)
+    complete = [np.array([v[c] for c in conditions]) for v in per_seed.values() if len(v) == len(conditions)]
+    means = [float(v.mean()) for v in complete]
+    stds = [float(v.std(ddof=ddof)) for v in complete] if len(conditions) > ddof else []
+    return _stats(means), _stats(stds)
+
+
+def table_5(store: pd.DataFrame, *, source: str = "kitti", target: str = "vkitti2",
+            conditions: Iterable[str] = P.CONDITIONS, test_density: float | None = 0.05, digits: int = 2,
+            ddof: int = P.TABLE_5_STD_DDOF) -> Table:
+    """Table V: RMSE on VKITTI Scene01 by condition, pre-trained on KITTI; plus Mean and Standard deviation.
+
+    Mean and Standard deviation are taken across the conditions for each seed (std with ``ddof``, the paper's
+    convention: 1), then averaged over the seeds that have every condition (± their std over seeds).
+
+    Args:
+        store: the result store DataFrame.
+        source, target: the selection (KITTI stand-in -> VKITTI stand-in).
+        conditions: condition names (columns).
+        test_density: the test density (paper: 5 %); native-density rows (NaN) count as this density.
+        digits: decimals shown.
+        ddof: delta degrees of freedom of the across-condition std.
+    Returns:
+        :class:`Table`; ``column`` = condition title, ``Mean``, ``Standard deviation``.
+    """
+    df = _index(store)
+    conds = list(conditions)
+    where = dict(source=source, target=target, train_density=_ANY, test_density=test_density,
+                 native_as=test_density)
+    recs, used = [], []
+    for row in P.TABLE_5_ROWS:
+        for c in conds:
+            rec, sel = _cell_record(df, group="", row=row, column=CONDITION_TITLES.get(c, c), metric="rmse",
+                                    where={**where, "condition": c}, paper=P.TABLE_5.get(row, {}).get(c, math.nan),
+                                    paper_star=False, digits=digits)
+            recs.append(rec)
+            used.append(sel)
+        (m, ms, mn), (s, ss, sn) = _condition_stats(df, row, where, conds, ddof)
+        star, base_mean = False, math.nan
+        base = _no_oa(row)
+        if base is not None and mn:
+            (base_mean, _, bn), _ = _condition_stats(df, base, where, conds, ddof)
+            star = bool(bn) and not (m < base_mean)
+        same = tuple(conds) == tuple(P.CONDITIONS)
+        pm = P.TABLE_5_MEAN.get(row, math.nan) if same else math.nan
+        ps = P.TABLE_5_STD.get(row, math.nan) if same else math.nan
+        recs.append({"group": "", "row": row, "column": MEAN_COL, "metric": "rmse", "paper": pm, "paper_star": False,
+                     "mean": m, "std": ms, "n_seeds": mn, "star": star, "no_oa_mean": base_mean,
+                     "paper_text": _paper_text(pm, False, digits), "ours": _ours_text(m, ms, mn, star, digits)})
+        recs.append({"group": "", "row": row, "column": STD_COL, "metric": "rmse_std", "paper": ps,
+                     "paper_star": False, "mean": s, "std": ss, "n_seeds": sn, "star": False,
+                     "no_oa_mean": math.nan, "paper_text": _paper_text(ps, False, digits),
+                     "ours": _ours_text(s, ss, sn, False, digits)})
+    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
+    display = _display(long, rows=P.TABLE_5_ROWS, columns=[CONDITION_TITLES.get(c, c) for c in conds]
+                       + [MEAN_COL, STD_COL])
+    caption = (f"Table V — RMSE (mm) on `{target}` Scene01 (VKITTI stand-in) under each condition, pre-trained on "
+               f"`{source}` (KITTI stand-in), {_pct(test_density) if test_density else 'native'} test density. "
+               f"Mean and Standard deviation are across the {len(conds)} conditions (std with ddof={ddof}, "
+               f"which reproduces the paper's column), per seed, then averaged over seeds with every condition. "
+               + _seed_note(long, used) + " " + _MARKS)
+    return Table(name="table_5", title="Table V", numeric=long, display=display, caption=caption,
+                 summary=_summary(long, skip_columns=[STD_COL], what="lowest RMSE"))
+
+
+def build_tables(store: pd.DataFrame, *, real: bool = True) -> dict[str, Table]:
+    """All tables: ``table_1``, ``table_1_real`` (with ``real``), ``table_2``, ``table_3``, ``table_4``, ``table_5``."""
+    tables = {"table_1": table_1(store, "kitti")}
+    if real:
+        tables["table_1_real"] = table_1(store, "kitti_real")
+    tables.update(table_2=table_2(store), table_3=table_3(store), table_4=table_4(store), table_5=table_5(store))
+    return tables
+
+
+# ============================================================================ claims
+
+Getter = Callable[[str, str, str], float]
+
+
+def _lt(a: float, b: float) -> bool | None:
+    return None if not (np.isfinite(a) and np.isfinite(b)) else bool(a < b)
+
+
+def _all(results: list[bool | None]) -> bool | None:
+    """Three-valued AND: False if any is False, None if any is unknown (or none given), else True."""
+    if any(r is False for r in results):
+        return False
+    if not results or any(r is None for r in results):
+        return None
+    return True
+
+
+def _f(x: float) -> str:
+    return _fmt(x)
+
+
+def _getter(table: Table, which: str) -> Getter:
+    def get(row: str, column: str, group: str = "") -> float:
+        return table.value(row, column, group, which)
+    return get
+
+
+def _claim_oa_helps(get: Getter) -> tuple[bool | None, str]:
+    pairs = [("L_f(-)", "L_f(-)+OA"), ("BML(-)", "BML(-)+OA"), ("L_f", "L_f+OA"), ("BML", "BML+OA"),
+             ("DML", "DML+OA")]
+    res, ev = [], []
+    for a, b in pairs:
+        va, vb = get(a, "RMSE"), get(b, "RMSE")
+        res.append(_lt(vb, va))
+        ev.append(f"{a} {_f(va)} -> {b} {_f(vb)}" + (f" ({vb - va:+.2f})" if res[-1] is not None else ""))
+    return _all(res), "RMSE: " + "; ".join(ev)
+
+
+def _claim_meta_gains_more(get: Getter) -> tuple[bool | None, str]:
+    def drop(a: str) -> float:
+        return get(a, "RMSE") - get(a + "+OA", "RMSE")
+    d = {r: drop(r) for r in ("L_f(-)", "BML(-)", "L_f", "BML", "DML")}
+    res = [None if not (np.isfinite(d["BML(-)"]) and np.isfinite(d["L_f(-)"])) else bool(d["BML(-)"] > d["L_f(-)"]),
+           None if not (np.isfinite(d["BML"]) and np.isfinite(d["L_f"])) else bool(d["BML"] > d["L_f"])]
+    ev = (f"RMSE drop from OA: (a)-(b) L_f(-) {_f(d['L_f(-)'])} vs (c)-(d) BML(-) {_f(d['BML(-)'])}; "
+          f"(e)-(f) L_f {_f(d['L_f'])} vs (g)-(h) BML {_f(d['BML'])} (for reference (i)-(j) DML {_f(d['DML'])})")
+    return _all(res), ev
+
+
+def _claim_coarse_helps(get: Getter) -> tuple[bool | None, str]:
+    res, ev = [], []
+    for no_c, r in (("L_f(-)", "L_f"), ("L_f(-)+OA", "L_f+OA"), ("BML(-)", "BML"), ("BML(-)+OA", "BML+OA")):
+        va, vb = get(no_c, "RMSE"), get(r, "RMSE")
+        res.append(_lt(vb, va))
+        ev.append(f"{no_c} {_f(va)} vs {r} {_f(vb)}")
+    return _all(res), "RMSE without vs with CoarseNet: " + "; ".join(ev)
+
+
+def _rank(get: Getter, rows: list[str], focus: str, column: str, group: str = "") -> tuple[bool | None, str]:
+    """Is ``focus`` strictly the lowest of ``rows`` in a column? (three-valued) and a rank string."""
+    vals = {r: get(r, column, group) for r in rows}
+    v = vals[focus]
+    present = {r: x for r, x in vals.items() if np.isfinite(x)}
+    if not np.isfinite(v):
+        return None, f"{column}: {focus} {MISSING}"
+    others = {r: x for r, x in present.items() if r != focus}
+    rank = 1 + sum(x < v for x in others.values())
+    ties = [r for r, x in others.items() if x == v]
+    text = f"{column} rank {rank}/{len(present)} ({_f(v)}"
+    if others:
+        best_other = min(others, key=others.get)
+        text += f"; best other {best_other} {_f(others[best_other])}"
+    text += ")"
+    if rank > 1 or ties:
+        return False, text
+    return (None if len(present) < len(rows) else True), text
+
+
+def _claim_best(get: Getter, rows: list[str], columns: list[str]) -> tuple[bool | None, str]:
+    res, ev = [], []
+    for c in columns:
+        r, text = _rank(get, rows, "DML+OA", c)
+        res.append(r)
+        ev.append(text)
+    return _all(res), "DML+OA " + "; ".join(ev)
+
+
+def _claim_best_every_density(get: Getter, groups: list[str], columns: list[str]) -> tuple[bool | None, str]:
+    res, fails, missing = [], [], []
+    for g in groups:
+        for c in columns:
+            r, text = _rank(get, P.TABLE_3_ROWS, "DML+OA", c, g)
+            res.append(r)
+            if r is False:
+                fails.append(f"train {g} / test {c}: {text}")
+            elif r is None:
+                missing.append(f"{g}/{c}")
+    wins = sum(r is True for r in res)
+    ev = f"DML+OA lowest RMSE in {wins} of {len(res)} (training, test) cells"
+    if fails:
+        ev += "; not lowest at " + "; ".join(fails)
+    if missing:
+        ev += f"; incomplete: {', '.join(missing)}"
+    return _all(res), ev
+
+
+def _claim_lowest_std(get: Getter) -> tuple[bool | None, str]:
+    rows = ["L_f+OA", "BML+OA", "DML+OA"]
+    r, text = _rank(get, rows, "DML+OA", STD_COL)
+    return r, f"across-condition std of RMSE among OA rows: " + ", ".join(f"{x} {_f(get(x, STD_COL, ''))}"
+                                                                         for x in rows) + f" ({text})"
+
+
+def _claim_lowest_mean(get: Getter) -> tuple[bool | None, str]:
+    r, text = _rank(get, P.TABLE_5_ROWS, "DML+OA", MEAN_COL)
+    return r, "mean RMSE over conditions: " + ", ".join(f"{x} {_f(get(x, MEAN_COL, ''))}"
+                                                          for x in P.TABLE_5_ROWS) + f" ({text})"
+
+
+def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> list[dict[str, Any]]:
+    """The claims of the paper's Sec. IV checked on built tables (see :func:`claims`)."""
+    metric_cols = [METRIC_TITLES[m] for m in P.METRICS]
+    t3 = tables["table_3"]
+    groups = list(dict.fromkeys(t3.numeric["group"]))
+    cols3 = list(dict.fromkeys(t3.numeric["column"]))
+    specs: list[tuple[str, str, str, Callable[[Getter], tuple[bool | None, str]]]] = []
+    t1_names = ["table_1"] + (["table_1_real"] if real and "table_1_real" in tables else [])
+    for tname in t1_names:
+        suffix, tt = ("", "I") if tname == "table_1" else ("r", "I (real KITTI)")
+        specs += [
+            ("1" + suffix, "Online adaptation lowers RMSE for every method (X+OA < X, five pairs)", tname,
+             _claim_oa_helps),
+            ("2" + suffix, "Meta-learning gains more from OA than L_f: RMSE drop (c)-(d) > (a)-(b) and "
+                           "(g)-(h) > (e)-(f)", tname, _claim_meta_gains_more),
+            ("3" + suffix, "CoarseNet helps: (e)-(h) have lower RMSE than (a)-(d), pairwise", tname,
+             _claim_coarse_helps),
+            ("4" + suffix, "DML+OA has the lowest RMSE in Table I", tname,
+             lambda g: _claim_best(g, P.TABLE_1_ROWS, ["RMSE"])),
+            ("4b" + suffix, "DML+OA is lowest in Table I on all four metrics (RMSE, MAE, iRMSE, iMAE)", tname,
+             lambda g: _claim_best(g, P.TABLE_1_ROWS, metric_cols)),
+        ]
+    specs += [
+        ("5", "DML+OA has the lowest RMSE in Table II (VOID -> KITTI)", "table_2",
+         lambda g: _claim_best(g, P.TABLE_2_ROWS, ["RMSE"])),
+        ("5b", "DML+OA is lowest in Table II on all four metrics", "table_2",
+         lambda g: _claim_best(g, P.TABLE_2_ROWS, metric_cols)),
+        ("6", "DML+OA has the lowest RMSE at every (training, test) density of Table III", "table_3",
+         lambda g: _claim_best_every_density(g, groups, cols3)),
+        ("7", "DML+OA has the lowest across-condition standard deviation among the OA rows of Table V", "table_5",
+         _claim_lowest_std),
+        ("7b", "DML+OA has the lowest mean RMSE over the conditions of Table V", "table_5", _claim_lowest_mean),
+    ]
+    out = []
+    for cid, text, tname, fn in specs:
+        table = tables[tname]
+        holds, evidence = fn(_getter(table, "mean"))
+        paper_holds, paper_evidence = fn(_getter(table, "paper"))
+        out.append({"id": cid, "claim": text, "table": table.title, "holds": holds, "evidence": evidence,
+                    "paper_holds": paper_holds, "paper_evidence": paper_evidence})
+    return out
+
+
+def claims(store: pd.DataFrame, *, real: bool = True) -> list[dict[str, Any]]:
+    """The paper's Sec. IV conclusions, each checked on our numbers and on the paper's own numbers.
+
+    Claims (RMSE unless said): 1 OA helps every method (Table I, five pairs); 2 meta-learning gains more from
+    OA than L_f; 3 CoarseNet helps (pairwise); 4 DML+OA lowest RMSE in Table I (4b: on all four metrics);
+    5 / 5b the same for Table II; 6 DML+OA lowest at every density cell of Table III; 7 DML+OA lowest
+    across-condition std among the OA rows of Table V (7b: lowest mean). With ``real``, claims 1-4b are also
+    checked on the real-KITTI Table I (ids ``1r`` ...).
+
+    Args:
+        store: the result store DataFrame.
+        real: also check Table I on the real KITTI frames.
+    Returns:
+        One dict per claim: ``id``, ``claim``, ``table``, ``holds`` (True / False / None = not enough cells in
+        the store), ``evidence`` (the numbers), ``paper_holds`` and ``paper_evidence`` (the same test on the
+        paper's printed numbers). "Lowest" is strict: a tie does not hold.
+    """
+    return claims_from_tables(build_tables(store, real=real), real=real)
+
+
+def _verdict(x: bool | None) -> str:
+    return "n/a (not enough cells)" if x is None else ("holds" if x else "fails")
+
+
+def claims_frame(claim_list: list[dict[str, Any]]) -> pd.DataFrame:
+    """The claims as a DataFrame with readable verdict columns ``ours`` and ``paper``."""
+    df = pd.DataFrame(claim_list, columns=["id", "claim", "table", "holds", "evidence", "paper_holds",
+                                           "paper_evidence"])
+    df.insert(3, "ours", df["holds"].map(_verdict))
+    df.insert(4, "paper", df["paper_holds"].map(_verdict))
+    return df
+
+
+# ============================================================================ files
+
+def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike) -> dict[str, Any]:
+    """Write every table (``<name>.csv`` numeric long frame, ``.md`` and ``.tex`` display) and the claims.
+
+    Files: ``table_1``, ``table_1_real``, ``table_2`` ... ``table_5`` (each ``.csv/.md/.tex``),
+    ``claims.csv`` and ``claims.md``; each is written atomically.
+
+    Args:
+        store: the result store DataFrame.
+        out_dir: the destination folder (created).
+    Returns:
+        ``{"tables": {name: Table}, "claims": [dict], "files": [Path]}``.
+    """
+    out = Path(out_dir)
+    tables = build_tables(store)
+    claim_list = claims_from_tables(tables)
+    files: list[Path] = []
+    for name, t in tables.items():
+        for ext, text in (("csv", t.to_csv()), ("md", f"**{t.title}.** {t.caption}\n\n{t.to_markdown()}\n"),
+                          ("tex", t.to_latex())):
+            path = out / f"{name}.{ext}"
+            atomic.write_text(path, text)
+            files.append(path)
+    cf = claims_frame(claim_list)
+    atomic.write_text(out / "claims.csv", cf.to_csv(index=False))
+    md = cf[["id", "claim", "table", "ours", "evidence", "paper", "paper_evidence"]].to_markdown(
+        index=False, disable_numparse=True)
+    atomic.write_text(out / "claims.md", "**Claims of Sec. IV**, checked on our numbers and on the paper's.\n\n"
+                      + md + "\n")
+    files += [out / "claims.csv", out / "claims.md"]
+    return {"tables": tables, "claims": claim_list, "files": files}

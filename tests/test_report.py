@@ -1,0 +1,358 @@
+"""Tables, (*) marks and claims built from a hand-made result store; the paper's transcribed numbers."""
+
+from __future__ import annotations
+
+import math
+import re
+import statistics
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from metacomp_lite import paper_numbers as P
+from metacomp_lite import report as R
+
+# the store's columns (metacomp_lite.experiments.STORE_COLUMNS), written out so this test does not import the
+# training stack
+COLUMNS = ["key", "label", "method", "use_coarse", "oa", "source", "train_density", "target", "test_density",
+           "condition", "seed", "mae", "rmse", "imae", "irmse", "n_videos", "n_frames", "skipped", "frames_csv",
+           "run_dir", "seconds"]
+PAPER_TEX = Path("/work/shared/reference/metacomp_paper.tex")
+
+
+def _parse(label: str) -> tuple[str, bool, bool]:
+    oa = label.endswith("+OA")
+    base = label[:-3] if oa else label
+    coarse = not base.endswith("(-)")
+    name = base.replace("(-)", "")
+    return {"L_f": "lf", "BML": "bml", "DML": "dml"}[name], coarse, oa
+
+
+def row(label: str, rmse: float, *, seed: int = 0, source: str = "vkitti2", train_density: float = 0.05,
+        target: str = "kitti", test_density: float = math.nan, condition: str = "", mae: float | None = None,
+        irmse: float | None = None, imae: float | None = None) -> dict:
+    method, coarse, oa = _parse(label)
+    return {"key": f"{label}-{seed}-{source}-{target}-{train_density}-{test_density}-{condition}", "label": label,
+            "method": method, "use_coarse": coarse, "oa": oa, "source": source,
+            "train_density": train_density if source == "vkitti2" else math.nan, "target": target,
+            "test_density": test_density, "condition": condition, "seed": seed,
+            "mae": rmse / 3 if mae is None else mae, "rmse": rmse,
+            "imae": rmse / 600 if imae is None else imae, "irmse": rmse / 300 if irmse is None else irmse,
+            "n_videos": 2, "n_frames": 80, "skipped": 0, "frames_csv": "store/frames/x.csv", "run_dir": "runs/x",
+            "seconds": 1.0}
+
+
+# Table I RMSE of a store where every Table I claim holds (drops: L_f(-) 100, BML(-) 250, L_f 10, BML 25)
+T1 = {"L_f(-)": 3000.0, "L_f(-)+OA": 2900.0, "BML(-)": 3050.0, "BML(-)+OA": 2800.0, "L_f": 1500.0,
+      "L_f+OA": 1490.0, "BML": 1505.0, "BML+OA": 1480.0, "DML": 1470.0}
+DML_OA_SEEDS = (1390.0, 1410.0)
+
+
+def table1_rows(overrides: dict[str, float] | None = None, target: str = "kitti") -> list[dict]:
+    vals = {**T1, **(overrides or {})}
+    rows = [row(lab, v, target=target) for lab, v in vals.items() if lab != "DML+OA"]
+    if "DML+OA" in (overrides or {}):
+        rows.append(row("DML+OA", overrides["DML+OA"], target=target))
+    else:
+        rows += [row("DML+OA", v, seed=s, target=target) for s, v in enumerate(DML_OA_SEEDS)]
+    return rows
+
+
+def store(rows: list[dict]) -> pd.DataFrame:
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def claim(claim_list: list[dict], cid: str) -> dict:
+    return next(c for c in claim_list if c["id"] == cid)
+
+
+# ============================================================================ Table I
+
+def test_table_1_numbers_land_in_their_cells_with_seed_statistics():
+    t = R.table_1(store(table1_rows()))
+    # a 1-seed cell: its value, no std; the 2-seed cell: mean and ddof=1 std by hand
+    assert t.value("L_f+OA", "RMSE") == 1490.0
+    assert t.value("L_f+OA", "RMSE", which="n_seeds") == 1 and math.isnan(t.value("L_f+OA", "RMSE", which="std"))
+    assert t.value("DML+OA", "RMSE") == pytest.approx(statistics.mean(DML_OA_SEEDS))
+    assert t.value("DML+OA", "RMSE", which="std") == pytest.approx(statistics.stdev(DML_OA_SEEDS))
+    assert t.value("DML+OA", "MAE") == pytest.approx(statistics.mean(DML_OA_SEEDS) / 3)
+    assert t.value("BML", "iRMSE") == pytest.approx(1505.0 / 300)
+    # the paper's number sits beside ours
+    assert t.value("BML(-)", "MAE", which="paper") == P.TABLE_1["BML(-)"]["mae"]
+    disp = t.display.set_index("Method")
+    assert disp.loc["(j) DML+OA", "RMSE ours"] == f"1400.00 ± {statistics.stdev(DML_OA_SEEDS):.2f}"
+    assert disp.loc["(j) DML+OA", "RMSE paper"] == "1346.64"
+    assert disp.loc["(e) L_f", "iMAE ours"] == f"{1500 / 600:.2f}"
+    assert "1 seed" in t.caption or "1–2 seeds" in t.caption
+
+
+def test_selection_ignores_other_cells_and_missing_cells_show_a_dash():
+    rows = table1_rows()
+    rows = [r for r in rows if r["label"] != "BML(-)"]
+    # cells of other tables must not leak in: other train density, explicit test density, other target
+    rows += [row("BML(-)", 1.0, train_density=0.01), row("BML(-)", 2.0, test_density=0.05),
+             row("L_f", 9999.0, target="kitti_real")]
+    t = R.table_1(store(rows))
+    disp = t.display.set_index("Method")
+    assert disp.loc["(c) BML(-)", "RMSE ours"] == R.MISSING
+    assert math.isnan(t.value("BML(-)", "RMSE"))
+    assert disp.loc["(c) BML(-)", "RMSE paper"] == "3501.03"  # the paper column never depends on the store
+    assert t.value("L_f", "RMSE") == 1500.0
+    real = R.table_1(store(rows), target="kitti_real")
+    assert real.name == "table_1_real" and real.value("L_f", "RMSE") == 9999.0
+    assert math.isnan(real.value("L_f+OA", "RMSE"))
+    assert "full KITTI validation set" in real.caption
+
+
+def test_csv_round_trip_of_the_store_gives_the_same_tables(tmp_path):
+    df = store(table1_rows() + [row("L_f", 1234.0, source="kitti", target="vkitti2", condition="fog",
+                                    test_density=0.05)])
+    path = tmp_path / "results.csv"
+    df.to_csv(path, index=False)
+    back = pd.read_csv(path)  # condition "" -> NaN, booleans may come back as strings
+    assert back["condition"].isna().any()
+    for a, b in ((R.table_1(df), R.table_1(back)), (R.table_5(df), R.table_5(back))):
+        pd.testing.assert_frame_equal(a.numeric, b.numeric)
+
+
+def test_duplicate_cell_and_seed_keeps_the_last_row():
+    rows = table1_rows() + [row("L_f", 1111.0)]  # the same cell and seed again: a redone evaluation
+    t = R.table_1(store(rows))
+    assert t.value("L_f", "RMSE") == 1111.0 and t.value("L_f", "RMSE", which="n_seeds") == 1
+
+
+def test_store_without_a_required_column_is_a_clear_error():
+    with pytest.raises(ValueError, match="rmse"):
+        R.table_1(store(table1_rows()).drop(columns=["rmse"]))
+
+
+# ============================================================================ (*) marks
+
+def test_star_is_set_exactly_when_oa_is_not_better():
+    rows = table1_rows({"L_f+OA": 1500.0})  # equal: "no improvement" -> (*)
+    t = R.table_1(store(rows))
+    num = t.numeric.set_index(["row", "column"])
+    assert bool(num.loc[("L_f+OA", "RMSE"), "star"])
+    assert not bool(num.loc[("BML+OA", "RMSE"), "star"])  # 1480 < 1505
+    assert not bool(num.loc[("L_f", "RMSE"), "star"])  # never on a no-OA row
+    assert t.display.set_index("Method").loc["(f) L_f+OA", "RMSE ours"] == "1500.00*"
+    # every star of the table equals the rule recomputed from the numeric columns
+    oa = t.numeric[t.numeric["row"].str.endswith("+OA")]
+    for r in oa.itertuples(index=False):
+        base = t.value(r.row[:-3], r.column)
+        assert r.star == (not (r.mean < base))
+
+
+def test_table_3_star_uses_no_oa_cells_the_table_does_not_show_and_native_fallback():
+    rows = [
+        row("L_f", 2000.0, train_density=0.01, test_density=0.01),
+        row("L_f+OA", 2010.0, train_density=0.01, test_density=0.01),  # worse -> (*)
+        row("BML", 1900.0, train_density=0.01, test_density=0.01),  # not a Table III row
+        row("BML+OA", 1950.0, train_density=0.01, test_density=0.01),  # worse than BML -> (*)
+        row("DML+OA", 1800.0, train_density=0.01, test_density=0.01),  # no DML in store -> no (*)
+        # 5 % test column: only native-density rows for L_f (fallback), explicit and native rows for DML+OA
+        row("L_f", 1500.0, train_density=0.05),
+        row("DML+OA", 1300.0, train_density=0.05, test_density=0.05),
+        row("DML+OA", 9999.0, train_density=0.05),
+        # like with like: native-only BML vs explicit BML+OA is no comparison; native L_f+OA vs native L_f is
+        row("BML", 1000.0, train_density=0.05),
+        row("BML+OA", 1850.0, train_density=0.05, test_density=0.05),
+        row("L_f+OA", 1600.0, train_density=0.05),
+    ]
+    t = R.table_3(store(rows))
+    star = {(r.group, r.row, r.column): r.star for r in t.numeric.itertuples(index=False)}
+    assert star[("1%", "L_f+OA", "1%")] and star[("1%", "BML+OA", "1%")]
+    assert not star[("1%", "DML+OA", "1%")]
+    assert not star[("5%", "BML+OA", "5%")] and star[("5%", "L_f+OA", "5%")]
+    assert t.value("L_f", "5%", "5%") == 1500.0  # native rows stand in for a missing explicit 5 %
+    assert t.value("DML+OA", "5%", "5%") == 1300.0  # the explicit 5 % rows win over native ones
+    assert math.isnan(R.table_3(store(rows), native_as=None).value("L_f", "5%", "5%"))
+    # the paper's own (*) is carried over as printed
+    assert t.display.iloc[1]["1% paper"] == "1919.99*"
+    assert t.value("DML+OA", "2.5%", "10%", which="paper") == P.TABLE_3[0.10]["DML+OA"][0.025]
+
+
+def test_table_4_columns_are_training_densities():
+    rows = [row("L_f(-)", 5000.0 + 100 * i, train_density=d, test_density=0.05)
+            for i, d in enumerate(P.TRAIN_DENSITIES)]
+    rows.append(row("L_f(-)+OA", 5200.0, train_density=0.025, test_density=0.05))  # 5100 -> 5200: (*)
+    t = R.table_4(store(rows))
+    assert [t.value("L_f(-)", f"{d * 100:g}%") for d in P.TRAIN_DENSITIES] == [5000.0, 5100.0, 5200.0, 5300.0]
+    assert t.display.set_index("Method").loc["L_f(-)+OA", "2.5% ours"] == "5200.00*"
+    assert t.display.set_index("Method").loc["BML(-)+OA", "1% paper"] == "14134.00*"
+
+
+# ============================================================================ Table V
+
+def _table5_rows() -> tuple[list[dict], dict[str, list[list[float]]]]:
+    """Table V cells: DML+OA lowest and least spread across conditions (two seeds), the others one seed."""
+    pattern = np.array([1.0, -1.0, 2.0, -2.0, 0.5, -0.5])
+    level = {"L_f": (5300.0, 20.0), "L_f+OA": (5200.0, 30.0), "BML+OA": (5100.0, 40.0), "DML+OA": (5000.0, 3.0)}
+    vals = {lab: {c: m + s * p for c, p in zip(P.CONDITIONS, pattern)} for lab, (m, s) in level.items()}
+    rows = [row(lab, v, source="kitti", target="vkitti2", condition=c, test_density=0.05)
+            for lab, d in vals.items() for c, v in d.items()]
+    seed1 = {c: vals["DML+OA"][c] + 2.0 * (k % 3) for k, c in enumerate(P.CONDITIONS)}
+    rows += [row("DML+OA", v, seed=1, source="kitti", target="vkitti2", condition=c, test_density=0.05)
+             for c, v in seed1.items()]
+    by_seed = {lab: [[d[c] for c in P.CONDITIONS]] for lab, d in vals.items()}
+    by_seed["DML+OA"].append([seed1[c] for c in P.CONDITIONS])
+    return rows, by_seed
+
+
+def test_table_5_mean_and_std_match_hand_computation():
+    rows, by_seed = _table5_rows()
+    t = R.table_5(store(rows))
+    # one seed: mean and sample std (ddof=1, the paper's convention) across the six conditions
+    one = by_seed["L_f+OA"][0]
+    assert t.value("L_f+OA", R.MEAN_COL) == pytest.approx(statistics.mean(one))
+    assert t.value("L_f+OA", R.STD_COL) == pytest.approx(statistics.stdev(one))
+    # two seeds: per-seed statistics, then their mean (and std over seeds)
+    s0, s1 = by_seed["DML+OA"]
+    stds = [statistics.stdev(s0), statistics.stdev(s1)]
+    assert t.value("DML+OA", R.STD_COL) == pytest.approx(statistics.mean(stds))
+    assert t.value("DML+OA", R.STD_COL, which="std") == pytest.approx(statistics.stdev(stds))
+    assert t.value("DML+OA", R.MEAN_COL) == pytest.approx(statistics.mean([statistics.mean(s0),
+                                                                          statistics.mean(s1)]))
+    assert t.value("DML+OA", "Fog") == pytest.approx(statistics.mean([s0[1], s1[1]]))
+    # a seed lacking a condition does not enter Mean / Std, and a row with no complete seed shows a dash
+    rows2 = [r for r in rows if not (r["label"] == "BML+OA" and r["condition"] == "rain")]
+    t2 = R.table_5(store(rows2))
+    assert math.isnan(t2.value("BML+OA", R.MEAN_COL))
+    assert t2.display.set_index("Method").loc["BML+OA", "Rain ours"] == R.MISSING
+    assert t2.display.set_index("Method").loc["BML+OA", f"{R.MEAN_COL} ours"] == R.MISSING
+
+
+# ============================================================================ claims
+
+def _full_store_rows() -> list[dict]:
+    rows = table1_rows() + table1_rows(target="kitti_real")
+    void = {"L_f": 9000.0, "L_f+OA": 3000.0, "BML": 3500.0, "BML+OA": 1600.0, "DML": 1500.0, "DML+OA": 1400.0}
+    rows += [row(lab, v, source="void") for lab, v in void.items()]
+    for tr in P.TRAIN_DENSITIES:
+        for te in P.TEST_DENSITIES:
+            for k, lab in enumerate(P.TABLE_3_ROWS):
+                rows.append(row(lab, 2000.0 - 50 * k - 1000 * te, train_density=tr, test_density=te))
+    t5, _ = _table5_rows()
+    return rows + t5
+
+
+def test_claims_hold_on_a_consistent_store_and_flip_when_one_number_changes():
+    base = _full_store_rows()
+    ok = {c["id"]: c["holds"] for c in R.claims(store(base))}
+    assert all(ok[k] is True for k in ("1", "2", "3", "4", "4b", "5", "5b", "6", "7", "7b", "1r", "4r"))
+
+    def changed(pred, **new) -> pd.DataFrame:
+        return store([({**r, **new} if pred(r) else r) for r in base])
+
+    def t1(label):  # the Table I cell (kitti-like target) of a label
+        return lambda r: (r["label"] == label and r["target"] == "kitti" and r["source"] == "vkitti2"
+                          and math.isnan(r["test_density"]))
+
+    # (1) one OA pair no longer improves (only on the kitti-like Table I, not on the real one)
+    c = R.claims(changed(t1("BML+OA"), rmse=1506.0))
+    assert claim(c, "1")["holds"] is False and claim(c, "1r")["holds"] is True
+    assert "BML 1505.00 -> BML+OA 1506.00" in claim(c, "1")["evidence"]
+    # (2) BML gains less from OA than L_f: BML+OA 1500 (drop 5 < 10)
+    c = R.claims(changed(t1("BML+OA"), rmse=1500.0))
+    assert claim(c, "2")["holds"] is False and claim(c, "1")["holds"] is True
+    # (3) CoarseNet does not help L_f(-) anymore
+    c = R.claims(changed(t1("L_f(-)"), rmse=1400.0))
+    assert claim(c, "3")["holds"] is False
+    # (4)/(4b) a single metric of one row beats DML+OA: 4 keeps holding (RMSE), 4b fails
+    c = R.claims(changed(t1("BML"), irmse=0.1))
+    assert claim(c, "4")["holds"] is True and claim(c, "4b")["holds"] is False
+    assert "iRMSE rank 2/10" in claim(c, "4b")["evidence"]
+    # (5) Table II
+    c = R.claims(changed(lambda r: r["label"] == "DML" and r["source"] == "void", rmse=1300.0))
+    assert claim(c, "5")["holds"] is False and claim(c, "5b")["holds"] is False
+    # (6) one density cell
+    c = R.claims(changed(lambda r: r["label"] == "L_f" and r["train_density"] == 0.025
+                         and r["test_density"] == 0.01, rmse=10.0))
+    assert claim(c, "6")["holds"] is False and "11 of 12" in claim(c, "6")["evidence"]
+    # (7) DML+OA's second seed varies a lot across conditions -> its mean std exceeds the others
+    rows7 = [r for r in base if not (r["label"] == "DML+OA" and r["seed"] == 1 and r["source"] == "kitti")]
+    rows7 += [row("DML+OA", 5000.0 + (400.0 if k % 2 else 0.0), seed=1, source="kitti", target="vkitti2",
+                  condition=cond, test_density=0.05) for k, cond in enumerate(P.CONDITIONS)]
+    c = R.claims(store(rows7))
+    assert claim(c, "7")["holds"] is False
+
+
+def test_claims_are_unknown_without_cells_and_the_paper_verdicts_are_computed():
+    c = R.claims(store([]))
+    assert all(x["holds"] is None for x in c)
+    paper = {x["id"]: x["paper_holds"] for x in c}
+    # the paper's Table I: DML+OA best on RMSE, MAE, iMAE but not iRMSE (BML+OA 4.16, L_f+OA 4.37 < 4.47)
+    assert paper["4"] is True and paper["4b"] is False
+    assert "iRMSE rank 3/10" in claim(c, "4b")["paper_evidence"]
+    for k in ("1", "2", "3", "5", "5b", "6", "7", "7b"):
+        assert paper[k] is True, k
+    # a partial store: a failing present pair is False even with other pairs missing, else unknown
+    partial = store([row("L_f", 1500.0), row("L_f+OA", 1600.0)])
+    assert claim(R.claims(partial), "1")["holds"] is False
+    partial = store([row("L_f", 1500.0), row("L_f+OA", 1400.0)])
+    assert claim(R.claims(partial), "1")["holds"] is None
+
+
+def test_write_tables_writes_every_format(tmp_path):
+    res = R.write_tables(store(_full_store_rows()), tmp_path)
+    names = ["table_1", "table_1_real", "table_2", "table_3", "table_4", "table_5"]
+    for n in names:
+        for ext in ("csv", "md", "tex"):
+            assert (tmp_path / f"{n}.{ext}").stat().st_size > 0
+    assert {p.name for p in res["files"]} >= {"claims.csv", "claims.md"}
+    tex = (tmp_path / "table_1.tex").read_text()
+    assert r"\pm" in tex and r"L\_f" in tex and "±" not in tex
+    back = pd.read_csv(tmp_path / "table_3.csv")
+    assert len(back) == 4 * 4 * 3 and set(back["column"]) == {"1%", "2.5%", "5%"}
+    md = (tmp_path / "table_2.md").read_text()
+    assert "| DML+OA" in md and "1376.50" in md
+    cl = pd.read_csv(tmp_path / "claims.csv")
+    assert list(cl["id"].astype(str))[:2] == ["1", "2"] and set(cl["ours"]) <= {"holds", "fails",
+                                                                                 "n/a (not enough cells)"}
+
+
+# ============================================================================ the paper's numbers
+
+def test_paper_table_5_mean_and_std_columns_follow_from_the_conditions_with_ddof_1():
+    for r in P.TABLE_5_ROWS:
+        v = [P.TABLE_5[r][c] for c in P.CONDITIONS]
+        assert abs(statistics.mean(v) - P.TABLE_5_MEAN[r]) <= 0.0051
+        assert abs(statistics.stdev(v) - P.TABLE_5_STD[r]) <= 0.0051  # sample std = ddof 1
+    # the population std does not reproduce the printed column
+    assert max(abs(statistics.pstdev([P.TABLE_5[r][c] for c in P.CONDITIONS]) - P.TABLE_5_STD[r])
+               for r in P.TABLE_5_ROWS) > 0.4
+    assert P.TABLE_5_STD_DDOF == 1
+
+
+def test_paper_tables_repeat_each_other_where_the_text_says_so():
+    # Table III's 5 %/5 % cells are Table I's (e), (f), (j); Table IV's 5 % column is Table I's (a)-(d)
+    for lab in ("L_f", "L_f+OA", "DML+OA"):
+        assert P.TABLE_3[0.05][lab][0.05] == P.TABLE_1[lab]["rmse"]
+    for lab in P.TABLE_4_ROWS:
+        assert P.TABLE_4[lab][0.05] == P.TABLE_1[lab]["rmse"]
+
+
+def test_paper_stars_equal_the_rule_applied_to_the_paper_numbers():
+    stars3 = {(tr, "L_f+OA", te) for tr in P.TRAIN_DENSITIES for te in P.TEST_DENSITIES
+              if not P.TABLE_3[tr]["L_f+OA"][te] < P.TABLE_3[tr]["L_f"][te]}
+    assert stars3 == P.TABLE_3_STARS
+    stars4 = {(lab, tr) for lab in ("L_f(-)+OA", "BML(-)+OA") for tr in P.TRAIN_DENSITIES
+              if not P.TABLE_4[lab][tr] < P.TABLE_4[lab[:-3]][tr]}
+    assert stars4 == P.TABLE_4_STARS
+
+
+@pytest.mark.skipif(not PAPER_TEX.exists(), reason="paper text not available")
+def test_transcription_matches_the_paper_text():
+    tex = PAPER_TEX.read_text()
+    lines = tex[tex.index(r"\subsection{Adaptation performance}"):].splitlines()
+    printed = [[float(x) for x in re.findall(r"(\d+\.\d+)(?!\d|\\%)", ln)] for ln in lines if "&" in ln]
+    printed = [p for p in printed if p]
+    ours = [[P.TABLE_1[r][m] for m in P.METRICS] for r in P.TABLE_1_ROWS]
+    ours += [[P.TABLE_2[r][m] for m in P.METRICS] for r in P.TABLE_2_ROWS]
+    ours += [[P.TABLE_3[tr][r][te] for te in P.TEST_DENSITIES] for tr in P.TRAIN_DENSITIES for r in P.TABLE_3_ROWS]
+    ours += [[P.TABLE_4[r][tr] for tr in P.TRAIN_DENSITIES] for r in P.TABLE_4_ROWS]
+    ours += [[P.TABLE_5[r][c] for c in P.CONDITIONS] + [P.TABLE_5_MEAN[r], P.TABLE_5_STD[r]] for r in P.TABLE_5_ROWS]
+    assert printed == ours
+    assert P.frame(3).shape == (16, 3) and P.frame(5).shape == (4, 8)
