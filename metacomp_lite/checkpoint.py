@@ -1,0 +1,153 @@
+"""Checkpoints: weights and optimizer tensors as safetensors, everything else as JSON, all written atomically.
+
+Layout of a run folder (self-describing; ``config.json`` is the resolved configuration of the run)::
+
+    RUN_DIR/
+      config.json                 resolved configuration (method, model, data, optimisation, seed, profile)
+      losses.csv                  one row per step: step, loss and its terms, seconds
+      checkpoints/latest.json     {"step": N, "dir": "step-0000N"}: the newest complete checkpoint
+      checkpoints/step-0000N/     model.safetensors, optimizer.safetensors, optimizer.json, state.json
+      model.safetensors           the final weights (written last)
+      final.json                  written after model.safetensors: the run is complete
+
+A checkpoint folder is filled under a temporary name and renamed into place, and ``latest.json`` is
+replaced only after the rename, so ``kill -9`` at any moment leaves the previous checkpoint readable.
+Nothing is ever unpickled: weights load through ``safetensors`` only, configs through ``json``.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from . import atomic
+
+PRODUCER = "metacomp-lite"
+_PICKLE_SUFFIXES = {".pt", ".pth", ".ckpt", ".pkl", ".pickle", ".bin"}
+
+
+def save_weights(path: str | os.PathLike, tensors: dict[str, torch.Tensor], *, kind: str = "model") -> None:
+    """Atomically write ``tensors`` (name -> tensor) as safetensors, tagged as ours (metadata ``producer``)."""
+    flat = {k: v.detach().to("cpu").contiguous() for k, v in tensors.items()}
+    with atomic.atomic_path(path) as tmp:
+        save_file(flat, str(tmp), metadata={"producer": PRODUCER, "kind": kind})
+
+
+def load_weights(path: str | os.PathLike, *, map_location: str | torch.device = "cpu",
+                 kind: str | None = "model") -> dict[str, torch.Tensor]:
+    """Read a safetensors file written by :func:`save_weights`.
+
+    Raises ``ValueError`` naming the file for a pickle checkpoint (``.pt``/``.pth``/...), a file that is not
+    safetensors, or a safetensors file that metacomp-lite did not write (wrong ``producer``/``kind``).
+    """
+    path = Path(path)
+    if path.suffix.lower() in _PICKLE_SUFFIXES:
+        raise ValueError(f"{path}: refused: weights are read from safetensors files only (pickle checkpoints "
+                         "can run arbitrary code); convert it to .safetensors first")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: expected a safetensors weights file, found nothing")
+    try:
+        from safetensors import safe_open
+
+        with safe_open(str(path), framework="pt") as fh:
+            meta = fh.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as err:
+        raise ValueError(f"{path}: not a safetensors file ({err})") from None
+    if meta.get("producer") != PRODUCER or (kind is not None and meta.get("kind") != kind):
+        raise ValueError(f"{path}: refused: not a metacomp-lite {kind or ''} checkpoint "
+                         f"(metadata {meta!r}, expected producer={PRODUCER!r}, kind={kind!r})")
+    device = str(map_location) if not isinstance(map_location, str) else map_location
+    return load_file(str(path), device=device)
+
+
+def optimizer_to_files(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """Split an optimizer ``state_dict`` into tensors (for safetensors) and a JSON-able rest."""
+    sd = optimizer.state_dict()
+    tensors: dict[str, torch.Tensor] = {}
+    scalars: dict[str, dict[str, Any]] = {}
+    for idx, state in sd["state"].items():
+        for name, value in state.items():
+            if torch.is_tensor(value):
+                tensors[f"{idx}.{name}"] = value
+            else:
+                scalars.setdefault(str(idx), {})[name] = value
+    return tensors, {"param_groups": sd["param_groups"], "scalars": scalars}
+
+
+def optimizer_from_files(tensors: dict[str, torch.Tensor], meta: dict[str, Any]) -> dict[str, Any]:
+    """Rebuild an optimizer ``state_dict`` from :func:`optimizer_to_files`' two parts."""
+    state: dict[int, dict[str, Any]] = {}
+    for key, value in tensors.items():
+        idx, name = key.split(".", 1)
+        state.setdefault(int(idx), {})[name] = value
+    for idx, extra in meta.get("scalars", {}).items():
+        state.setdefault(int(idx), {}).update(extra)
+    return {"state": state, "param_groups": meta["param_groups"]}
+
+
+def save_checkpoint(run_dir: str | os.PathLike, *, step: int, model: torch.nn.Module,
+                    optimizer: torch.optim.Optimizer, state: dict[str, Any], keep: int = 2) -> Path:
+    """Write checkpoint ``step`` of a run atomically and point ``checkpoints/latest.json`` at it.
+
+    Args:
+        run_dir: the run folder.
+        step: optimisation steps done so far.
+        model: its ``state_dict`` (parameters and buffers) goes to ``model.safetensors``.
+        optimizer: its state goes to ``optimizer.safetensors`` + ``optimizer.json``.
+        state: JSON-able loop state (epoch, position in the epoch, ...), written to ``state.json``.
+        keep: how many complete checkpoints to keep (older ones are deleted after the pointer moved).
+    Returns:
+        The checkpoint folder.
+    """
+    ckpt_root = Path(run_dir) / "checkpoints"
+    ckpt_root.mkdir(parents=True, exist_ok=True)
+    name = f"step-{step:07d}"
+    final = ckpt_root / name
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=ckpt_root))
+    try:
+        save_weights(tmp / "model.safetensors", model.state_dict())
+        opt_tensors, opt_meta = optimizer_to_files(optimizer)
+        save_weights(tmp / "optimizer.safetensors", opt_tensors, kind="optimizer")
+        atomic.write_json(tmp / "optimizer.json", opt_meta)
+        atomic.write_json(tmp / "state.json", {**state, "step": step})
+        if final.exists():  # a re-run of the same step (e.g. after a resume): replace it
+            shutil.rmtree(final)
+        os.rename(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    atomic.write_json(ckpt_root / "latest.json", {"step": step, "dir": name})
+    done = sorted(p for p in ckpt_root.glob("step-*") if p.is_dir())
+    for old in done[:-keep] if keep > 0 else []:
+        shutil.rmtree(old, ignore_errors=True)
+    for stray in ckpt_root.glob(".step-*.tmp-*"):  # left by a killed writer
+        shutil.rmtree(stray, ignore_errors=True)
+    return final
+
+
+def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
+    """The newest complete checkpoint folder of a run, or None when there is none."""
+    pointer = Path(run_dir) / "checkpoints" / "latest.json"
+    if not pointer.is_file():
+        return None
+    info = atomic.read_json(pointer)
+    folder = pointer.parent / info["dir"]
+    return folder if folder.is_dir() else None
+
+
+def load_checkpoint(folder: str | os.PathLike, *, model: torch.nn.Module, optimizer: torch.optim.Optimizer | None,
+                    map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Load a checkpoint folder into ``model`` (strictly) and ``optimizer``; returns its ``state.json``."""
+    folder = Path(folder)
+    model.load_state_dict(load_weights(folder / "model.safetensors", map_location=map_location), strict=True)
+    if optimizer is not None:
+        tensors = load_weights(folder / "optimizer.safetensors", map_location=map_location, kind="optimizer")
+        optimizer.load_state_dict(optimizer_from_files(tensors, atomic.read_json(folder / "optimizer.json")))
+    return atomic.read_json(folder / "state.json")

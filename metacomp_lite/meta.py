@@ -1,0 +1,187 @@
+"""Meta-learning steps: BML (Algorithm 1) and DML (Algorithm 2), functional and second order.
+
+The model is run with substituted ("fast") parameters through ``torch.func.functional_call``; inner SGD
+steps are ``theta' = theta - alpha * grad`` with ``torch.autograd.grad(create_graph=True)``, so the outer
+gradient flows through the inner step (second-order MAML). ``first_order=True`` detaches the inner gradient
+(FOMAML): the outer gradient is then the gradient of L_out at the adapted parameters.
+
+No third-party meta-learning library is used (higher, learn2learn and torchopt are unmaintained); torch 2.15
+supports double backward through ``grid_sample``, which the photometric warp needs.
+
+BatchNorm (only with ``norm="batch"``; the default GroupNorm has no buffers): the inner forwards run on
+*copies* of the running statistics, so only the outer forward updates them (the L2A policy, see
+docs/decisions.md).
+
+Batches are triplets (see docs/architecture.md): D_t = (I_{t-1}, I_t, S_t) is the meta-training pair and
+D_{t+1} = (I_t, I_{t+1}, S_{t+1}) the meta-test pair. Losses are summed over the items of the batch, as in the
+paper's algorithms (``reduction="sum"``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch.func import functional_call
+
+from . import defaults as DEF
+from .data import pair_t, pair_t1
+from .losses import loss_c, loss_f, loss_fc
+
+Params = dict[str, torch.Tensor]
+
+
+def parameters_of(model: torch.nn.Module) -> Params:
+    """The model's trainable parameters as a name -> tensor dict (the leaves the outer optimizer updates)."""
+    return {n: p for n, p in model.named_parameters() if p.requires_grad}
+
+
+def _state(model: torch.nn.Module, params: Params, *, copy_buffers: bool) -> dict[str, torch.Tensor]:
+    buffers = {n: (b.clone() if copy_buffers else b) for n, b in model.named_buffers()}
+    return {**buffers, **params}
+
+
+def forward_with(model: torch.nn.Module, params: Params, D: dict[str, Any], *,
+                 copy_buffers: bool = True) -> dict[str, Any]:
+    """``model(D)`` with ``params`` substituted for the model's parameters (buffers copied unless told)."""
+    return functional_call(model, _state(model, params, copy_buffers=copy_buffers), (D,))
+
+
+def _sub(state: dict[str, torch.Tensor], prefix: str) -> dict[str, torch.Tensor]:
+    return {k[len(prefix):]: v for k, v in state.items() if k.startswith(prefix)}
+
+
+def coarse_and_pose_with(model: torch.nn.Module, params: Params, D: dict[str, Any]) -> dict[str, Any]:
+    """CoarseNet and PoseNet only (what L_c needs), with substituted parameters; DepthNet is not run."""
+    state = _state(model, params, copy_buffers=True)
+    coarse, conf = functional_call(model.coarse_net, _sub(state, "coarse_net."), (D["sparse"],))
+    T, vec = functional_call(model.pose_net, _sub(state, "pose_net."), (D["image_prev"], D["image"]))
+    return {"coarse": coarse, "confidence": conf, "T_t_to_s": T, "pose_vec": vec, "depth": None}
+
+
+def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: float,
+               first_order: bool) -> Params:
+    """One differentiable SGD step on the parameters ``names``: theta' = theta - alpha * d loss / d theta.
+
+    Parameters not in ``names`` are passed through unchanged (the same tensor objects). With
+    ``first_order`` the gradient is detached, so d theta' / d theta = I.
+    """
+    targets = [params[n] for n in names]
+    grads = torch.autograd.grad(loss, targets, create_graph=not first_order, allow_unused=True)
+    new = dict(params)
+    for n, p, g in zip(names, targets, grads):
+        if g is None:  # a parameter the loss does not reach keeps its value
+            continue
+        new[n] = p - alpha * (g.detach() if first_order else g)
+    return new
+
+
+def group_names(model: torch.nn.Module, params: Params, *groups: str) -> list[str]:
+    """Names in ``params`` that belong to the given parameter groups (``coarse``, ``depth``, ``pose``)."""
+    wanted = set(groups)
+    return [n for n in params if model.group_of(n) in wanted]
+
+
+# ------------------------------------------------------------------------------------------------ BML
+
+def bml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, alpha: float,
+              first_order: bool = False, lam: float = DEF.LAMBDA_C, reduction: str = "sum",
+              loss_kwargs: dict[str, Any] | None = None) -> tuple[Params, torch.Tensor]:
+    """Algorithm 1, inner loop: L_in = sum_i L_{f+c}(theta, D_t^i); theta_{t+1} = theta - alpha grad L_in.
+
+    Without CoarseNet (the "(-)" models) L_c does not exist and the inner loss is L_f.
+    Returns (adapted parameters, L_in).
+    """
+    kw = dict(loss_kwargs or {})
+    out = forward_with(model, params, D_t)
+    if out.get("coarse") is not None:
+        l_in = loss_fc(out, D_t, lam=lam, reduction=reduction, **kw)
+    else:
+        l_in = loss_f(out, D_t, reduction=reduction, **_only_f(kw))
+    return sgd_update(params, l_in, list(params), alpha=alpha, first_order=first_order), l_in
+
+
+def bml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,
+                   first_order: bool = False, lam: float = DEF.LAMBDA_C, reduction: str = "sum",
+                   loss_kwargs: dict[str, Any] | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    """L_out(theta - alpha grad L_in(theta; D_t); D_{t+1}) as a differentiable function of ``params``."""
+    fast, l_in = bml_inner(model, params, pair_t(batch), alpha=alpha, first_order=first_order, lam=lam,
+                           reduction=reduction, loss_kwargs=loss_kwargs)
+    D1 = pair_t1(batch)
+    l_out = loss_f(forward_with(model, fast, D1, copy_buffers=False), D1, reduction=reduction,
+                   **_only_f(loss_kwargs or {}))
+    return l_out, {"loss_in": float(l_in.detach()), "loss_out": float(l_out.detach())}
+
+
+def bml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, Any], *,
+             alpha: float, first_order: bool = False, **kw: Any) -> dict[str, float]:
+    """One BML optimisation (Algorithm 1 for one batch): inner SGD step, outer Adam step on theta."""
+    optimizer.zero_grad(set_to_none=True)
+    l_out, info = bml_outer_loss(model, parameters_of(model), batch, alpha=alpha, first_order=first_order, **kw)
+    l_out.backward()
+    optimizer.step()
+    return {"loss": info["loss_out"], **info}
+
+
+# ------------------------------------------------------------------------------------------------ DML
+
+def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, alpha: float,
+              first_order: bool = False, reduction: str = "sum",
+              loss_kwargs: dict[str, Any] | None = None) -> tuple[Params, Params, dict[str, torch.Tensor]]:
+    """Algorithm 2, inner loop, two steps.
+
+    Step 1: L_in1 = sum_i L_c(theta^c, theta^p; D_t^i); theta^c_{t+1} = theta^c - alpha grad_{theta^c} L_in1.
+    Step 2: L_in2 = sum_i L_f(theta^c_{t+1}, theta^d, theta^p; D_t^i);
+            theta^{d,p}_{t+1} = theta^{d,p} - alpha grad_{theta^{d,p}} L_in2.
+
+    Returns (parameters after step 1, parameters after step 2, {"loss_in1", "loss_in2"}).
+    """
+    if model.coarse_net is None:
+        raise ValueError("DML needs CoarseNet: its first inner step adapts CoarseNet with L_c "
+                         "(build the model with use_coarse=True)")
+    kw = dict(loss_kwargs or {})
+    out1 = coarse_and_pose_with(model, params, D_t)
+    l_in1 = loss_c(out1, D_t, reduction=reduction, **_only_c(kw))
+    after1 = sgd_update(params, l_in1, group_names(model, params, "coarse"), alpha=alpha, first_order=first_order)
+    out2 = forward_with(model, after1, D_t)
+    l_in2 = loss_f(out2, D_t, reduction=reduction, **_only_f(kw))
+    after2 = sgd_update(after1, l_in2, group_names(model, after1, "depth", "pose"), alpha=alpha,
+                        first_order=first_order)
+    return after1, after2, {"loss_in1": l_in1, "loss_in2": l_in2}
+
+
+def dml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,
+                   first_order: bool = False, reduction: str = "sum",
+                   loss_kwargs: dict[str, Any] | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    """L_out = sum_i L_f(theta_{t+1}; D_{t+1}^i) with theta_{t+1} from :func:`dml_inner`."""
+    _, fast, inner = dml_inner(model, params, pair_t(batch), alpha=alpha, first_order=first_order,
+                               reduction=reduction, loss_kwargs=loss_kwargs)
+    D1 = pair_t1(batch)
+    l_out = loss_f(forward_with(model, fast, D1, copy_buffers=False), D1, reduction=reduction,
+                   **_only_f(loss_kwargs or {}))
+    info = {k: float(v.detach()) for k, v in inner.items()}
+    return l_out, {**info, "loss_out": float(l_out.detach())}
+
+
+def dml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, Any], *,
+             alpha: float, first_order: bool = False, **kw: Any) -> dict[str, float]:
+    """One DML optimisation (Algorithm 2 for one batch): two inner SGD steps, outer Adam step on theta."""
+    optimizer.zero_grad(set_to_none=True)
+    l_out, info = dml_outer_loss(model, parameters_of(model), batch, alpha=alpha, first_order=first_order, **kw)
+    l_out.backward()
+    optimizer.step()
+    return {"loss": info["loss_out"], **info}
+
+
+# --------------------------------------------------------------------------------------- loss kwargs
+
+_F_KEYS = {"w_sd", "w_ph", "w_sm"}
+_C_KEYS = {"w_csd", "w_cph"}
+
+
+def _only_f(kw: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in kw.items() if k not in _C_KEYS}
+
+
+def _only_c(kw: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in kw.items() if k not in _F_KEYS}

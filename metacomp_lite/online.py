@@ -1,0 +1,273 @@
+"""Online adaptation and the paper's evaluation tool (Sec. III-D and IV "Evaluation tool").
+
+Protocol (exactly; tested in tests/test_online.py):
+
+1. For every video: start from the pre-trained weights and a fresh Adam optimizer (reset per video).
+2. For every frame t of the video, in order: **score first** — predict with the current weights and compute
+   the metrics against the ground truth — **then adapt** on that frame, D_t = (I_{t-1}, I_t, S_t).
+   Frame 0 has no previous frame: it is scored and not adapted on. So frames 0 and 1 are scored by the
+   pre-trained model, frame 2 by the model after the one update made on frame 1, and so on.
+3. Mean over the frames of a video, then mean over the videos (:func:`metacomp_lite.metrics.overall_means`).
+
+Modes: ``none`` (inference only); ``lf`` (one Adam step on L_f over all parameters: rows "L_f+OA");
+``bml`` (one Adam step on L_{f+c}: rows "BML+OA"; L_f for a model without CoarseNet); ``dml`` (Eq. 7:
+PoseNet predicts the pose first, CoarseNet is updated with L_c, then DepthNet and PoseNet with L_f computed
+with the updated CoarseNet).
+
+Scoring reuses the adaptation's own forward pass where the weights are the same (``lf``/``bml``), as L2A
+does, so a step costs one forward and one backward. The model stays in eval mode throughout (the same
+function scores and adapts; with BatchNorm the running statistics are frozen).
+
+A non-finite or exploding adaptation loss (greater than ``explode_ratio`` times the median of the video's
+accepted losses so far), or a non-finite gradient, skips that update: the weights are untouched, the skip
+is counted in the frame's ``skipped`` column and in the summary.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import statistics
+import time
+from pathlib import Path
+from typing import Any, Iterable
+
+import pandas as pd
+import torch
+
+from . import atomic
+from . import defaults as DEF
+from .losses import loss_c, loss_f, loss_fc
+from .metrics import depth_metrics, overall_means, video_means
+from .utils import resolve_device
+
+MODES = ("none", "lf", "bml", "dml")
+
+# Evaluation presets: which ground-truth pixels count and how predictions are clamped before scoring.
+EVAL_PRESETS: dict[str, dict[str, Any]] = {
+    # KITTI depth completion: valid gt in (0, 100] m as in KBNet's KITTI scripts (peer facts sec. 7); predictions
+    # clamped to [0.9, 100] m: 0.9 m is Ma et al.'s Velodyne minimum range clamp (sec. 2.1).
+    "kitti": {"min_depth": 0.0, "max_depth": 100.0, "pred_min": 0.9, "pred_max": 100.0},
+    # Virtual KITTI 2: sky is already invalid; the usual 80 m cap of VKITTI2 evaluations (Depth-Anything-V2).
+    "vkitti2": {"min_depth": 0.0, "max_depth": 80.0, "pred_min": 0.9, "pred_max": 100.0},
+    # VOID: 0.2-5.0 m evaluation, predictions in [0.1, 8.0] m (KBNet's VOID scripts, peer facts sec. 7).
+    "void": {"min_depth": 0.2, "max_depth": 5.0, "pred_min": 0.1, "pred_max": 8.0},
+}
+
+
+def _batch1(item: dict[str, Any], dev: torch.device) -> dict[str, Any]:
+    return {k: (v.unsqueeze(0).to(dev) if torch.is_tensor(v) else v) for k, v in item.items()}
+
+
+def _score(depth: torch.Tensor, gt: torch.Tensor, preset: dict[str, Any]) -> dict[str, float]:
+    pred = depth.detach().clamp(preset["pred_min"], preset["pred_max"])
+    return depth_metrics(pred, gt, min_depth=preset["min_depth"], max_depth=preset["max_depth"])
+
+
+class _Guard:
+    """Decides whether an adaptation loss is acceptable (finite, not exploding) and remembers accepted ones."""
+
+    def __init__(self, explode_ratio: float | None) -> None:
+        self.ratio = explode_ratio
+        self.history: list[float] = []
+
+    def ok(self, loss: torch.Tensor, params: Iterable[torch.nn.Parameter]) -> bool:
+        value = float(loss.detach())
+        if not math.isfinite(value):
+            return False
+        if self.ratio is not None and len(self.history) >= 3 and value > self.ratio * statistics.median(self.history):
+            return False
+        for p in params:
+            if p.grad is not None and not torch.isfinite(p.grad).all():
+                return False
+        self.history.append(value)
+        return True
+
+
+def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, params: list[torch.nn.Parameter],
+          guard: _Guard, *, retain_graph: bool = False) -> bool:
+    """Backward ``loss`` into ``params`` only and take an Adam step on them, unless the guard refuses."""
+    optimizer.zero_grad(set_to_none=True)
+    grads = torch.autograd.grad(loss, params, retain_graph=retain_graph, allow_unused=True)
+    for p, g in zip(params, grads):
+        p.grad = g
+    if not guard.ok(loss, params):
+        optimizer.zero_grad(set_to_none=True)
+        return False
+    optimizer.step()
+    optimizer.zero_grad(set_to_none=True)
+    return True
+
+
+def _group_params(model: torch.nn.Module, *groups: str) -> list[torch.nn.Parameter]:
+    return [p for n, p in model.named_parameters() if model.group_of(n) in groups]
+
+
+def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = DEF.ONLINE_LR, *,
+                 steps_per_frame: int = 1, preset: str | dict[str, Any] = "kitti",
+                 loss_kwargs: dict[str, Any] | None = None, explode_ratio: float | None = 10.0,
+                 max_frames: int | None = None, keep_frames: Iterable[int] = (),
+                 device: str | torch.device = "auto") -> tuple[list[dict[str, Any]], dict[int, torch.Tensor]]:
+    """Run one video through the online protocol (score, then adapt) from a copy of ``model``.
+
+    Args:
+        model: the pre-trained model; it is deep-copied, never modified (the reset per video).
+        sequence: a sequence of :func:`metacomp_lite.data.load_sequences` (``.name``, ``len``, items).
+        mode: ``none``, ``lf``, ``bml`` or ``dml`` (module docstring).
+        lr: Adam learning rate gamma (paper: 1e-6).
+        steps_per_frame: adaptation steps on each frame (paper: 1).
+        preset: a key of :data:`EVAL_PRESETS` or a dict with the same keys.
+        loss_kwargs: loss weights overriding the paper's (w_sd, w_ph, w_sm, w_csd, w_cph, lam).
+        explode_ratio: skip an update whose loss exceeds this multiple of the median accepted loss (None: off).
+        max_frames: only the first ``max_frames`` frames.
+        keep_frames: frame indices whose predicted depth (1,H,W, metres, CPU) is returned for figures.
+        device: ``auto`` / ``cpu`` / ``cuda``.
+    Returns:
+        (rows, predictions): one dict per frame with video, frame, index, mae, rmse (mm), imae, irmse
+        (1/km), loss (the adaptation loss of that frame; NaN when not adapted), skipped (updates refused),
+        seconds; and {index: predicted depth} for ``keep_frames``.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if mode == "dml" and getattr(model, "coarse_net", None) is None:
+        raise ValueError("mode 'dml' adapts CoarseNet first; this model has no CoarseNet (use_coarse=False)")
+    dev = resolve_device(device)
+    pre = EVAL_PRESETS[preset] if isinstance(preset, str) else dict(preset)
+    kw = dict(loss_kwargs or {})
+    f_kw = {k: v for k, v in kw.items() if k in ("w_sd", "w_ph", "w_sm")}
+    c_kw = {k: v for k, v in kw.items() if k in ("w_csd", "w_cph")}
+    lam = kw.get("lam", DEF.LAMBDA_C)
+    keep = set(keep_frames)
+
+    net = copy.deepcopy(model).to(dev).eval()
+    params = [p for p in net.parameters()]
+    for p in params:
+        p.requires_grad_(mode != "none")
+    optimizer = torch.optim.Adam(params, lr=lr) if mode != "none" else None
+    guard = _Guard(explode_ratio)  # L_f / L_{f+c} losses (and DML's step 2)
+    guard_c = _Guard(explode_ratio)  # DML's step 1 (L_c has its own scale)
+    n = len(sequence) if max_frames is None else min(len(sequence), max_frames)
+    rows: list[dict[str, Any]] = []
+    kept: dict[int, torch.Tensor] = {}
+    prev = None
+    for i in range(n):
+        t0 = time.perf_counter()
+        item = sequence[i]
+        cur = _batch1(item, dev)
+        loss_value, skipped = float("nan"), 0
+        adapt = mode != "none" and prev is not None
+        if not adapt:
+            with torch.no_grad():
+                depth = _predict(net, cur)
+            scores = _score(depth, cur["gt"], pre)
+        else:
+            D = {"image_prev": prev["image"], "image": cur["image"], "sparse": cur["sparse"], "K": cur["K"]}
+            depth = None
+            for k in range(steps_per_frame):
+                if mode == "dml":
+                    d, loss = _dml_frame(net, optimizer, D, guard_c, guard, f_kw, c_kw, score=(k == 0))
+                    skipped += loss[1]
+                    loss_value = loss[0]
+                else:
+                    out = net(D)
+                    d = out["depth"]
+                    if mode == "bml" and out.get("coarse") is not None:
+                        l = loss_fc(out, D, lam=lam, **f_kw, **c_kw)
+                    else:
+                        l = loss_f(out, D, **f_kw)
+                    loss_value = float(l.detach())
+                    skipped += 0 if _step(optimizer, l, params, guard) else 1
+                if k == 0:
+                    depth = d.detach()
+            scores = _score(depth, cur["gt"], pre)
+        if i in keep:
+            kept[i] = depth.detach().squeeze(0).cpu()
+        rows.append({"video": sequence.name, "frame": item.get("frame", i), "index": i, **scores,
+                     "loss": loss_value, "skipped": skipped, "seconds": round(time.perf_counter() - t0, 5)})
+        prev = cur
+    return rows, kept
+
+
+def _predict(net: torch.nn.Module, cur: dict[str, Any]) -> torch.Tensor:
+    """Final depth of the current weights without PoseNet (scoring needs no previous frame)."""
+    depth_in = cur["sparse"]
+    if getattr(net, "coarse_net", None) is not None and getattr(net, "use_coarse", True):
+        depth_in = net.forward_coarse(cur["sparse"])[0]
+    return net.forward_depth(cur["image"], depth_in)
+
+
+def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool):
+    """Eq. (7) on one frame. Returns (pre-update depth, (L_f value, refused updates))."""
+    T, vec = net.forward_pose(D["image_prev"], D["image"])  # the pose first, shared by both steps
+    coarse, conf = net.forward_coarse(D["sparse"])
+    depth_before = None
+    if score:
+        with torch.no_grad():
+            depth_before = net.forward_depth(D["image"], coarse.detach())
+    out_c = {"coarse": coarse, "confidence": conf, "T_t_to_s": T, "pose_vec": vec, "depth": None}
+    l_c = loss_c(out_c, D, **c_kw)
+    refused = 0 if _step(optimizer, l_c, _group_params(net, "coarse"), guard_c, retain_graph=True) else 1
+    with torch.no_grad():  # step 2 adapts DepthNet and PoseNet only: the adapted coarse map is an input
+        coarse_new = net.forward_coarse(D["sparse"])[0]
+    out_f = {"depth": net.forward_depth(D["image"], coarse_new), "coarse": coarse_new, "T_t_to_s": T,
+             "pose_vec": vec}
+    l_f = loss_f(out_f, D, **f_kw)
+    refused += 0 if _step(optimizer, l_f, _group_params(net, "depth", "pose"), guard_f) else 1
+    return depth_before, (float(l_f.detach()), refused)
+
+
+def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: float = DEF.ONLINE_LR,
+             out_dir: str | os.PathLike | None = None, progress: bool = False,
+             **kwargs: Any) -> dict[str, Any]:
+    """The evaluation tool: :func:`adapt_online` on every video, then frames -> video -> overall means.
+
+    Args:
+        model, mode, lr, kwargs: as :func:`adapt_online` (kwargs: steps_per_frame, preset, loss_kwargs,
+            explode_ratio, max_frames, keep_frames, device).
+        sequences: the videos (each starts again from ``model``).
+        out_dir: when given, writes ``frames.csv`` (video, frame, index, mae, rmse, imae, irmse, loss, skipped,
+            seconds), ``videos.csv`` (per-video means), ``curves.csv`` (video, step, rmse, running mean RMSE) and
+            ``summary.json`` (overall means, per-video means, skipped updates, settings), atomically.
+        progress: a tqdm bar over the videos.
+    Returns:
+        {"frames": DataFrame, "videos": DataFrame, "overall": dict, "skipped": int, "predictions": {video: {i: depth}}}
+    """
+    from tqdm.auto import tqdm
+
+    all_rows: list[dict[str, Any]] = []
+    predictions: dict[str, dict[int, torch.Tensor]] = {}
+    for seq in tqdm(sequences, desc=f"adapt {mode}", disable=not progress, leave=False):
+        rows, kept = adapt_online(model, seq, mode, lr, **kwargs)
+        all_rows.extend(rows)
+        if kept:
+            predictions[seq.name] = kept
+    frames = pd.DataFrame(all_rows)
+    videos = video_means(frames)
+    overall = overall_means(frames)
+    skipped = int(frames["skipped"].sum()) if len(frames) else 0
+    result = {"frames": frames, "videos": videos, "overall": overall, "skipped": skipped,
+              "predictions": predictions}
+    if out_dir is not None:
+        write_evaluation(out_dir, result, settings={"mode": mode, "lr": lr, **{k: v for k, v in kwargs.items()
+                                                                              if k != "keep_frames"}})
+    return result
+
+
+def rmse_curves(frames: pd.DataFrame) -> pd.DataFrame:
+    """RMSE against the adaptation step for every video (Figs. 5, 6): step = frame index in the video."""
+    cur = frames[["video", "index", "rmse"]].rename(columns={"index": "step"}).copy()
+    cur["running_mean_rmse"] = cur.groupby("video")["rmse"].transform(lambda s: s.expanding().mean())
+    return cur
+
+
+def write_evaluation(out_dir: str | os.PathLike, result: dict[str, Any], *, settings: dict[str, Any]) -> None:
+    """Write an evaluation's tables atomically (see :func:`evaluate`)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(out / "frames.csv", result["frames"].to_csv(index=False))
+    atomic.write_text(out / "videos.csv", result["videos"].to_csv(index=False))
+    atomic.write_text(out / "curves.csv", rmse_curves(result["frames"]).to_csv(index=False))
+    atomic.write_json(out / "summary.json", {"overall": result["overall"], "skipped": result["skipped"],
+                                             "videos": result["videos"].to_dict(orient="records"),
+                                             "settings": settings})

@@ -1,0 +1,121 @@
+"""Every size and hyper-parameter of a run, per profile, in one visible place.
+
+Profiles (the README gives each one's measured time and disk size):
+
+- ``smoke``: the tests. Tiny worlds, a handful of steps: every notebook runs in seconds. Numbers mean nothing.
+- ``quick``: the default main job (``make reproduce``): all tables and figures at reduced size on 2 CPU cores.
+- ``full``: CPU, hours: larger worlds, longer training, more seeds.
+- ``paper``: GPU cluster with the real datasets (KITTI-DC, VKITTI2, VOID) at the paper's resolution and
+  hyper-parameters (Sec. IV-B). Dataset roots are parameters; nothing here points to a real path.
+
+``get_profile(name)`` returns a deep copy, so callers may change it freely; ``resolve(name, **overrides)``
+applies dotted overrides (``resolve("quick", **{"train.lf.steps": 10})``).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from . import defaults as D
+
+CONDITIONS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
+
+# ----------------------------------------------------------------------------------------------------------
+# Model sizes. ``width`` multiplies every channel count of Ma et al.'s DepthNet / monodepth2's PoseNet
+# (width 1 = the paper's networks, ResNet-18 encoder of 16.0 M parameters).
+# ----------------------------------------------------------------------------------------------------------
+_MODEL_CPU = {"layers": 18, "width": 0.125, "pose_layers": 18, "pose_width": 0.125, "norm": "group"}
+_MODEL_PAPER = {"layers": 34, "width": 1.0, "pose_layers": 18, "pose_width": 1.0, "norm": "group"}
+
+
+def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: float, meta_lr: float,
+           epochs_lf: int | None = None, epochs_meta: int | None = None, ckpt_every: int = 50,
+           init_meta_from_lf: bool = True) -> dict[str, Any]:
+    """Training hyper-parameters of the three methods (baseline L_f, BML, DML)."""
+    lf = {"steps": steps_lf, "epochs": epochs_lf, "batch_size": batch, "lr": lr, "ckpt_every": ckpt_every}
+    meta = {"steps": steps_meta, "epochs": epochs_meta, "batch_size": batch, "lr": meta_lr, "alpha": alpha,
+            "first_order": False, "ckpt_every": ckpt_every, "init_from_lf": init_meta_from_lf}
+    return {"lf": lf, "bml": dict(meta), "dml": dict(meta)}
+
+
+PROFILES: dict[str, dict[str, Any]] = {
+    "smoke": {
+        "seeds": [0],
+        "model": dict(_MODEL_CPU),
+        "data": {
+            "vkitti2": {"height": 32, "width": 112, "scenes": 2, "frames": 6, "conditions": list(CONDITIONS)},
+            "kitti": {"height": 32, "width": 112, "videos": {"train": [6], "val": [5, 8]}},
+            "void": {"height": 48, "width": 64, "sequences": {"train": [6], "test": [5]}},
+            "kitti_real_downscale": 2,  # the committed 64x224 real sample read at 32x112
+        },
+        "train": _train(3, 2, 2, alpha=1e-4, lr=2e-4, meta_lr=2e-4, ckpt_every=2),
+        "online": {"lr": 1e-4, "steps_per_frame": 1, "max_frames": 6},
+        "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05]},
+    },
+    "quick": {
+        "seeds": [0],
+        "model": dict(_MODEL_CPU),
+        "data": {
+            "vkitti2": {"height": 64, "width": 224, "scenes": 3, "frames": 24, "conditions": list(CONDITIONS)},
+            "kitti": {"height": 64, "width": 224, "videos": {"train": [24, 24, 24], "val": [20, 60]}},
+            "void": {"height": 96, "width": 128, "sequences": {"train": [40, 40], "test": [20]}},
+            "kitti_real_downscale": 1,
+        },
+        "train": _train(300, 150, 4, alpha=1e-4, lr=2e-4, meta_lr=1e-4),
+        "online": {"lr": 1e-4, "steps_per_frame": 1, "max_frames": None},
+        "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
+    },
+    "full": {
+        "seeds": [0, 1, 2],
+        "model": {**_MODEL_CPU, "width": 0.25, "pose_width": 0.25},
+        "data": {
+            "vkitti2": {"height": 64, "width": 224, "scenes": 5, "frames": 80, "conditions": list(CONDITIONS)},
+            "kitti": {"height": 64, "width": 224, "videos": {"train": [80] * 5, "val": [66, 40, 120, 200]}},
+            "void": {"height": 96, "width": 128, "sequences": {"train": [100] * 4, "test": [60, 60]}},
+            "kitti_real_downscale": 1,
+        },
+        "train": _train(3000, 1500, 4, alpha=1e-4, lr=2e-4, meta_lr=1e-4, ckpt_every=200),
+        "online": {"lr": 1e-4, "steps_per_frame": 1, "max_frames": None},
+        "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
+    },
+    "paper": {
+        "seeds": [0, 1, 2],
+        "model": dict(_MODEL_PAPER),
+        # Real dataset roots are given as parameters; the crop is KITTI-DC's 352x1216 bottom crop.
+        "data": {"crop": [352, 1216], "kitti_real_downscale": 1},
+        "train": _train(0, 0, 8, alpha=D.META_ALPHA, lr=D.BASELINE_LR, meta_lr=D.META_BETA,
+                        epochs_lf=D.BASELINE_EPOCHS, epochs_meta=D.META_EPOCHS, ckpt_every=2000,
+                        init_meta_from_lf=False),
+        "online": {"lr": D.ONLINE_LR, "steps_per_frame": 1, "max_frames": None},
+        "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
+    },
+}
+
+
+def profile_names() -> list[str]:
+    """The names of the defined profiles."""
+    return list(PROFILES)
+
+
+def get_profile(name: str) -> dict[str, Any]:
+    """A deep copy of profile ``name`` (``smoke``, ``quick``, ``full`` or ``paper``)."""
+    if name not in PROFILES:
+        raise ValueError(f"unknown profile {name!r}; expected one of {profile_names()}")
+    prof = copy.deepcopy(PROFILES[name])
+    prof["name"] = name
+    return prof
+
+
+def resolve(name: str, **overrides: Any) -> dict[str, Any]:
+    """Profile ``name`` with dotted-key overrides applied, e.g. ``resolve("quick", **{"train.lf.steps": 5})``."""
+    prof = get_profile(name)
+    for key, value in overrides.items():
+        node = prof
+        parts = key.split(".")
+        for part in parts[:-1]:
+            if part not in node or not isinstance(node[part], dict):
+                raise KeyError(f"override {key!r}: {part!r} is not a section of profile {name!r}")
+            node = node[part]
+        node[parts[-1]] = value
+    return prof

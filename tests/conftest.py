@@ -1,0 +1,26 @@
+"""Shared fixtures: the smoke-profile procedural worlds (rendered once per test session) and tiny model configs."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+import torch
+
+# Deterministic, single-process-friendly defaults for every test.
+torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "2")))
+
+#: A model small enough for unit tests (a few thousand parameters), same architecture as the profiles'.
+TINY_MODEL = {"layers": 18, "width": 0.0625, "pose_layers": 18, "pose_width": 0.0625, "norm": "group"}
+
+
+@pytest.fixture(scope="session")
+def smoke_worlds(tmp_path_factory):
+    """The three procedural worlds at the smoke profile's sizes (vkitti2, kitti, void), in their real layouts."""
+    from data_prep.worlds import generate_all
+    from metacomp_lite.profiles import get_profile
+
+    out = tmp_path_factory.mktemp("worlds")
+    spec = {k: v for k, v in get_profile("smoke")["data"].items() if k in ("vkitti2", "kitti", "void")}
+    generate_all(out, spec, seed=0)
+    return out

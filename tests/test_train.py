@@ -1,0 +1,122 @@
+"""Training: the baseline lowers L_f on its own data; checkpoints resume bit-identically, also after kill -9."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+import torch
+from torch.utils.data import default_collate
+
+from metacomp_lite import checkpoint
+from metacomp_lite.data import pair_t
+from metacomp_lite.losses import loss_f
+from metacomp_lite.model import build_model
+from metacomp_lite.train import load_trained, load_training_data, train
+
+from conftest import TINY_MODEL
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _data(worlds: Path) -> dict:
+    return {"kind": "vkitti2", "root": str(worlds / "vkitti2"), "options": {"sparse_density": 0.05,
+                                                                           "conditions": ["clone", "fog"]}}
+
+
+def _weights(run: Path) -> dict[str, torch.Tensor]:
+    return checkpoint.load_weights(run / "model.safetensors")
+
+
+def _mean_lf(model: torch.nn.Module, data: dict, n: int = 8) -> float:
+    ds = load_training_data(data)
+    batch = default_collate([ds[i] for i in range(min(n, len(ds)))])
+    D = pair_t(batch)
+    with torch.no_grad():
+        return float(loss_f(model(D), D))
+
+
+def test_baseline_training_lowers_lf_on_its_own_data(smoke_worlds, tmp_path):
+    data = _data(smoke_worlds)
+    run = train(method="lf", data=data, out_dir=tmp_path / "run", model_config={**TINY_MODEL, "use_coarse": True},
+                steps=40, batch_size=4, lr=2e-3, seed=0, progress=False, ckpt_every=20)
+    torch.manual_seed(0)
+    start = build_model(**TINY_MODEL, use_coarse=True).eval()
+    assert _mean_lf(load_trained(run), data) < 0.8 * _mean_lf(start, data)
+    # the run folder describes itself
+    for name in ("config.json", "losses.csv", "model.safetensors", "final.json", "checkpoints/latest.json"):
+        assert (run / name).exists(), name
+
+
+@pytest.mark.parametrize("method", ["lf", "dml"])
+def test_resume_after_interruption_is_bit_identical(smoke_worlds, tmp_path, method):
+    kw = dict(method=method, data=_data(smoke_worlds), model_config={**TINY_MODEL, "use_coarse": True}, steps=5,
+              batch_size=2, lr=1e-3, alpha=1e-4, seed=3, progress=False, ckpt_every=2)
+    whole = train(out_dir=tmp_path / "whole", **kw)
+    part = train(out_dir=tmp_path / "part", stop_after=3, **kw)  # stops after step 3; last checkpoint: step 2
+    assert not (part / "final.json").exists()
+    assert checkpoint.latest_checkpoint(part).name == "step-0000002"
+    train(out_dir=tmp_path / "part", **kw)
+    a, b = _weights(whole), _weights(part)
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    rows = (part / "losses.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 5  # header + one row per step, none duplicated by the resume
+
+
+def test_kill_9_during_training_then_resume_is_bit_identical(smoke_worlds, tmp_path):
+    kw = dict(method="lf", data=_data(smoke_worlds), model_config={**TINY_MODEL, "use_coarse": False}, steps=6,
+              batch_size=2, lr=1e-3, seed=1, progress=False, ckpt_every=2)
+    whole = train(out_dir=tmp_path / "whole", **kw)
+    script = textwrap.dedent(f"""
+        import os, signal
+        from metacomp_lite.train import train
+        def die(step, info):
+            if step == 5:
+                os.kill(os.getpid(), signal.SIGKILL)
+        train(out_dir={str(tmp_path / 'killed')!r}, on_step=die, **{kw!r})
+    """)
+    proc = subprocess.run([sys.executable, "-c", script], cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    killed = tmp_path / "killed"
+    assert checkpoint.latest_checkpoint(killed).name == "step-0000004"
+    assert not (killed / "model.safetensors").exists()
+    train(out_dir=killed, **kw)
+    a, b = _weights(whole), _weights(killed)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_a_different_run_in_the_same_folder_is_refused(smoke_worlds, tmp_path):
+    kw = dict(data=_data(smoke_worlds), model_config={**TINY_MODEL, "use_coarse": True}, steps=1, batch_size=2,
+              seed=0, progress=False)
+    train(method="lf", out_dir=tmp_path / "r", **kw)
+    with pytest.raises(ValueError, match="different run"):
+        train(method="lf", out_dir=tmp_path / "r", **{**kw, "seed": 1})
+
+
+def test_dml_needs_coarse_net(smoke_worlds, tmp_path):
+    with pytest.raises(ValueError, match="use_coarse"):
+        train(method="dml", data=_data(smoke_worlds), out_dir=tmp_path / "r",
+              model_config={**TINY_MODEL, "use_coarse": False}, steps=1, progress=False)
+
+
+def test_pickle_and_foreign_checkpoints_are_refused(tmp_path):
+    pkl = tmp_path / "weights.pt"
+    torch.save({"a": torch.zeros(1)}, pkl)
+    with pytest.raises(ValueError, match="safetensors"):
+        checkpoint.load_weights(pkl)
+    from safetensors.torch import save_file
+
+    foreign = tmp_path / "foreign.safetensors"
+    save_file({"a": torch.zeros(1)}, str(foreign))
+    with pytest.raises(ValueError, match="not a metacomp-lite"):
+        checkpoint.load_weights(foreign)
+    garbage = tmp_path / "garbage.safetensors"
+    garbage.write_bytes(b"\x80\x04not safetensors at all")
+    with pytest.raises(ValueError, match="not a safetensors file"):
+        checkpoint.load_weights(garbage)
