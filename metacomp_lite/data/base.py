@@ -15,6 +15,8 @@ files only in ``__getitem__``. Every frame goes through the same steps:
 
 from __future__ import annotations
 
+import warnings
+
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -260,7 +262,14 @@ class Sequence:
                 sparse = binomial_sparsify(gt, opt.sparse_density, generator=rng).astype(np.float32)
             if opt.resample_density is not None:
                 rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_RESAMPLE)
-                sparse = resample_to_density(sparse, opt.resample_density, generator=rng).astype(np.float32)
+                if not getattr(self, "_warned_excess", False) and float((sparse > 0).mean()) < opt.resample_density:
+                    self._warned_excess = True  # once per sequence, not once per frame
+                    warnings.warn(f"{self.name}: resample_density={opt.resample_density:.4%} exceeds the density of "
+                                  f"its sparse maps (frame {rec.frame}: {float((sparse > 0).mean()):.4%}); points "
+                                  "cannot be added, so such frames keep all their points", RuntimeWarning,
+                                  stacklevel=2)
+                sparse = resample_to_density(sparse, opt.resample_density, generator=rng,
+                                             on_excess="ignore").astype(np.float32)
             if "sparse" in want:
                 item["sparse"] = torch.from_numpy(np.ascontiguousarray(sparse, dtype=np.float32))[None]
             if "gt" in want:

@@ -1,0 +1,362 @@
+"""The experiment grid: cached training runs, cached evaluations and the tidy result store.
+
+Every training run and every evaluation *cell* — (method, CoarseNet or not, online adaptation or not,
+source, training density, target, test density, condition, seed) — is keyed by a hash of its resolved
+configuration. Training runs live in ``OUT/runs/<name>-<hash>/`` and are resumed or skipped by
+:func:`metacomp_lite.train.train`; evaluations append one row each to the result store
+``OUT/store/results.csv`` with their per-frame table in ``OUT/store/frames/<key>.csv``. Re-running a
+notebook therefore skips every finished cell, and a killed run continues where it stopped.
+
+Paper -> here: VKITTI -> the vkitti-like world (``vkitti2``), KITTI -> the kitti-like world (``kitti``) and the
+real KITTI frames (``kitti_real``), VOID -> the void-like world (``void``). Passing a real dataset root in
+``roots`` replaces its stand-in with unchanged code.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from . import atomic
+from .data import load_sequences
+from .online import evaluate
+from .profiles import get_profile
+from .train import load_trained, train
+from .utils import config_hash
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+REAL_KITTI_SAMPLE = REPO_ROOT / "data" / "kitti_snippet"
+
+STORE_COLUMNS = ["key", "label", "method", "use_coarse", "oa", "source", "train_density", "target",
+                 "test_density", "condition", "seed", "mae", "rmse", "imae", "irmse", "n_videos", "n_frames",
+                 "skipped", "frames_csv", "run_dir", "seconds"]
+
+
+def row_label(method: str, use_coarse: bool, oa: bool) -> str:
+    """The paper's row name: ``L_f``, ``BML``, ``DML``, with ``(-)`` without CoarseNet and ``+OA``."""
+    name = {"lf": "L_f", "bml": "BML", "dml": "DML"}[method]
+    return name + ("" if use_coarse else "(-)") + ("+OA" if oa else "")
+
+
+@dataclass
+class Context:
+    """Where a profile's data, runs and results live, and the settings every cell shares."""
+
+    profile: dict[str, Any]
+    out: Path
+    roots: dict[str, Path]
+    device: str = "auto"
+    progress: bool = True
+    store_path: Path = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.store_path = self.out / "store" / "results.csv"
+
+
+def context(profile: str | dict[str, Any], out_dir: str | os.PathLike, *, device: str = "auto",
+            roots: dict[str, str | None] | None = None, progress: bool = True) -> Context:
+    """Build the shared context of a profile run.
+
+    Args:
+        profile: a profile name (``smoke``, ``quick``, ``full``, ``paper``) or a resolved profile dict.
+        out_dir: the results folder (data in ``out_dir/data``, runs in ``out_dir/runs``, store in ``out_dir/store``).
+        device: ``auto`` / ``cpu`` / ``cuda``.
+        roots: dataset roots overriding the stand-ins: keys ``vkitti2``, ``kitti``, ``void``, ``kitti_real``
+            (a value of None keeps the default).
+    """
+    prof = get_profile(profile) if isinstance(profile, str) else profile
+    out = Path(out_dir)
+    default = {"vkitti2": out / "data" / "vkitti2", "kitti": out / "data" / "kitti", "void": out / "data" / "void",
+               "kitti_real": REAL_KITTI_SAMPLE}
+    for key, value in (roots or {}).items():
+        if key not in default:
+            raise ValueError(f"unknown dataset root {key!r}; expected one of {sorted(default)}")
+        if value is not None:
+            default[key] = Path(value)
+    return Context(profile=prof, out=out, roots=default, device=device, progress=progress)
+
+
+# ------------------------------------------------------------------------------------------- data specs
+
+def _common_options(ctx: Context, kind: str) -> dict[str, Any]:
+    crop = ctx.profile["data"].get("crop")
+    return {"crop": list(crop)} if crop and kind in ("kitti", "vkitti2") else {}
+
+
+def source_spec(ctx: Context, source: str, train_density: float | None) -> dict[str, Any]:
+    """The training data of a source domain: ``vkitti2`` (binomial density), ``void`` or ``kitti`` (train split)."""
+    if source == "vkitti2":
+        opts = {"sparse_density": train_density if train_density is not None else 0.05}
+    elif source == "void":
+        opts = {"split": "train"}
+    elif source == "kitti":
+        opts = {"split": "train"}
+    else:
+        raise ValueError(f"unknown source {source!r}; expected vkitti2, void or kitti")
+    if source != "vkitti2" and train_density is not None:
+        opts["resample_density"] = train_density
+    return {"kind": source, "root": str(ctx.roots[source]), "options": {**opts, **_common_options(ctx, source)}}
+
+
+def target_spec(ctx: Context, target: str, *, test_density: float | None = None,
+                condition: str | None = None) -> tuple[dict[str, Any], str]:
+    """(data spec, evaluation preset) of a target: ``kitti``, ``kitti_real`` or ``vkitti2`` (Scene01, condition)."""
+    if target == "kitti":
+        kind, opts, preset = "kitti", {"split": "val"}, "kitti"
+    elif target == "kitti_real":
+        kind, preset = "kitti", "kitti"
+        # The real sample's every-2nd-ring input covers ~30 % of its 64x224 pixels; it is thinned to the paper's
+        # 5 % (KITTI's LiDAR density at full resolution) unless a test density is asked for (docs/decisions.md).
+        opts = {"split": "val", "resample_density": ctx.profile["data"].get("kitti_real_density", 0.05)}
+        f = int(ctx.profile["data"].get("kitti_real_downscale", 1))
+        if f > 1:
+            opts["downscale"] = f
+    elif target == "vkitti2":
+        kind, preset = "vkitti2", "vkitti2"
+        opts = {"scenes": [ctx.profile["data"].get("appearance_scene", "Scene01")],
+                "conditions": [condition or "clone"], "sparse_density": 0.05}
+    else:
+        raise ValueError(f"unknown target {target!r}; expected kitti, kitti_real or vkitti2")
+    if test_density is not None:
+        if target == "vkitti2":
+            opts["sparse_density"] = test_density
+        else:
+            opts["resample_density"] = test_density
+    opts.update(_common_options(ctx, kind))
+    return {"kind": kind, "root": str(ctx.roots[target]), "options": opts}, preset
+
+
+# ------------------------------------------------------------------------------------------- training
+
+def train_model(ctx: Context, *, method: str, use_coarse: bool = True, source: str = "vkitti2",
+                train_density: float | None = 0.05, seed: int = 0) -> Path:
+    """Train (or find finished, or resume) one model of the grid; returns its run folder.
+
+    Meta-training (BML/DML) starts from the L_f model of the same cell when the profile says
+    ``init_from_lf`` (the CPU profiles; see docs/decisions.md), else from scratch (``paper``).
+    """
+    if source != "vkitti2":
+        train_density = None
+    hp = dict(ctx.profile["train"][method])
+    data = source_spec(ctx, source, train_density)
+    model_config = {**ctx.profile["model"], "use_coarse": use_coarse}
+    init_from = None
+    if method != "lf" and hp.pop("init_from_lf", False):
+        init_from = str(train_model(ctx, method="lf", use_coarse=use_coarse, source=source,
+                                    train_density=train_density, seed=seed))
+    else:
+        hp.pop("init_from_lf", None)
+    key = config_hash({"method": method, "data": data, "model": model_config, "hp": hp, "seed": seed,
+                       "init_from": init_from})
+    dens = "native" if train_density is None else f"{train_density:g}"
+    name = f"{method}{'' if use_coarse else '-nc'}_{source}_d{dens}_s{seed}-{key}"
+    return train(method=method, data=data, out_dir=ctx.out / "runs" / name, model_config=model_config,
+                 steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"],
+                 lr=hp["lr"], alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed,
+                 device=ctx.device, ckpt_every=hp.get("ckpt_every", 50), init_from=init_from,
+                 progress=ctx.progress)
+
+
+# ------------------------------------------------------------------------------------------- store
+
+def read_store(ctx_or_path: Context | str | os.PathLike) -> pd.DataFrame:
+    """The result store as a DataFrame (empty, with the store's columns, when nothing ran yet)."""
+    path = ctx_or_path.store_path if isinstance(ctx_or_path, Context) else Path(ctx_or_path)
+    if not path.exists():
+        return pd.DataFrame(columns=STORE_COLUMNS)
+    return pd.read_csv(path, keep_default_na=True)
+
+
+def _write_store(ctx: Context, df: pd.DataFrame) -> None:
+    ctx.store_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(ctx.store_path, df[STORE_COLUMNS].to_csv(index=False))
+
+
+def evaluate_cell(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, source: str = "vkitti2",
+                  train_density: float | None = 0.05, target: str = "kitti", test_density: float | None = None,
+                  condition: str | None = None, seed: int = 0, keep_frames: tuple[int, ...] = ()) -> dict[str, Any]:
+    """One cell of a table: train (cached) the model, run the evaluation tool (cached), store the row.
+
+    ``oa=True`` adapts online with the method's own scheme (L_f for the baseline, L_{f+c} for BML, Eq. 7 for
+    DML); ``oa=False`` is inference only. Returns the store row (a dict).
+    """
+    if source != "vkitti2":
+        train_density = None
+    run = train_model(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density,
+                      seed=seed)
+    data, preset = target_spec(ctx, target, test_density=test_density, condition=condition)
+    online = dict(ctx.profile["online"])
+    mode = method if oa else "none"
+    cell = {"run": run.name, "data": data, "preset": preset, "mode": mode, "online": online}
+    key = config_hash(cell)
+    store = read_store(ctx)
+    hit = store[store["key"] == key]
+    frames_csv = ctx.out / "store" / "frames" / f"{key}.csv"
+    if len(hit) and (not keep_frames) and frames_csv.exists():
+        return hit.iloc[0].to_dict()
+    t0 = time.perf_counter()
+    seqs = load_sequences(data["kind"], data["root"], **data["options"])
+    model = load_trained(run, device=ctx.device)
+    res = evaluate(model, seqs, mode=mode, lr=online["lr"], steps_per_frame=online.get("steps_per_frame", 1),
+                   preset=preset, max_frames=online.get("max_frames"), device=ctx.device,
+                   keep_frames=keep_frames)
+    frames_csv.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(frames_csv, res["frames"].to_csv(index=False))
+    if keep_frames:
+        _save_predictions(ctx, key, res["predictions"])
+    row = {"key": key, "label": row_label(method, use_coarse, oa), "method": method, "use_coarse": use_coarse,
+           "oa": oa, "source": source, "train_density": _nan(train_density), "target": target,
+           "test_density": _nan(test_density), "condition": condition or "", "seed": seed,
+           **{m: res["overall"][m] for m in ("mae", "rmse", "imae", "irmse")},
+           "n_videos": len(seqs), "n_frames": int(len(res["frames"])), "skipped": res["skipped"],
+           "frames_csv": os.path.relpath(frames_csv, ctx.out), "run_dir": os.path.relpath(run, ctx.out),
+           "seconds": round(time.perf_counter() - t0, 3)}
+    store = read_store(ctx)
+    store = pd.concat([store[store["key"] != key], pd.DataFrame([row])], ignore_index=True)
+    _write_store(ctx, store)
+    return row
+
+
+def _nan(x: float | None) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _save_predictions(ctx: Context, key: str, predictions: dict[str, dict[int, Any]]) -> None:
+    """Kept predicted depth maps (for Fig. 4) as safetensors: name '<video>/<index>'."""
+    from .checkpoint import save_weights
+
+    flat = {f"{video}/{i}": depth for video, frames in predictions.items() for i, depth in frames.items()}
+    if flat:
+        save_weights(ctx.out / "store" / "predictions" / f"{key}.safetensors", flat, kind="predictions")
+
+
+def load_predictions(ctx: Context, key: str) -> dict[str, Any]:
+    """The depth maps kept by :func:`evaluate_cell` (``keep_frames``) for store row ``key``."""
+    from .checkpoint import load_weights
+
+    return load_weights(ctx.out / "store" / "predictions" / f"{key}.safetensors", kind="predictions")
+
+
+def frames_of(ctx: Context, row: dict[str, Any] | pd.Series) -> pd.DataFrame:
+    """The per-frame table of one store row."""
+    return pd.read_csv(ctx.out / row["frames_csv"])
+
+
+# ------------------------------------------------------------------------------------------- data
+
+def prepare_data(ctx: Context, *, seed: int = 0) -> dict[str, Any]:
+    """Generate the procedural worlds that no real root replaces, and check every root reads.
+
+    A world already generated for the same spec and seed (its ``manifest.json`` matches) is not rendered again.
+    Returns the manifest {domain: {"root", "generated", "sequences": [{name, frames, height, width}]}} and writes
+    it to ``OUT/data/manifest.json``.
+    """
+    from data_prep.worlds import generate_all  # noqa: PLC0415 - the renderer is only needed here
+
+    data_dir = ctx.out / "data"
+    synth = {k: v for k, v in ctx.profile["data"].items() if k in ("vkitti2", "kitti", "void")
+             and ctx.roots[k] == data_dir / k}
+    if synth:
+        stamp = data_dir / "spec.json"
+        want = {"spec": synth, "seed": seed}
+        if not stamp.exists() or atomic.read_json(stamp) != want or not all((data_dir / k).exists() for k in synth):
+            generate_all(data_dir, synth, seed=seed)
+            atomic.write_json(stamp, want)
+    manifest: dict[str, Any] = {}
+    for domain in ("vkitti2", "kitti", "void", "kitti_real"):
+        kind = "kitti" if domain == "kitti_real" else domain
+        root = ctx.roots[domain]
+        if not root.exists():
+            manifest[domain] = {"root": str(root), "missing": True}
+            continue
+        splits = {"kitti": ["train", "val"], "void": ["train", "test"], "vkitti2": [None]}[kind]
+        seqs_info = []
+        for split in splits:
+            opts = {"split": split} if split else {}
+            try:
+                seqs = load_sequences(kind, root, **opts)
+            except (FileNotFoundError, ValueError):
+                if domain == "kitti_real" or split == "train":
+                    continue
+                raise
+            for s in seqs:
+                first = s[0]
+                seqs_info.append({"name": s.name, "split": split, "frames": len(s),
+                                  "height": int(first["image"].shape[-2]), "width": int(first["image"].shape[-1])})
+        manifest[domain] = {"root": str(root), "generated": domain in synth, "sequences": seqs_info}
+    atomic.write_json(data_dir / "manifest.json", manifest)
+    return manifest
+
+
+# ------------------------------------------------------------------------------------------- tables
+
+TABLE1_ROWS = [("lf", False, False), ("lf", False, True), ("bml", False, False), ("bml", False, True),
+               ("lf", True, False), ("lf", True, True), ("bml", True, False), ("bml", True, True),
+               ("dml", True, False), ("dml", True, True)]
+METHOD_ROWS = [("lf", True, False), ("lf", True, True), ("bml", True, False), ("bml", True, True),
+               ("dml", True, False), ("dml", True, True)]
+FIG4_LABELS = ("L_f", "L_f+OA", "BML+OA", "DML+OA")
+
+
+def _seeds(ctx: Context, seeds: list[int] | None) -> list[int]:
+    return list(seeds if seeds is not None else ctx.profile["seeds"])
+
+
+def run_table_1(ctx: Context, *, seeds: list[int] | None = None,
+                targets: tuple[str, ...] = ("kitti", "kitti_real"), keep_frames: tuple[int, ...] = (1, 5, 9)
+                ) -> pd.DataFrame:
+    """Table I: ten rows (a)-(j), source vkitti2 at 5 %, on the kitti-like videos and the real KITTI frames.
+
+    The first seed keeps the predicted depth of ``keep_frames`` for Fig. 4's four rows.
+    """
+    rows = []
+    for seed in _seeds(ctx, seeds):
+        for target in targets:
+            if target == "kitti_real" and not ctx.roots["kitti_real"].exists():
+                continue
+            for method, use_coarse, oa in TABLE1_ROWS:
+                keep = keep_frames if (seed == _seeds(ctx, seeds)[0] and target == "kitti"
+                                       and row_label(method, use_coarse, oa) in FIG4_LABELS) else ()
+                rows.append(evaluate_cell(ctx, method=method, use_coarse=use_coarse, oa=oa, source="vkitti2",
+                                          train_density=0.05, target=target, seed=seed, keep_frames=keep))
+    return pd.DataFrame(rows)
+
+
+def run_table_2(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
+    """Table II: models pre-trained on the void-like world, adapted on the kitti-like videos."""
+    return pd.DataFrame([evaluate_cell(ctx, method=m, use_coarse=c, oa=oa, source="void", train_density=None,
+                                       target="kitti", seed=seed)
+                         for seed in _seeds(ctx, seeds) for m, c, oa in METHOD_ROWS])
+
+
+def run_table_3(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
+    """Table III: training density x test density x {L_f, L_f+OA, BML(+OA), DML(+OA)} (no-OA cells for the (*))."""
+    g = ctx.profile["grid"]
+    return pd.DataFrame([evaluate_cell(ctx, method=m, use_coarse=True, oa=oa, source="vkitti2", train_density=tr,
+                                       target="kitti", test_density=te, seed=seed)
+                         for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
+                         for te in g["test_densities"] for m, _, oa in METHOD_ROWS])
+
+
+def run_table_4(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
+    """Table IV: no CoarseNet, training density varies, test density 5 %."""
+    g = ctx.profile["grid"]
+    return pd.DataFrame([evaluate_cell(ctx, method=m, use_coarse=False, oa=oa, source="vkitti2", train_density=tr,
+                                       target="kitti", test_density=0.05, seed=seed)
+                         for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
+                         for m, oa in (("lf", False), ("lf", True), ("bml", False), ("bml", True))])
+
+
+def run_table_5(ctx: Context, *, seeds: list[int] | None = None,
+                conditions: tuple[str, ...] = ("clone", "fog", "morning", "overcast", "rain", "sunset")
+                ) -> pd.DataFrame:
+    """Table V: models pre-trained on the kitti-like train split, adapted on vkitti-like Scene01 per condition."""
+    return pd.DataFrame([evaluate_cell(ctx, method=m, use_coarse=True, oa=oa, source="kitti", train_density=None,
+                                       target="vkitti2", test_density=0.05, condition=cond, seed=seed)
+                         for seed in _seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS])

@@ -1,0 +1,71 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 02 — Baseline training with $\mathcal{L}_f$
+#
+# The self-supervised baseline: Adam on
+# $\mathcal{L}_f = w_{sd}\mathcal{L}_{sd} + w_{ph}\mathcal{L}_{ph} + w_{sm}\mathcal{L}_{sm}$ (paper Eq. 4) on
+# the vkitti-like source at 5 % binomial density, with CoarseNet (rows (e)/(f) of Table I) and without it
+# (the "(-)" rows (a)/(b): the sparse depth goes straight into DepthNet). Training pairs are
+# $D_t = (I_{t-1}, I_t, S_t)$ from consecutive frames.
+#
+# Runs are cached by their configuration: re-running this notebook reuses finished runs and resumes
+# interrupted ones from their last checkpoint.
+
+# %% tags=["parameters"]
+PROFILE = "quick"  # smoke | quick | full | paper
+OUT_DIR = "results/quick"  # data, runs, result store, executed notebooks
+SEED = 0  # first seed; the profile lists the seeds of the multi-seed tables
+DEVICE = "auto"  # "auto": CUDA when present, else CPU
+FIGURES_DIR = "paper_figures"
+VKITTI2_ROOT = None  # a real Virtual KITTI 2 root replaces the vkitti-like world
+KITTI_ROOT = None  # a real KITTI (depth completion + raw) root replaces the kitti-like world
+VOID_ROOT = None  # a real VOID root replaces the void-like world
+KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
+
+# %% [markdown]
+# Derived values (never in the parameters cell, so that papermill's injected values reach them):
+
+# %%
+from metacomp_lite import experiments as X
+
+ctx = X.context(PROFILE, OUT_DIR, device=DEVICE,
+                roots={"vkitti2": VKITTI2_ROOT, "kitti": KITTI_ROOT, "void": VOID_ROOT, "kitti_real": KITTI_REAL_ROOT})
+SEEDS = [SEED + s - ctx.profile["seeds"][0] for s in ctx.profile["seeds"]]
+print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
+
+from metacomp_lite import viz
+
+# %%
+runs = {
+    "L_f(-)": X.train_model(ctx, method="lf", use_coarse=False, source="vkitti2", train_density=0.05, seed=SEED),
+    "L_f": X.train_model(ctx, method="lf", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED),
+}
+runs
+
+# %% [markdown]
+# ## Loss curves
+
+# %%
+fig_loss = viz.plot_loss_curves(runs)
+
+# %% [markdown]
+# ## A few predictions against the ground truth (source domain)
+
+# %%
+fig_pred = viz.show_predictions(ctx, runs, domain="vkitti2")
+
+# %%
+viz.save_outputs(ctx, "02_baseline_training", figures={"loss_curves": fig_loss, "predictions": fig_pred},
+                 data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": viz.final_losses(runs)})

@@ -1,0 +1,74 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 05 — Online adaptation and the evaluation tool (Table I, Figs. 5 and 6)
+#
+# The protocol of the paper's evaluation tool, exactly: for each target video, reset to the pre-trained model
+# (and a fresh Adam); for each frame, **score first** with the current weights, **then adapt** on that frame
+# ($D_t=(I_{t-1},I_t,S_t)$; frame 0 has no previous frame and is only scored). Mean over the frames of a video,
+# then over the videos. OA uses each method's own scheme: $\mathcal{L}_f$ for the baseline, $\mathcal{L}_{f+c}$
+# for BML, and for DML Eq. 7 (pose first, CoarseNet with $\mathcal{L}_c$, then DepthNet and PoseNet with
+# $\mathcal{L}_f$).
+#
+# Rows (a)–(j) of Table I on the kitti-like videos and on the real KITTI frames.
+
+# %% tags=["parameters"]
+PROFILE = "quick"  # smoke | quick | full | paper
+OUT_DIR = "results/quick"  # data, runs, result store, executed notebooks
+SEED = 0  # first seed; the profile lists the seeds of the multi-seed tables
+DEVICE = "auto"  # "auto": CUDA when present, else CPU
+FIGURES_DIR = "paper_figures"
+VKITTI2_ROOT = None  # a real Virtual KITTI 2 root replaces the vkitti-like world
+KITTI_ROOT = None  # a real KITTI (depth completion + raw) root replaces the kitti-like world
+VOID_ROOT = None  # a real VOID root replaces the void-like world
+KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
+
+# %% [markdown]
+# Derived values (never in the parameters cell, so that papermill's injected values reach them):
+
+# %%
+from metacomp_lite import experiments as X
+
+ctx = X.context(PROFILE, OUT_DIR, device=DEVICE,
+                roots={"vkitti2": VKITTI2_ROOT, "kitti": KITTI_ROOT, "void": VOID_ROOT, "kitti_real": KITTI_REAL_ROOT})
+SEEDS = [SEED + s - ctx.profile["seeds"][0] for s in ctx.profile["seeds"]]
+print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
+
+from metacomp_lite import viz
+
+# %%
+cells = X.run_table_1(ctx, seeds=SEEDS)
+cells[["label", "target", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
+
+# %%
+from metacomp_lite import report
+
+t1 = report.table_1(X.read_store(ctx), target="kitti")
+t1.display
+
+# %%
+t1_real = report.table_1(X.read_store(ctx), target="kitti_real")
+t1_real.display
+
+# %% [markdown]
+# ## RMSE against the adaptation step (the panels of Fig. 5 on the short video, the curve of Fig. 6 on the long one)
+
+# %%
+curves = viz.curves_for(ctx, target="kitti", seed=SEEDS[0])
+fig5 = viz.figure_5_from(curves, video="short")
+fig6 = viz.figure_6_from(curves, video="long")
+
+# %%
+viz.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6},
+                 tables={"table_1": t1.numeric, "table_1_real": t1_real.numeric, "cells": cells})

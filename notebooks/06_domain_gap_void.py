@@ -1,0 +1,55 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 06 — A far source domain: pre-training on VOID (Table II)
+#
+# The same three methods pre-trained on the void-like indoor world (0.2–5 m, ~0.5 % sparse points, 4:3 images)
+# and adapted online on the kitti-like videos: a large gap in depth range, density, resolution and content.
+
+# %% tags=["parameters"]
+PROFILE = "quick"  # smoke | quick | full | paper
+OUT_DIR = "results/quick"  # data, runs, result store, executed notebooks
+SEED = 0  # first seed; the profile lists the seeds of the multi-seed tables
+DEVICE = "auto"  # "auto": CUDA when present, else CPU
+FIGURES_DIR = "paper_figures"
+VKITTI2_ROOT = None  # a real Virtual KITTI 2 root replaces the vkitti-like world
+KITTI_ROOT = None  # a real KITTI (depth completion + raw) root replaces the kitti-like world
+VOID_ROOT = None  # a real VOID root replaces the void-like world
+KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
+
+# %% [markdown]
+# Derived values (never in the parameters cell, so that papermill's injected values reach them):
+
+# %%
+from metacomp_lite import experiments as X
+
+ctx = X.context(PROFILE, OUT_DIR, device=DEVICE,
+                roots={"vkitti2": VKITTI2_ROOT, "kitti": KITTI_ROOT, "void": VOID_ROOT, "kitti_real": KITTI_REAL_ROOT})
+SEEDS = [SEED + s - ctx.profile["seeds"][0] for s in ctx.profile["seeds"]]
+print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
+
+from metacomp_lite import viz
+
+# %%
+cells = X.run_table_2(ctx, seeds=SEEDS)
+cells[["label", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
+
+# %%
+from metacomp_lite import report
+
+t2 = report.table_2(X.read_store(ctx))
+t2.display
+
+# %%
+viz.save_outputs(ctx, "06_domain_gap_void", tables={"table_2": t2.numeric, "cells": cells})

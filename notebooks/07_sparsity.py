@@ -1,0 +1,62 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 07 — Adaptability to depth sparsity (Tables III and IV)
+#
+# Models trained on the vkitti-like source at 1, 2.5, 5 and 10 % binomial density, tested on the kitti-like videos
+# with their LiDAR sparse maps resampled to 1, 2.5 and 5 %. Table IV repeats the training-density sweep without
+# CoarseNet at a 5 % test density. A (*) marks a cell where online adaptation brings no improvement.
+
+# %% tags=["parameters"]
+PROFILE = "quick"  # smoke | quick | full | paper
+OUT_DIR = "results/quick"  # data, runs, result store, executed notebooks
+SEED = 0  # first seed; the profile lists the seeds of the multi-seed tables
+DEVICE = "auto"  # "auto": CUDA when present, else CPU
+FIGURES_DIR = "paper_figures"
+VKITTI2_ROOT = None  # a real Virtual KITTI 2 root replaces the vkitti-like world
+KITTI_ROOT = None  # a real KITTI (depth completion + raw) root replaces the kitti-like world
+VOID_ROOT = None  # a real VOID root replaces the void-like world
+KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
+
+# %% [markdown]
+# Derived values (never in the parameters cell, so that papermill's injected values reach them):
+
+# %%
+from metacomp_lite import experiments as X
+
+ctx = X.context(PROFILE, OUT_DIR, device=DEVICE,
+                roots={"vkitti2": VKITTI2_ROOT, "kitti": KITTI_ROOT, "void": VOID_ROOT, "kitti_real": KITTI_REAL_ROOT})
+SEEDS = [SEED + s - ctx.profile["seeds"][0] for s in ctx.profile["seeds"]]
+print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
+
+from metacomp_lite import viz
+
+# %%
+cells3 = X.run_table_3(ctx, seeds=SEEDS)
+cells4 = X.run_table_4(ctx, seeds=SEEDS)
+len(cells3), len(cells4)
+
+# %%
+from metacomp_lite import report
+
+t3 = report.table_3(X.read_store(ctx))
+t3.display
+
+# %%
+t4 = report.table_4(X.read_store(ctx))
+t4.display
+
+# %%
+viz.save_outputs(ctx, "07_sparsity", tables={"table_3": t3.numeric, "table_4": t4.numeric,
+                                             "cells_3": cells3, "cells_4": cells4})

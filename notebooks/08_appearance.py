@@ -1,0 +1,56 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 08 — Adaptability to image content (Table V)
+#
+# Models pre-trained on the kitti-like training videos and adapted online on one vkitti-like scene (Scene01)
+# rendered under its six conditions: identical geometry and sparse input, different appearance. The mean and
+# the standard deviation over the six conditions measure accuracy and stability.
+
+# %% tags=["parameters"]
+PROFILE = "quick"  # smoke | quick | full | paper
+OUT_DIR = "results/quick"  # data, runs, result store, executed notebooks
+SEED = 0  # first seed; the profile lists the seeds of the multi-seed tables
+DEVICE = "auto"  # "auto": CUDA when present, else CPU
+FIGURES_DIR = "paper_figures"
+VKITTI2_ROOT = None  # a real Virtual KITTI 2 root replaces the vkitti-like world
+KITTI_ROOT = None  # a real KITTI (depth completion + raw) root replaces the kitti-like world
+VOID_ROOT = None  # a real VOID root replaces the void-like world
+KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
+
+# %% [markdown]
+# Derived values (never in the parameters cell, so that papermill's injected values reach them):
+
+# %%
+from metacomp_lite import experiments as X
+
+ctx = X.context(PROFILE, OUT_DIR, device=DEVICE,
+                roots={"vkitti2": VKITTI2_ROOT, "kitti": KITTI_ROOT, "void": VOID_ROOT, "kitti_real": KITTI_REAL_ROOT})
+SEEDS = [SEED + s - ctx.profile["seeds"][0] for s in ctx.profile["seeds"]]
+print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
+
+from metacomp_lite import viz
+
+# %%
+cells = X.run_table_5(ctx, seeds=SEEDS)
+cells[["label", "condition", "seed", "rmse", "skipped"]]
+
+# %%
+from metacomp_lite import report
+
+t5 = report.table_5(X.read_store(ctx))
+t5.display
+
+# %%
+viz.save_outputs(ctx, "08_appearance", tables={"table_5": t5.numeric, "cells": cells})

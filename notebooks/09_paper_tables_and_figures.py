@@ -1,0 +1,62 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 09 — Every table and figure of the paper, from the result store
+#
+# Runs from a finished result store without training anything: Tables I–V (ours beside the paper's), the claims
+# summary (each claim of the paper marked holds / fails with the numbers), Figures 4–6 and the three schematic
+# figures, all written to `FIGURES_DIR` (PNG + PDF, CSV + Markdown + LaTeX) with a README that shows them.
+
+# %% tags=["parameters"]
+PROFILE = "quick"  # smoke | quick | full | paper
+OUT_DIR = "results/quick"  # data, runs, result store, executed notebooks
+SEED = 0  # first seed; the profile lists the seeds of the multi-seed tables
+DEVICE = "auto"  # "auto": CUDA when present, else CPU
+FIGURES_DIR = "paper_figures"
+VKITTI2_ROOT = None  # a real Virtual KITTI 2 root replaces the vkitti-like world
+KITTI_ROOT = None  # a real KITTI (depth completion + raw) root replaces the kitti-like world
+VOID_ROOT = None  # a real VOID root replaces the void-like world
+KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
+
+# %% [markdown]
+# Derived values (never in the parameters cell, so that papermill's injected values reach them):
+
+# %%
+from metacomp_lite import experiments as X
+
+ctx = X.context(PROFILE, OUT_DIR, device=DEVICE,
+                roots={"vkitti2": VKITTI2_ROOT, "kitti": KITTI_ROOT, "void": VOID_ROOT, "kitti_real": KITTI_REAL_ROOT})
+SEEDS = [SEED + s - ctx.profile["seeds"][0] for s in ctx.profile["seeds"]]
+print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
+
+from metacomp_lite import viz
+
+# %%
+from metacomp_lite import report
+
+store = X.read_store(ctx)
+print(f"{len(store)} evaluations in the store")
+
+# %%
+tables = report.write_tables(store, FIGURES_DIR)
+claims = report.claims(store)
+viz.claims_frame(claims)
+
+# %%
+figures = viz.paper_figures(ctx, FIGURES_DIR, seed=SEEDS[0])
+sorted(figures)
+
+# %%
+readme = viz.paper_readme(ctx, FIGURES_DIR, tables=tables, claims=claims, figures=figures)
+print(readme)
