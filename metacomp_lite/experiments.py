@@ -134,33 +134,99 @@ def target_spec(ctx: Context, target: str, *, test_density: float | None = None,
 
 # ------------------------------------------------------------------------------------------- training
 
-def train_model(ctx: Context, *, method: str, use_coarse: bool = True, source: str = "vkitti2",
-                train_density: float | None = 0.05, seed: int = 0) -> Path:
-    """Train (or find finished, or resume) one model of the grid; returns its run folder.
+def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str = "vkitti2",
+             train_density: float | None = 0.05, seed: int = 0) -> dict[str, Any]:
+    """The resolved training run of one grid model: ``{"out_dir", "kwargs" (of train), "init": spec or None}``.
 
-    Meta-training (BML/DML) starts from the L_f model of the same cell when the profile says
-    ``init_from_lf`` (the CPU profiles; see docs/decisions.md), else from scratch (``paper``).
+    Meta-training (BML/DML) starts from the L_f model of the same cell when the profile says ``init_from_lf``
+    (the CPU profiles; see docs/decisions.md), else from scratch (``paper``). The folder name carries a hash of
+    the whole configuration, so a changed profile never reuses a stale run.
     """
     if source != "vkitti2":
         train_density = None
     hp = dict(ctx.profile["train"][method])
+    warm = hp.pop("init_from_lf", False) and method != "lf"
     data = source_spec(ctx, source, train_density)
     model_config = {**ctx.profile["model"], "use_coarse": use_coarse}
-    init_from = None
-    if method != "lf" and hp.pop("init_from_lf", False):
-        init_from = str(train_model(ctx, method="lf", use_coarse=use_coarse, source=source,
-                                    train_density=train_density, seed=seed))
-    else:
-        hp.pop("init_from_lf", None)
+    init = (run_spec(ctx, method="lf", use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
+            if warm else None)
+    init_from = init["out_dir"] if init else None
     key = config_hash({"method": method, "data": data, "model": model_config, "hp": hp, "seed": seed,
                        "init_from": init_from})
     dens = "native" if train_density is None else f"{train_density:g}"
-    name = f"{method}{'' if use_coarse else '-nc'}_{source}_d{dens}_s{seed}-{key}"
-    return train(method=method, data=data, out_dir=ctx.out / "runs" / name, model_config=model_config,
-                 steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"],
-                 lr=hp["lr"], alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed,
-                 device=ctx.device, ckpt_every=hp.get("ckpt_every", 50), init_from=init_from,
-                 progress=ctx.progress)
+    out_dir = str(ctx.out / "runs" / f"{method}{'' if use_coarse else '-nc'}_{source}_d{dens}_s{seed}-{key}")
+    kwargs = dict(method=method, data=data, out_dir=out_dir, model_config=model_config,
+                  steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"], lr=hp["lr"],
+                  alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed,
+                  device=ctx.device, ckpt_every=hp.get("ckpt_every", 50), init_from=init_from)
+    return {"out_dir": out_dir, "kwargs": kwargs, "init": init}
+
+
+def _is_done(out_dir: str) -> bool:
+    return (Path(out_dir) / "final.json").exists()
+
+
+def _train_job(kwargs: dict[str, Any], threads: int | None) -> str:
+    """One training run (in this process or a worker); returns its folder."""
+    import torch  # noqa: PLC0415
+
+    if threads:
+        torch.set_num_threads(threads)
+    return str(train(progress=False, **kwargs))
+
+
+def train_models(ctx: Context, specs: list[dict[str, Any]]) -> list[Path]:
+    """Train every run of ``specs`` that is not finished (and the L_f runs they start from), in waves.
+
+    With ``profile["workers"] > 1`` the runs of a wave go to a pool of worker processes with
+    ``profile["threads"]`` torch threads each (small CPU convolutions scale badly with threads; two
+    single-threaded runs side by side beat one two-threaded run). Runs are independent and deterministic, so
+    the result does not depend on the number of workers.
+    """
+    waves: list[dict[str, dict[str, Any]]] = [{}, {}]
+    for spec in specs:
+        if spec["init"] is not None and not _is_done(spec["init"]["out_dir"]):
+            waves[0][spec["init"]["out_dir"]] = spec["init"]["kwargs"]
+        if not _is_done(spec["out_dir"]):
+            waves[1 if spec["init"] is not None else 0][spec["out_dir"]] = spec["kwargs"]
+    for wave in waves:
+        _map(ctx, _train_job, [(kw, ctx.profile.get("threads")) for kw in wave.values()],
+             desc=f"training {len(wave)} model(s)")
+    return [Path(s["out_dir"]) for s in specs]
+
+
+def train_model(ctx: Context, *, method: str, use_coarse: bool = True, source: str = "vkitti2",
+                train_density: float | None = 0.05, seed: int = 0) -> Path:
+    """Train (or find finished, or resume) one model of the grid; returns its run folder."""
+    spec = run_spec(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
+    return train_models(ctx, [spec])[0]
+
+
+def _map(ctx: Context, fn: Any, jobs: list[tuple], *, desc: str) -> list[Any]:
+    """``[fn(*job) for job in jobs]``, in a process pool when the profile has ``workers > 1``."""
+    if not jobs:
+        return []
+    workers = min(int(ctx.profile.get("workers", 1)), len(jobs))
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    bar = tqdm(total=len(jobs), desc=desc, disable=not ctx.progress, leave=False)
+    try:
+        if workers <= 1:
+            out = []
+            for job in jobs:
+                out.append(fn(*job))
+                bar.update(1)
+            return out
+        import multiprocessing as mp  # noqa: PLC0415
+        from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
+
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(fn, *job) for job in jobs]
+            for fut in futures:
+                fut.add_done_callback(lambda _f: bar.update(1))
+            return [f.result() for f in futures]
+    finally:
+        bar.close()
 
 
 # ------------------------------------------------------------------------------------------- store
@@ -178,62 +244,94 @@ def _write_store(ctx: Context, df: pd.DataFrame) -> None:
     atomic.write_text(ctx.store_path, df[STORE_COLUMNS].to_csv(index=False))
 
 
-def evaluate_cell(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, source: str = "vkitti2",
-                  train_density: float | None = 0.05, target: str = "kitti", test_density: float | None = None,
-                  condition: str | None = None, seed: int = 0, keep_frames: tuple[int, ...] = ()) -> dict[str, Any]:
-    """One cell of a table: train (cached) the model, run the evaluation tool (cached), store the row.
-
-    ``oa=True`` adapts online with the method's own scheme (L_f for the baseline, L_{f+c} for BML, Eq. 7 for
-    DML); ``oa=False`` is inference only. Returns the store row (a dict).
-    """
+def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, source: str = "vkitti2",
+              train_density: float | None = 0.05, target: str = "kitti", test_density: float | None = None,
+              condition: str | None = None, seed: int = 0, keep_frames: tuple[int, ...] = ()) -> dict[str, Any]:
+    """The resolved evaluation of one table cell: its training run, target data, mode and store key."""
     if source != "vkitti2":
         train_density = None
-    run = train_model(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density,
-                      seed=seed)
+    run = run_spec(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
     data, preset = target_spec(ctx, target, test_density=test_density, condition=condition)
     online = dict(ctx.profile["online"])
     mode = method if oa else "none"
-    cell = {"run": run.name, "data": data, "preset": preset, "mode": mode, "online": online}
-    key = config_hash(cell)
-    store = read_store(ctx)
-    hit = store[store["key"] == key]
-    frames_csv = ctx.out / "store" / "frames" / f"{key}.csv"
-    if len(hit) and (not keep_frames) and frames_csv.exists():
-        return hit.iloc[0].to_dict()
+    key = config_hash({"run": Path(run["out_dir"]).name, "data": data, "preset": preset, "mode": mode,
+                       "online": online})
+    meta = {"key": key, "label": row_label(method, use_coarse, oa), "method": method, "use_coarse": use_coarse,
+            "oa": oa, "source": source, "train_density": _nan(train_density), "target": target,
+            "test_density": _nan(test_density), "condition": condition or "", "seed": seed}
+    return {"key": key, "run": run, "data": data, "preset": preset, "mode": mode, "online": online,
+            "keep_frames": tuple(keep_frames), "row": meta}
+
+
+def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) -> dict[str, Any]:
+    """Run the evaluation tool for one cell (in this process or a worker); writes its per-frame table."""
+    import torch  # noqa: PLC0415
+
+    if threads:
+        torch.set_num_threads(threads)
     t0 = time.perf_counter()
+    data, online = cell["data"], cell["online"]
     seqs = load_sequences(data["kind"], data["root"], **data["options"])
-    model = load_trained(run, device=ctx.device)
-    res = evaluate(model, seqs, mode=mode, lr=online["lr"], steps_per_frame=online.get("steps_per_frame", 1),
-                   preset=preset, max_frames=online.get("max_frames"), device=ctx.device,
-                   keep_frames=keep_frames)
+    model = load_trained(cell["run"]["out_dir"], device=device)
+    res = evaluate(model, seqs, mode=cell["mode"], lr=online["lr"], steps_per_frame=online.get("steps_per_frame", 1),
+                   preset=cell["preset"], max_frames=online.get("max_frames"), device=device,
+                   keep_frames=cell["keep_frames"])
+    out_dir = Path(out)
+    frames_csv = out_dir / "store" / "frames" / f"{cell['key']}.csv"
     frames_csv.parent.mkdir(parents=True, exist_ok=True)
     atomic.write_text(frames_csv, res["frames"].to_csv(index=False))
-    if keep_frames:
-        _save_predictions(ctx, key, res["predictions"])
-    row = {"key": key, "label": row_label(method, use_coarse, oa), "method": method, "use_coarse": use_coarse,
-           "oa": oa, "source": source, "train_density": _nan(train_density), "target": target,
-           "test_density": _nan(test_density), "condition": condition or "", "seed": seed,
-           **{m: res["overall"][m] for m in ("mae", "rmse", "imae", "irmse")},
-           "n_videos": len(seqs), "n_frames": int(len(res["frames"])), "skipped": res["skipped"],
-           "frames_csv": os.path.relpath(frames_csv, ctx.out), "run_dir": os.path.relpath(run, ctx.out),
-           "seconds": round(time.perf_counter() - t0, 3)}
+    if cell["keep_frames"]:
+        _save_predictions(out_dir, cell["key"], res["predictions"])
+    return {**cell["row"], **{m: res["overall"][m] for m in ("mae", "rmse", "imae", "irmse")},
+            "n_videos": len(seqs), "n_frames": int(len(res["frames"])), "skipped": res["skipped"],
+            "frames_csv": os.path.relpath(frames_csv, out_dir), "run_dir": os.path.relpath(cell["run"]["out_dir"], out_dir),
+            "seconds": round(time.perf_counter() - t0, 3)}
+
+
+def _cached(ctx: Context, store: pd.DataFrame, cell: dict[str, Any]) -> dict[str, Any] | None:
+    hit = store[store["key"] == cell["key"]]
+    if not len(hit) or not (ctx.out / "store" / "frames" / f"{cell['key']}.csv").exists():
+        return None
+    if cell["keep_frames"] and not (ctx.out / "store" / "predictions" / f"{cell['key']}.safetensors").exists():
+        return None
+    return hit.iloc[-1].to_dict()
+
+
+def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
+    """Evaluate many cells: train the missing models (in waves), run the missing evaluations, store the rows.
+
+    Finished cells are read back from the store; the store is written by this process only (workers return
+    their rows), atomically after each batch of evaluations.
+    """
+    specs = [cell_spec(ctx, **c) for c in cells]
+    train_models(ctx, [s["run"] for s in specs])
     store = read_store(ctx)
-    store = pd.concat([store[store["key"] != key], pd.DataFrame([row])], ignore_index=True)
-    _write_store(ctx, store)
-    return row
+    todo = {s["key"]: s for s in specs if _cached(ctx, store, s) is None}
+    rows = _map(ctx, _eval_job, [(s, str(ctx.out), ctx.device, ctx.profile.get("threads")) for s in todo.values()],
+                desc=f"evaluating {len(todo)} cell(s)")
+    if rows:
+        store = read_store(ctx)
+        store = pd.concat([store[~store["key"].isin(todo)], pd.DataFrame(rows)], ignore_index=True)
+        _write_store(ctx, store)
+    return pd.DataFrame([_cached(ctx, store, s) for s in specs])
+
+
+def evaluate_cell(ctx: Context, **cell: Any) -> dict[str, Any]:
+    """One cell of a table (see :func:`cell_spec` for the keywords): train (cached), evaluate (cached), store."""
+    return evaluate_cells(ctx, [cell]).iloc[0].to_dict()
 
 
 def _nan(x: float | None) -> float:
     return math.nan if x is None else float(x)
 
 
-def _save_predictions(ctx: Context, key: str, predictions: dict[str, dict[int, Any]]) -> None:
+def _save_predictions(out_dir: Path, key: str, predictions: dict[str, dict[int, Any]]) -> None:
     """Kept predicted depth maps (for Fig. 4) as safetensors: name '<video>/<index>'."""
     from .checkpoint import save_weights
 
     flat = {f"{video}/{i}": depth for video, frames in predictions.items() for i, depth in frames.items()}
     if flat:
-        save_weights(ctx.out / "store" / "predictions" / f"{key}.safetensors", flat, kind="predictions")
+        save_weights(out_dir / "store" / "predictions" / f"{key}.safetensors", flat, kind="predictions")
 
 
 def load_predictions(ctx: Context, key: str) -> dict[str, Any]:
@@ -323,40 +421,40 @@ def run_table_1(ctx: Context, *, seeds: list[int] | None = None,
             for method, use_coarse, oa in TABLE1_ROWS:
                 keep = keep_frames if (seed == _seeds(ctx, seeds)[0] and target == "kitti"
                                        and row_label(method, use_coarse, oa) in FIG4_LABELS) else ()
-                rows.append(evaluate_cell(ctx, method=method, use_coarse=use_coarse, oa=oa, source="vkitti2",
-                                          train_density=0.05, target=target, seed=seed, keep_frames=keep))
-    return pd.DataFrame(rows)
+                rows.append(dict(method=method, use_coarse=use_coarse, oa=oa, source="vkitti2",
+                                 train_density=0.05, target=target, seed=seed, keep_frames=keep))
+    return evaluate_cells(ctx, rows)
 
 
 def run_table_2(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
     """Table II: models pre-trained on the void-like world, adapted on the kitti-like videos."""
-    return pd.DataFrame([evaluate_cell(ctx, method=m, use_coarse=c, oa=oa, source="void", train_density=None,
-                                       target="kitti", seed=seed)
-                         for seed in _seeds(ctx, seeds) for m, c, oa in METHOD_ROWS])
+    return evaluate_cells(ctx, [dict(method=m, use_coarse=c, oa=oa, source="void", train_density=None,
+                                     target="kitti", seed=seed)
+                                for seed in _seeds(ctx, seeds) for m, c, oa in METHOD_ROWS])
 
 
 def run_table_3(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
     """Table III: training density x test density x {L_f, L_f+OA, BML(+OA), DML(+OA)} (no-OA cells for the (*))."""
     g = ctx.profile["grid"]
-    return pd.DataFrame([evaluate_cell(ctx, method=m, use_coarse=True, oa=oa, source="vkitti2", train_density=tr,
-                                       target="kitti", test_density=te, seed=seed)
-                         for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
-                         for te in g["test_densities"] for m, _, oa in METHOD_ROWS])
+    return evaluate_cells(ctx, [dict(method=m, use_coarse=True, oa=oa, source="vkitti2", train_density=tr,
+                                     target="kitti", test_density=te, seed=seed)
+                                for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
+                                for te in g["test_densities"] for m, _, oa in METHOD_ROWS])
 
 
 def run_table_4(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
     """Table IV: no CoarseNet, training density varies, test density 5 %."""
     g = ctx.profile["grid"]
-    return pd.DataFrame([evaluate_cell(ctx, method=m, use_coarse=False, oa=oa, source="vkitti2", train_density=tr,
-                                       target="kitti", test_density=0.05, seed=seed)
-                         for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
-                         for m, oa in (("lf", False), ("lf", True), ("bml", False), ("bml", True))])
+    return evaluate_cells(ctx, [dict(method=m, use_coarse=False, oa=oa, source="vkitti2", train_density=tr,
+                                     target="kitti", test_density=0.05, seed=seed)
+                                for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
+                                for m, oa in (("lf", False), ("lf", True), ("bml", False), ("bml", True))])
 
 
 def run_table_5(ctx: Context, *, seeds: list[int] | None = None,
                 conditions: tuple[str, ...] = ("clone", "fog", "morning", "overcast", "rain", "sunset")
                 ) -> pd.DataFrame:
     """Table V: models pre-trained on the kitti-like train split, adapted on vkitti-like Scene01 per condition."""
-    return pd.DataFrame([evaluate_cell(ctx, method=m, use_coarse=True, oa=oa, source="kitti", train_density=None,
-                                       target="vkitti2", test_density=0.05, condition=cond, seed=seed)
-                         for seed in _seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS])
+    return evaluate_cells(ctx, [dict(method=m, use_coarse=True, oa=oa, source="kitti", train_density=None,
+                                     target="vkitti2", test_density=0.05, condition=cond, seed=seed)
+                                for seed in _seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS])

@@ -42,6 +42,8 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
 PROFILES: dict[str, dict[str, Any]] = {
     "smoke": {
         "seeds": [0],
+        "workers": 1,  # processes for independent runs of the grid (experiments.train_models / evaluate_cells)
+        "threads": None,  # torch threads per run (None: torch's default)
         "model": dict(_MODEL_CPU),
         "data": {
             "vkitti2": {"height": 32, "width": 112, "scenes": 2, "frames": 6, "conditions": list(CONDITIONS)},
@@ -55,6 +57,8 @@ PROFILES: dict[str, dict[str, Any]] = {
     },
     "quick": {
         "seeds": [0],
+        "workers": 2,  # two single-threaded runs side by side use the 2 cores best (small convolutions)
+        "threads": 1,
         "model": dict(_MODEL_CPU),
         "data": {
             "vkitti2": {"height": 64, "width": 224, "scenes": 3, "frames": 24, "conditions": list(CONDITIONS)},
@@ -68,6 +72,8 @@ PROFILES: dict[str, dict[str, Any]] = {
     },
     "full": {
         "seeds": [0, 1, 2],
+        "workers": 2,
+        "threads": 1,
         "model": {**_MODEL_CPU, "width": 0.25, "pose_width": 0.25},
         "data": {
             "vkitti2": {"height": 64, "width": 224, "scenes": 5, "frames": 80, "conditions": list(CONDITIONS)},
@@ -81,6 +87,8 @@ PROFILES: dict[str, dict[str, Any]] = {
     },
     "paper": {
         "seeds": [0, 1, 2],
+        "workers": 1,  # one GPU per process; use torchrun for several (docs/distributed.md)
+        "threads": None,
         "model": dict(_MODEL_PAPER),
         # Real dataset roots are given as parameters; the crop is KITTI-DC's 352x1216 bottom crop.
         "data": {"crop": [352, 1216], "kitti_real_downscale": 1},
