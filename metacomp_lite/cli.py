@@ -11,6 +11,10 @@
 ``--data KIND:ROOT`` takes ``vkitti2:``, ``kitti:`` or ``void:`` followed by the root of a tree in that
 dataset's layout (a real dataset or one written by ``metacomp prepare``). ``prepare`` is the only command that
 imports ``data_prep`` (the renderer and converter are not part of the model package).
+
+``train`` and ``adapt`` also run under torchrun (docs/distributed.md), e.g.
+``torchrun --nproc_per_node 4 -m metacomp_lite.cli train ...``: the ranks split every batch (train) or the
+videos (adapt), and only rank 0 prints and writes.
 """
 
 from __future__ import annotations
@@ -65,9 +69,18 @@ def cmd_prepare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _is_main() -> bool:
+    from . import distributed
+
+    return distributed.is_main()
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    from . import distributed
     from .profiles import get_profile
     from .train import train
+
+    distributed.init_from_env(args.device)
 
     prof = get_profile(args.profile)
     hp = dict(prof["train"][args.method])
@@ -82,12 +95,15 @@ def cmd_train(args: argparse.Namespace) -> int:
                 lr=args.lr if args.lr is not None else hp["lr"],
                 alpha=args.alpha if args.alpha is not None else hp.get("alpha", 0.0),
                 first_order=args.first_order or hp.get("first_order", False), seed=args.seed, device=args.device,
-                ckpt_every=hp.get("ckpt_every", 50), init_from=args.init_from, progress=not args.quiet)
-    print(run)
+                ckpt_every=hp.get("ckpt_every", 50), init_from=args.init_from,
+                progress=not args.quiet and _is_main(), amp=args.amp or False)
+    if _is_main():
+        print(run)
     return 0
 
 
 def cmd_adapt(args: argparse.Namespace) -> int:
+    from . import distributed
     from .data import load_sequences
     from .online import evaluate
     from .profiles import get_profile
@@ -95,12 +111,14 @@ def cmd_adapt(args: argparse.Namespace) -> int:
 
     kind, root = args.data
     prof = get_profile(args.profile)
+    split = distributed.init_from_env(args.device)  # under torchrun: the videos are split over the ranks
     model = load_trained(args.checkpoint, device=args.device)
     seqs = load_sequences(kind, root, **_options(args.option))
     res = evaluate(model, seqs, mode=args.mode, lr=args.lr if args.lr is not None else prof["online"]["lr"],
                    steps_per_frame=args.steps_per_frame, preset=args.preset or kind, out_dir=args.out,
-                   device=args.device, progress=not args.quiet)
-    print(json.dumps({"overall": res["overall"], "skipped": res["skipped"], "out": str(args.out)}, indent=2))
+                   device=args.device, progress=not args.quiet and _is_main(), distributed=split)
+    if _is_main():
+        print(json.dumps({"overall": res["overall"], "skipped": res["skipped"], "out": str(args.out)}, indent=2))
     return 0
 
 
@@ -144,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--init-from", help="a finished run folder to start from")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
+    tr.add_argument("--amp", choices=["auto", "bf16", "fp16"],
+                    help="mixed precision for --method lf (auto: bf16, or fp16+GradScaler on GPUs without bf16)")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
 
@@ -176,7 +196,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    from . import distributed
+
+    joined_before = distributed.is_initialized()
+    try:
+        return int(args.func(args) or 0)
+    finally:
+        if not joined_before:  # a process group this command joined (torchrun) is left again
+            distributed.cleanup()
 
 
 if __name__ == "__main__":

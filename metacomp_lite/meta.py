@@ -15,11 +15,16 @@ docs/decisions.md).
 Batches are triplets (see docs/architecture.md): D_t = (I_{t-1}, I_t, S_t) is the meta-training pair and
 D_{t+1} = (I_t, I_{t+1}, S_{t+1}) the meta-test pair. Losses are summed over the items of the batch, as in the
 paper's algorithms (``reduction="sum"``).
+
+Data parallel (``grad_reduce``, see :mod:`metacomp_lite.distributed`): when the items of a batch are split over
+ranks, every inner gradient is summed over the ranks (differentiably) before the SGD step, so all ranks share
+the single-process theta_{t+1}, and the outer gradients are summed before the Adam step. Because every loss
+here is a sum over items, the distributed step equals the single-process one up to float rounding.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable, Sequence
 
 import torch
 from torch.func import functional_call
@@ -29,6 +34,9 @@ from .data import pair_t, pair_t1
 from .losses import loss_c, loss_f, loss_fc
 
 Params = dict[str, torch.Tensor]
+#: ``grad_reduce(grads, params)``: the sum over the ranks of gradients (None = none) of ``params``,
+#: differentiably; :func:`metacomp_lite.distributed.sum_gradients`.
+GradReduce = Callable[[Sequence[torch.Tensor | None], Sequence[torch.Tensor]], list[torch.Tensor | None]]
 
 
 def parameters_of(model: torch.nn.Module) -> Params:
@@ -60,14 +68,17 @@ def coarse_and_pose_with(model: torch.nn.Module, params: Params, D: dict[str, An
 
 
 def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: float,
-               first_order: bool) -> Params:
+               first_order: bool, grad_reduce: GradReduce | None = None) -> Params:
     """One differentiable SGD step on the parameters ``names``: theta' = theta - alpha * d loss / d theta.
 
     Parameters not in ``names`` are passed through unchanged (the same tensor objects). With
-    ``first_order`` the gradient is detached, so d theta' / d theta = I.
+    ``first_order`` the gradient is detached, so d theta' / d theta = I. ``grad_reduce`` (data parallel)
+    replaces the gradients by their sum over the ranks before the step (differentiably unless first order).
     """
     targets = [params[n] for n in names]
     grads = torch.autograd.grad(loss, targets, create_graph=not first_order, allow_unused=True)
+    if grad_reduce is not None:
+        grads = grad_reduce([g.detach() if (first_order and g is not None) else g for g in grads], targets)
     new = dict(params)
     for n, p, g in zip(names, targets, grads):
         if g is None:  # a parameter the loss does not reach keeps its value
@@ -86,7 +97,8 @@ def group_names(model: torch.nn.Module, params: Params, *groups: str) -> list[st
 
 def bml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, alpha: float,
               first_order: bool = False, lam: float = DEF.LAMBDA_C, reduction: str = "sum",
-              loss_kwargs: dict[str, Any] | None = None) -> tuple[Params, torch.Tensor]:
+              loss_kwargs: dict[str, Any] | None = None,
+              grad_reduce: GradReduce | None = None) -> tuple[Params, torch.Tensor]:
     """Algorithm 1, inner loop: L_in = sum_i L_{f+c}(theta, D_t^i); theta_{t+1} = theta - alpha grad L_in.
 
     Without CoarseNet (the "(-)" models) L_c does not exist and the inner loss is L_f.
@@ -98,15 +110,19 @@ def bml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
         l_in = loss_fc(out, D_t, lam=lam, reduction=reduction, **kw)
     else:
         l_in = loss_f(out, D_t, reduction=reduction, **_only_f(kw))
-    return sgd_update(params, l_in, list(params), alpha=alpha, first_order=first_order), l_in
+    return sgd_update(params, l_in, list(params), alpha=alpha, first_order=first_order,
+                      grad_reduce=grad_reduce), l_in
 
 
 def bml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,
                    first_order: bool = False, lam: float = DEF.LAMBDA_C, reduction: str = "sum",
-                   loss_kwargs: dict[str, Any] | None = None) -> tuple[torch.Tensor, dict[str, float]]:
-    """L_out(theta - alpha grad L_in(theta; D_t); D_{t+1}) as a differentiable function of ``params``."""
+                   loss_kwargs: dict[str, Any] | None = None,
+                   grad_reduce: GradReduce | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    """L_out(theta - alpha grad L_in(theta; D_t); D_{t+1}) as a differentiable function of ``params``.
+
+    With ``grad_reduce`` the returned loss and the logged values are this rank's share (its items' sum)."""
     fast, l_in = bml_inner(model, params, pair_t(batch), alpha=alpha, first_order=first_order, lam=lam,
-                           reduction=reduction, loss_kwargs=loss_kwargs)
+                           reduction=reduction, loss_kwargs=loss_kwargs, grad_reduce=grad_reduce)
     D1 = pair_t1(batch)
     l_out = loss_f(forward_with(model, fast, D1, copy_buffers=False), D1, reduction=reduction,
                    **_only_f(loss_kwargs or {}))
@@ -114,11 +130,18 @@ def bml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any]
 
 
 def bml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, Any], *,
-             alpha: float, first_order: bool = False, **kw: Any) -> dict[str, float]:
-    """One BML optimisation (Algorithm 1 for one batch): inner SGD step, outer Adam step on theta."""
+             alpha: float, first_order: bool = False, grad_reduce: GradReduce | None = None,
+             **kw: Any) -> dict[str, float]:
+    """One BML optimisation (Algorithm 1 for one batch): inner SGD step, outer Adam step on theta.
+
+    ``grad_reduce`` (data parallel): the inner and the outer gradients are summed over the ranks; the returned
+    values are this rank's share (sum them over the ranks for the batch's)."""
     optimizer.zero_grad(set_to_none=True)
-    l_out, info = bml_outer_loss(model, parameters_of(model), batch, alpha=alpha, first_order=first_order, **kw)
+    params = parameters_of(model)
+    l_out, info = bml_outer_loss(model, params, batch, alpha=alpha, first_order=first_order,
+                                 grad_reduce=grad_reduce, **kw)
     l_out.backward()
+    reduce_param_grads(list(params.values()), grad_reduce)
     optimizer.step()
     return {"loss": info["loss_out"], **info}
 
@@ -127,7 +150,8 @@ def bml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: di
 
 def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, alpha: float,
               first_order: bool = False, reduction: str = "sum",
-              loss_kwargs: dict[str, Any] | None = None) -> tuple[Params, Params, dict[str, torch.Tensor]]:
+              loss_kwargs: dict[str, Any] | None = None,
+              grad_reduce: GradReduce | None = None) -> tuple[Params, Params, dict[str, torch.Tensor]]:
     """Algorithm 2, inner loop, two steps.
 
     Step 1: L_in1 = sum_i L_c(theta^c, theta^p; D_t^i); theta^c_{t+1} = theta^c - alpha grad_{theta^c} L_in1.
@@ -142,20 +166,22 @@ def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
     kw = dict(loss_kwargs or {})
     out1 = coarse_and_pose_with(model, params, D_t)
     l_in1 = loss_c(out1, D_t, reduction=reduction, **_only_c(kw))
-    after1 = sgd_update(params, l_in1, group_names(model, params, "coarse"), alpha=alpha, first_order=first_order)
+    after1 = sgd_update(params, l_in1, group_names(model, params, "coarse"), alpha=alpha, first_order=first_order,
+                        grad_reduce=grad_reduce)
     out2 = forward_with(model, after1, D_t)
     l_in2 = loss_f(out2, D_t, reduction=reduction, **_only_f(kw))
     after2 = sgd_update(after1, l_in2, group_names(model, after1, "depth", "pose"), alpha=alpha,
-                        first_order=first_order)
+                        first_order=first_order, grad_reduce=grad_reduce)
     return after1, after2, {"loss_in1": l_in1, "loss_in2": l_in2}
 
 
 def dml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,
                    first_order: bool = False, reduction: str = "sum",
-                   loss_kwargs: dict[str, Any] | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+                   loss_kwargs: dict[str, Any] | None = None,
+                   grad_reduce: GradReduce | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """L_out = sum_i L_f(theta_{t+1}; D_{t+1}^i) with theta_{t+1} from :func:`dml_inner`."""
     _, fast, inner = dml_inner(model, params, pair_t(batch), alpha=alpha, first_order=first_order,
-                               reduction=reduction, loss_kwargs=loss_kwargs)
+                               reduction=reduction, loss_kwargs=loss_kwargs, grad_reduce=grad_reduce)
     D1 = pair_t1(batch)
     l_out = loss_f(forward_with(model, fast, D1, copy_buffers=False), D1, reduction=reduction,
                    **_only_f(loss_kwargs or {}))
@@ -164,13 +190,29 @@ def dml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any]
 
 
 def dml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, Any], *,
-             alpha: float, first_order: bool = False, **kw: Any) -> dict[str, float]:
-    """One DML optimisation (Algorithm 2 for one batch): two inner SGD steps, outer Adam step on theta."""
+             alpha: float, first_order: bool = False, grad_reduce: GradReduce | None = None,
+             **kw: Any) -> dict[str, float]:
+    """One DML optimisation (Algorithm 2 for one batch): two inner SGD steps, outer Adam step on theta.
+
+    ``grad_reduce``: as :func:`bml_step`."""
     optimizer.zero_grad(set_to_none=True)
-    l_out, info = dml_outer_loss(model, parameters_of(model), batch, alpha=alpha, first_order=first_order, **kw)
+    params = parameters_of(model)
+    l_out, info = dml_outer_loss(model, params, batch, alpha=alpha, first_order=first_order,
+                                 grad_reduce=grad_reduce, **kw)
     l_out.backward()
+    reduce_param_grads(list(params.values()), grad_reduce)
     optimizer.step()
     return {"loss": info["loss_out"], **info}
+
+
+def reduce_param_grads(params: list[torch.Tensor], grad_reduce: GradReduce | None) -> None:
+    """Replace each parameter's ``.grad`` by ``grad_reduce``'s (the sum over the ranks); no-op without one."""
+    if grad_reduce is None:
+        return
+    with torch.no_grad():
+        summed = grad_reduce([p.grad for p in params], params)
+    for p, g in zip(params, summed):
+        p.grad = None if g is None else g.detach()
 
 
 # --------------------------------------------------------------------------------------- loss kwargs

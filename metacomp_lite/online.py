@@ -21,6 +21,10 @@ function scores and adapts; with BatchNorm the running statistics are frozen).
 A non-finite or exploding adaptation loss (greater than ``explode_ratio`` times the median of the video's
 accepted losses so far), or a non-finite gradient, skips that update: the weights are untouched, the skip
 is counted in the frame's ``skipped`` column and in the summary.
+
+Videos are independent under this protocol, so :func:`evaluate` with ``distributed=True`` (under torchrun)
+splits them over the ranks and gathers the per-frame rows on every rank into exactly the single-process
+tables (rows in the order of the input list); only rank 0 writes them.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import torch
 
 from . import atomic
 from . import defaults as DEF
+from . import distributed as dist_utils
 from .losses import loss_c, loss_f, loss_fc
 from .metrics import depth_metrics, overall_means, video_means
 from .utils import resolve_device
@@ -219,7 +224,7 @@ def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool):
 
 def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: float = DEF.ONLINE_LR,
              out_dir: str | os.PathLike | None = None, progress: bool = False,
-             **kwargs: Any) -> dict[str, Any]:
+             distributed: bool | None = False, **kwargs: Any) -> dict[str, Any]:
     """The evaluation tool: :func:`adapt_online` on every video, then frames -> video -> overall means.
 
     Args:
@@ -229,28 +234,50 @@ def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: flo
         out_dir: when given, writes ``frames.csv`` (video, frame, index, mae, rmse, imae, irmse, loss, skipped,
             seconds), ``videos.csv`` (per-video means), ``curves.csv`` (video, step, rmse, running mean RMSE) and
             ``summary.json`` (overall means, per-video means, skipped updates, settings), atomically.
-        progress: a tqdm bar over the videos.
+        progress: a tqdm bar over the videos (rank 0's videos when distributed).
+        distributed: split the videos over the ranks of the process group (joined from torchrun's environment
+            when needed; :func:`metacomp_lite.distributed.assign_videos` balances their frames). Every rank
+            returns the full result; only rank 0 writes ``out_dir``. ``None``: distributed when a process group
+            with several ranks is active. Every rank must pass the same ``sequences`` and settings; with CUDA,
+            ``device="auto"`` is each rank's own GPU.
     Returns:
         {"frames": DataFrame, "videos": DataFrame, "overall": dict, "skipped": int, "predictions": {video: {i: depth}}}
     """
     from tqdm.auto import tqdm
 
+    if distributed is None:
+        distributed = dist_utils.is_active()
+    if distributed:
+        distributed = dist_utils.init_from_env(kwargs.get("device", "auto"))
+    mine = range(len(sequences))
+    if distributed:
+        n_max = kwargs.get("max_frames")
+        lengths = [len(s) if n_max is None else min(len(s), n_max) for s in sequences]
+        mine = dist_utils.assign_videos(lengths, dist_utils.world_size())[dist_utils.rank()]
+    done: list[tuple[int, list[dict[str, Any]], dict[int, torch.Tensor]]] = []
+    show = progress and dist_utils.is_main()
+    for j in tqdm(mine, desc=f"adapt {mode}", disable=not show, leave=False):
+        rows, kept = adapt_online(model, sequences[j], mode, lr, **kwargs)
+        done.append((j, rows, kept))
+    if distributed:  # every rank's videos, back in the order of the input list
+        done = sorted((item for part in dist_utils.all_gather_object(done) for item in part), key=lambda t: t[0])
     all_rows: list[dict[str, Any]] = []
     predictions: dict[str, dict[int, torch.Tensor]] = {}
-    for seq in tqdm(sequences, desc=f"adapt {mode}", disable=not progress, leave=False):
-        rows, kept = adapt_online(model, seq, mode, lr, **kwargs)
+    for j, rows, kept in done:
         all_rows.extend(rows)
         if kept:
-            predictions[seq.name] = kept
+            predictions[sequences[j].name] = kept
     frames = pd.DataFrame(all_rows)
     videos = video_means(frames)
     overall = overall_means(frames)
     skipped = int(frames["skipped"].sum()) if len(frames) else 0
     result = {"frames": frames, "videos": videos, "overall": overall, "skipped": skipped,
               "predictions": predictions}
-    if out_dir is not None:
+    if out_dir is not None and dist_utils.is_main():
         write_evaluation(out_dir, result, settings={"mode": mode, "lr": lr, **{k: v for k, v in kwargs.items()
                                                                               if k != "keep_frames"}})
+    if distributed:
+        dist_utils.barrier()  # no rank returns before rank 0 wrote the tables
     return result
 
 

@@ -9,6 +9,11 @@ Determinism and resume: the order of the training triplets is a permutation draw
 ``(seed, epoch)`` alone, and no other randomness enters a step (no dropout, no augmentation), so a run
 resumed from its last checkpoint after ``kill -9`` ends, on CPU, with weights bit-identical to an
 uninterrupted run.
+
+Data parallel (docs/distributed.md): under ``torchrun`` (``WORLD_SIZE > 1``) or inside an initialised process
+group, every rank takes a contiguous slice of each global batch (:func:`metacomp_lite.distributed.shard_bounds`),
+gradients are summed over the ranks so that the update equals the single-process one (for BML/DML the inner
+gradients too, differentiably), and only rank 0 writes the run folder and shows the progress bar.
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import io
 import math
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable
 
@@ -26,9 +32,11 @@ from torch.utils.data import default_collate
 
 from . import atomic, checkpoint
 from . import defaults as DEF
+from . import distributed
 from .data import TripletDataset, load_sequences, pair_t
+from .geometry import pose_vec_to_mat
 from .losses import loss_f
-from .meta import bml_step, dml_step
+from .meta import GradReduce, bml_step, dml_step, reduce_param_grads
 from .model import build_model
 from .utils import resolve_device, seed_everything, to_device
 
@@ -72,15 +80,74 @@ def epoch_order(n: int, *, seed: int, epoch: int) -> list[int]:
     return torch.randperm(n, generator=gen).tolist()
 
 
-def baseline_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, Any],
-                  **loss_kwargs: Any) -> dict[str, float]:
-    """One step of the self-supervised baseline: Adam on L_f(theta; D_t) (batch mean)."""
+def baseline_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, Any], *,
+                  grad_reduce: GradReduce | None = None, global_batch: int | None = None,
+                  amp: torch.dtype | None = None, scaler: Any = None, **loss_kwargs: Any) -> dict[str, float]:
+    """One step of the self-supervised baseline: Adam on L_f(theta; D_t) (batch mean).
+
+    Data parallel (``grad_reduce``, e.g. :func:`metacomp_lite.distributed.sum_gradients`): ``batch`` is this
+    rank's slice of a global batch of ``global_batch`` items; the rank's loss is the sum over its items divided
+    by ``global_batch``, so the sum over the ranks of the losses, and of the gradients once ``grad_reduce``
+    summed them, is the global batch mean. The returned values are this rank's share (sum them over ranks).
+    Mixed precision (``amp``, a float dtype): see :func:`amp_forward`; ``scaler`` is a ``torch.amp.GradScaler``
+    (fp16) or None.
+    """
     optimizer.zero_grad(set_to_none=True)
     D = pair_t(batch)
-    loss, terms = loss_f(model(D), D, return_terms=True, **loss_kwargs)
-    loss.backward()
-    optimizer.step()
+    out = model(D) if amp is None else amp_forward(model, D, amp)
+    if grad_reduce is None:
+        loss, terms = loss_f(out, D, return_terms=True, **loss_kwargs)
+    else:
+        n = int(global_batch or D["image"].shape[0])
+        loss, terms = loss_f(out, D, reduction="sum", return_terms=True, **loss_kwargs)
+        loss, terms = loss / n, {k: v / n for k, v in terms.items()}
+    (scaler.scale(loss) if scaler is not None else loss).backward()
+    reduce_param_grads([p for p in model.parameters() if p.requires_grad], grad_reduce)
+    if scaler is not None:
+        scaler.step(optimizer)
+        scaler.update()
+    else:
+        optimizer.step()
     return {"loss": float(loss.detach()), **{k: float(v) for k, v in terms.items()}}
+
+
+def amp_forward(model: torch.nn.Module, D: dict[str, Any], dtype: torch.dtype) -> dict[str, Any]:
+    """``model(D)`` with DepthNet and PoseNet's CNN under autocast(``dtype``), everything fragile in fp32.
+
+    CoarseNet (NConv divides by sums of confidences regularised by eps = 1e-8, below fp16's range) runs in
+    fp32; the pose matrix is rebuilt in fp32 from the (fp32-cast) pose vector; the outputs are cast to fp32,
+    so the losses (warp, SSIM, smoothness) are computed in fp32. See docs/decisions/distributed.md.
+    """
+    dev_type = D["image"].device.type
+    coarse = conf = None
+    depth_in = D["sparse"]
+    if getattr(model, "use_coarse", False) and model.coarse_net is not None:
+        coarse, conf = model.forward_coarse(D["sparse"])
+        depth_in = coarse
+    with torch.autocast(device_type=dev_type, dtype=dtype):
+        depth = model.forward_depth(D["image"], depth_in)
+        _, vec = model.forward_pose(D["image_prev"], D["image"])
+    vec = vec.float()
+    return {"depth": depth.float(), "coarse": coarse, "confidence": conf, "T_t_to_s": pose_vec_to_mat(vec),
+            "pose_vec": vec}
+
+
+def resolve_amp(amp: bool | str | None, device: torch.device) -> torch.dtype | None:
+    """``False``/None/"off" -> None (fp32); True/"auto" -> bf16 (CPU, and CUDA GPUs that support it), else
+    fp16 (older GPUs; with a GradScaler); "bf16" / "fp16" -> that dtype. Why bf16 first: the baseline's
+    gradients reach ~5e4 at initialisation (the x100 output gain), near fp16's 65504, so fp16 overflows
+    even unscaled (docs/decisions/distributed.md)."""
+    if amp in (False, None, "off", "none", "fp32"):
+        return None
+    if amp is True or amp == "auto":
+        if device.type == "cuda" and not torch.cuda.is_bf16_supported():
+            return torch.float16
+        return torch.bfloat16
+    if amp in ("bf16", "bfloat16"):
+        return torch.bfloat16
+    if amp in ("fp16", "float16"):
+        return torch.float16
+    raise ValueError(f"amp must be False, True, 'auto', 'bf16' or 'fp16', got {amp!r}")
 
 
 def _run_config(**kw: Any) -> dict[str, Any]:
@@ -95,8 +162,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
           lr: float = DEF.BASELINE_LR, alpha: float = DEF.META_ALPHA, first_order: bool = False,
           seed: int = 0, device: str = "auto", ckpt_every: int = 50, init_from: str | None = None,
           loss_kwargs: dict[str, Any] | None = None, progress: bool = True,
-          stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None
-          ) -> Path:
+          stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None,
+          amp: bool | str = False) -> Path:
     """Train one model and return its run folder.
 
     Args:
@@ -118,7 +185,15 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         loss_kwargs: loss weights (w_sd, w_ph, w_sm, w_csd, w_cph, lam) overriding the paper's defaults.
         progress: show a tqdm bar with the loss and the ETA.
         stop_after: stop (without finishing) after this many steps of this call — for tests of resume.
-        on_step: callback(step, info) after each step.
+        on_step: callback(step, info) after each step (on every rank; ``info`` is the global batch's).
+        amp: mixed precision for the baseline (``lf``) only: True/"auto" (bf16; fp16 + GradScaler on GPUs
+            without bf16), "bf16" or "fp16" (:func:`resolve_amp`); BML/DML refuse it (their second-order
+            meta-gradients stay fp32, docs/decisions/distributed.md). In ``config.json`` only when on.
+
+    Distributed: launched by torchrun with ``WORLD_SIZE > 1`` (or called inside an initialised process group),
+    the ranks split each global batch of ``batch_size`` (which must be >= the world size) and produce the
+    single-process update (module docstring); rank 0 alone writes the run folder; every rank resumes from the
+    same checkpoint. ``device="auto"`` is ``cuda:LOCAL_RANK`` (nccl) or the CPU (gloo).
     Returns:
         ``Path(out_dir)``; ``out_dir/model.safetensors`` holds the final weights once ``final.json`` exists.
     """
@@ -127,11 +202,21 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     if method == "dml" and not model_config.get("use_coarse", True):
         raise ValueError("DML adapts CoarseNet in its first inner step; it needs use_coarse=True")
     out = Path(out_dir)
+    dist_on = distributed.init_from_env(device)
+    world, rank = distributed.world_size(), distributed.rank()
+    main = rank == 0
     dev = resolve_device(device)
+    amp_dtype = resolve_amp(amp, dev)
+    if amp_dtype is not None and method != "lf":
+        raise ValueError(f"amp is for the baseline only: {method} back-propagates through its inner SGD step "
+                         "(second-order meta-gradients), which stays fp32 (docs/decisions/distributed.md)")
+    lo, hi = distributed.shard_bounds(batch_size, rank=rank, world=world) if dist_on else (0, batch_size)
     config = _run_config(method=method, data=data, model_config=dict(model_config), steps=steps, epochs=epochs,
                          batch_size=batch_size, lr=lr, alpha=alpha, first_order=first_order, seed=seed,
                          ckpt_every=ckpt_every, init_from=str(init_from) if init_from else None,
                          loss_kwargs=dict(loss_kwargs or {}))
+    if amp_dtype is not None:  # only when on, so that the configs (and hashes) of fp32 runs are unchanged
+        config["amp"] = amp
     if (out / "config.json").exists():
         old = atomic.read_json(out / "config.json")
         if _comparable(old) != _comparable(config):
@@ -139,7 +224,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         if (out / "final.json").exists():
             return out
     out.mkdir(parents=True, exist_ok=True)
-    atomic.write_json(out / "config.json", config)
+    if main:
+        atomic.write_json(out / "config.json", config)
 
     seed_everything(seed)
     ds = load_training_data(data)
@@ -152,58 +238,88 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         model.load_state_dict(checkpoint.load_weights(Path(init_from) / "model.safetensors", map_location=dev))
     model.train()
     optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    # fp16 only: a GradScaler starting at 1 (the unscaled gradients are already near fp16's range; it halves
+    # on overflow and grows after 2000 clean steps)
+    scaler = torch.amp.GradScaler(dev.type, init_scale=1.0) if amp_dtype == torch.float16 else None
 
     start = 0
     ckpt = checkpoint.latest_checkpoint(out)
     if ckpt is not None:
-        start = checkpoint.load_checkpoint(ckpt, model=model, optimizer=optimizer, map_location=dev)["step"]
-    _truncate_losses(out / "losses.csv", start)
+        st = checkpoint.load_checkpoint(ckpt, model=model, optimizer=optimizer, map_location=dev)
+        start = st["step"]
+        if scaler is not None and "scaler" in st:
+            scaler.load_state_dict(st["scaler"])
+    if main:
+        _truncate_losses(out / "losses.csv", start)
+
+    has_bn = any(isinstance(m, torch.nn.modules.batchnorm._BatchNorm) for m in model.modules())
+    dp: dict[str, Any] = {}
+    if dist_on:
+        distributed.broadcast_module(model)  # identical replicas whatever happened before (seeded init, resume)
+        dp = {"grad_reduce": distributed.sum_gradients, "global_batch": batch_size}
+        if has_bn:
+            warnings.warn("norm='batch' with several ranks: BatchNorm normalises over each rank's slice, so the "
+                          "update is not the single-process one (rank 0's running statistics are broadcast "
+                          "after every step); the equivalence holds for norm='group'/'none'", stacklevel=2)
+    if amp_dtype is not None:
+        dp.update(amp=amp_dtype, scaler=scaler)
 
     step_fn = {"lf": _lf, "bml": _bml, "dml": _dml}[method]
     kw = dict(loss_kwargs or {})
-    bar = _progress(total, start, method, enabled=progress)
+    bar = _progress(total, start, method, enabled=progress and main)
     t0 = time.perf_counter()
     step = start
     try:
         while step < total:
             epoch, pos = divmod(step, per_epoch)
             order = epoch_order(len(ds), seed=seed, epoch=epoch)
-            idx = order[pos * batch_size:(pos + 1) * batch_size]
+            idx = order[pos * batch_size:(pos + 1) * batch_size][lo:hi]  # this rank's slice (all of it alone)
             batch = to_device(default_collate([ds[i] for i in idx]), dev)
-            info = step_fn(model, optimizer, batch, alpha=alpha, first_order=first_order, kw=kw)
+            info = step_fn(model, optimizer, batch, alpha=alpha, first_order=first_order, kw=kw, **dp)
+            if dist_on:
+                info = distributed.sum_floats(info, device=dev)  # the ranks' shares -> the global batch's values
+                if has_bn:
+                    distributed.broadcast_module(model, buffers_only=True)
             step += 1
             if not math.isfinite(info["loss"]):
                 raise FloatingPointError(f"{out}: non-finite training loss at step {step}: {info}")
-            _append_loss(out / "losses.csv", {"step": step, "epoch": epoch, **info,
-                                              "seconds": round(time.perf_counter() - t0, 4)})
+            if main:
+                _append_loss(out / "losses.csv", {"step": step, "epoch": epoch, **info,
+                                                  "seconds": round(time.perf_counter() - t0, 4)})
             if on_step is not None:
                 on_step(step, info)
             bar.update(1)
             bar.set_postfix(loss=f"{info['loss']:.4g}")
-            if step % ckpt_every == 0 or step == total:
-                checkpoint.save_checkpoint(out, step=step, model=model, optimizer=optimizer,
-                                           state={"epoch": epoch})
+            if main and (step % ckpt_every == 0 or step == total):
+                state = {"epoch": epoch, **({"scaler": scaler.state_dict()} if scaler is not None else {})}
+                checkpoint.save_checkpoint(out, step=step, model=model, optimizer=optimizer, state=state)
             if stop_after is not None and step - start >= stop_after and step < total:
+                distributed.barrier()  # every rank returns once rank 0's checkpoint is on disk
                 return out
     finally:
         bar.close()
-    checkpoint.save_weights(out / "model.safetensors", model.state_dict())
-    atomic.write_json(out / "final.json", {"steps": total, "seconds": round(time.perf_counter() - t0, 3),
-                                           "device": str(dev)})
+    if dist_on:
+        distributed.check_replicas(model)
+    if main:
+        checkpoint.save_weights(out / "model.safetensors", model.state_dict())
+        atomic.write_json(out / "final.json", {"steps": total, "seconds": round(time.perf_counter() - t0, 3),
+                                               "device": str(dev), "world_size": world})
+    distributed.barrier()  # no rank returns before the final weights exist
     return out
 
 
-def _lf(model, optimizer, batch, *, alpha, first_order, kw):  # noqa: ARG001 - uniform step signature
-    return baseline_step(model, optimizer, batch, **{k: v for k, v in kw.items() if k in ("w_sd", "w_ph", "w_sm")})
+def _lf(model, optimizer, batch, *, alpha, first_order, kw, **dp):  # noqa: ARG001 - uniform step signature
+    return baseline_step(model, optimizer, batch, **dp,
+                         **{k: v for k, v in kw.items() if k in ("w_sd", "w_ph", "w_sm")})
 
 
-def _bml(model, optimizer, batch, *, alpha, first_order, kw):
-    return bml_step(model, optimizer, batch, alpha=alpha, first_order=first_order,
+def _bml(model, optimizer, batch, *, alpha, first_order, kw, grad_reduce=None, global_batch=None):  # noqa: ARG001
+    return bml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
                     lam=kw.get("lam", DEF.LAMBDA_C), loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 
-def _dml(model, optimizer, batch, *, alpha, first_order, kw):
-    return dml_step(model, optimizer, batch, alpha=alpha, first_order=first_order,
+def _dml(model, optimizer, batch, *, alpha, first_order, kw, grad_reduce=None, global_batch=None):  # noqa: ARG001
+    return dml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
                     loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 

@@ -15,16 +15,32 @@ import torch
 def resolve_device(device: str | torch.device = "auto") -> torch.device:
     """``"auto"`` -> CUDA when available, else CPU; any other value is passed to ``torch.device``.
 
+    Under torchrun (``LOCAL_RANK`` set), ``"auto"`` and ``"cuda"`` without an index mean this process's GPU,
+    ``cuda:LOCAL_RANK``.
+
     Raises ``ValueError`` when CUDA is asked for explicitly but is not available.
     """
     if isinstance(device, torch.device):
         return device
     if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+        return _local_cuda() if torch.cuda.is_available() else torch.device("cpu")
     dev = torch.device(device)
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise ValueError(f"device {device!r} requested but CUDA is not available; use --device auto or cpu")
+    if dev.type == "cuda" and dev.index is None:
+        return _local_cuda()
     return dev
+
+
+def _local_cuda() -> torch.device:
+    """``cuda:LOCAL_RANK`` under torchrun, plain ``cuda`` (the current GPU) otherwise."""
+    if "LOCAL_RANK" not in os.environ:
+        return torch.device("cuda")
+    index = int(os.environ["LOCAL_RANK"])
+    if index >= torch.cuda.device_count():
+        raise ValueError(f"LOCAL_RANK={index} but only {torch.cuda.device_count()} CUDA devices are visible; "
+                         "start torchrun with --nproc_per_node <= the number of GPUs")
+    return torch.device("cuda", index)
 
 
 def seed_everything(seed: int, *, deterministic: bool = True) -> None:
