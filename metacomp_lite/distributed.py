@@ -8,10 +8,12 @@ initialised is used as it is.
 The pieces the training loop and the evaluation tool use:
 
 - :func:`shard_bounds`: which contiguous slice of a global batch a rank takes;
-- :func:`all_reduce_sum`: the sum over the ranks of a list of tensors in one collective, **differentiable**
-  (its backward is again a sum over the ranks), so an inner SGD step on a split batch equals the one on the
-  whole batch and the second-order outer gradient flows through it;
-- :func:`broadcast_module`: rank 0's parameters / buffers to every rank;
+- :func:`sum_gradients` (on :func:`all_reduce_sum`): the sum over the ranks of a list of gradients in one
+  collective, **differentiable** (its backward is again a sum over the ranks), so an inner SGD step on a split
+  batch equals the one on the whole batch and the second-order outer gradient flows through it; it is the
+  ``grad_reduce`` of :mod:`metacomp_lite.meta` and :func:`metacomp_lite.train.baseline_step`;
+- :func:`sum_floats`: logged values of the ranks' shares -> the global batch's;
+- :func:`broadcast_module`, :func:`check_replicas`: identical model replicas;
 - :func:`assign_videos`: a deterministic split of the evaluation videos over the ranks.
 
 Why the sums are exact (docs/decisions/distributed.md): every loss of a step is a sum over batch items
@@ -33,10 +35,9 @@ import torch.distributed as dist
 
 from .utils import resolve_device
 
-__all__ = ["is_initialized", "is_active", "world_size", "rank", "is_main", "local_rank", "env_world_size", "init_from_env", "cleanup",
-           "barrier", "shard_bounds", "all_reduce_sum", "sum_gradients", "sum_grads_", "sum_floats",
-           "broadcast_module", "check_replicas", "ReplicaMismatchWarning", "assign_videos",
-           "all_gather_object"]
+__all__ = ["is_initialized", "is_active", "world_size", "rank", "is_main", "local_rank", "env_world_size",
+           "init_from_env", "cleanup", "barrier", "shard_bounds", "all_reduce_sum", "sum_gradients", "sum_floats",
+           "broadcast_module", "check_replicas", "ReplicaMismatchWarning", "assign_videos", "all_gather_object"]
 
 _OWNED = False  # whether this module initialised the default process group (then cleanup() destroys it)
 
@@ -186,16 +187,6 @@ def sum_gradients(grads: Sequence[torch.Tensor | None], like: Sequence[torch.Ten
     summed = all_reduce_sum([*filled, present])
     flags = summed[-1].detach().tolist()
     return [s if f > 0 else None for s, f in zip(summed[:-1], flags)]
-
-
-def sum_grads_(params: Sequence[torch.nn.Parameter]) -> None:
-    """Replace every ``p.grad`` by its sum over the ranks (one collective; ``None`` where no rank has one)."""
-    if not is_active():
-        return
-    with torch.no_grad():
-        summed = sum_gradients([p.grad for p in params], params)
-    for p, g in zip(params, summed):
-        p.grad = None if g is None else g.detach()
 
 
 class ReplicaMismatchWarning(RuntimeWarning):
