@@ -1,8 +1,10 @@
 """Atomic file writes: a reader never sees a half-written file under its final name.
 
 Every file is written to a temporary name in the destination folder (same file system), flushed and
-fsynced, then moved over the final name with ``os.replace`` (atomic on POSIX). A crash or ``kill -9`` in the
-middle leaves at worst a stray ``.tmp-*`` file that no reader opens.
+fsynced, then moved over the final name with ``os.replace`` (atomic on POSIX), and the folder is fsynced so the
+rename itself survives a power cut. A crash or ``kill -9`` in the middle leaves at worst a stray
+``.<name>.tmp-*`` file that no reader opens (readers open final names only) and that
+:func:`clean_stray_temps` removes.
 """
 
 from __future__ import annotations
@@ -10,9 +12,19 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import shutil
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Iterator
+
+__all__ = ["atomic_path", "write_bytes", "write_text", "write_json", "read_json", "is_temp_name",
+           "clean_stray_temps", "fsync_dir", "TEMP_MARK"]
+
+#: Every temporary name made here is ``.<final name>.tmp-<random>[suffix]``.
+TEMP_MARK = ".tmp-"
+_TEMP_RE = re.compile(r"^\..+\.tmp-[^/]*$")
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -41,6 +53,63 @@ def atomic_path(path: str | os.PathLike, *, suffix: str | None = None) -> Iterat
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+    fsync_dir(path.parent)
+
+
+def fsync_dir(folder: str | os.PathLike) -> None:
+    """fsync a folder so that a rename inside it is durable (best effort: a no-op where folders cannot be opened)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def is_temp_name(name: str) -> bool:
+    """True for the temporary names of this module and of checkpoint folders (``.<name>.tmp-<random>...``)."""
+    return bool(_TEMP_RE.match(name))
+
+
+def clean_stray_temps(folder: str | os.PathLike, *, min_age_s: float = 0.0, recursive: bool = False) -> list[Path]:
+    """Remove the temporary files and folders a killed writer left in ``folder``.
+
+    Only names matching :func:`is_temp_name` are touched. Call it where a single writer owns the folder (a run
+    folder, before or after a checkpoint); ``min_age_s`` spares temporaries younger than that many seconds, in
+    case another writer is still filling one.
+
+    Args:
+        folder: the folder to clean (missing: nothing to do).
+        min_age_s: only remove entries whose modification time is at least this old (seconds).
+        recursive: also clean sub-folders (temporary folders themselves are removed, not entered).
+
+    Returns:
+        The removed paths.
+    """
+    root = Path(folder)
+    if not root.is_dir():
+        return []
+    removed: list[Path] = []
+    now = time.time()
+    for entry in sorted(root.iterdir()):
+        try:
+            if is_temp_name(entry.name):
+                if now - entry.lstat().st_mtime < min_age_s:
+                    continue
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry, ignore_errors=True)
+                else:
+                    entry.unlink(missing_ok=True)
+                removed.append(entry)
+            elif recursive and entry.is_dir() and not entry.is_symlink():
+                removed.extend(clean_stray_temps(entry, min_age_s=min_age_s, recursive=True))
+        except FileNotFoundError:  # removed meanwhile
+            continue
+    return removed
 
 
 def write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -66,7 +135,7 @@ def read_json(path: str | os.PathLike) -> Any:
         return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FileNotFoundError(f"{path}: expected a JSON file, found nothing") from None
-    except json.JSONDecodeError as err:
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:  # e.g. a pickle or a binary file under a .json name
         raise ValueError(f"{path}: not valid JSON ({err})") from None
 
 

@@ -10,16 +10,20 @@ Layout of a run folder (self-describing; ``config.json`` is the resolved configu
       model.safetensors           the final weights (written last)
       final.json                  written after model.safetensors: the run is complete
 
-A checkpoint folder is filled under a temporary name and renamed into place, and ``latest.json`` is
-replaced only after the rename, so ``kill -9`` at any moment leaves the previous checkpoint readable.
-Nothing is ever unpickled: weights load through ``safetensors`` only, configs through ``json``.
+A checkpoint folder is filled under a temporary name (``.step-N.tmp-*``) and renamed into place, and
+``latest.json`` is replaced (atomically) only after the rename, so ``kill -9`` at any moment leaves the previous
+checkpoint readable: a ``step-*`` folder under its final name is always complete. Temporaries left by a killed
+writer are never read and are removed by the next :func:`save_checkpoint`. Nothing is ever unpickled: weights
+load through ``safetensors`` only, configs through ``json``.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +35,7 @@ from . import atomic
 
 PRODUCER = "metacomp-lite"
 _PICKLE_SUFFIXES = {".pt", ".pth", ".ckpt", ".pkl", ".pickle", ".bin"}
+_STEP_RE = re.compile(r"^step-(\d{7,})$")
 
 
 def save_weights(path: str | os.PathLike, tensors: dict[str, torch.Tensor], *, kind: str = "model") -> None:
@@ -96,6 +101,12 @@ def save_checkpoint(run_dir: str | os.PathLike, *, step: int, model: torch.nn.Mo
                     optimizer: torch.optim.Optimizer, state: dict[str, Any], keep: int = 2) -> Path:
     """Write checkpoint ``step`` of a run atomically and point ``checkpoints/latest.json`` at it.
 
+    Order: fill ``.step-N.tmp-*``; move an existing ``step-N`` aside (a re-run of the same step); rename the
+    temporary folder to ``step-N``; replace ``latest.json``; delete the old copy, checkpoints beyond ``keep`` and
+    any temporaries of killed writers. A kill between any two steps leaves ``latest.json`` pointing at a complete
+    folder, or (only in the instant a re-run step is swapped) at a missing one, which :func:`latest_checkpoint`
+    resolves to the newest complete folder.
+
     Args:
         run_dir: the run folder.
         step: optimisation steps done so far.
@@ -111,43 +122,86 @@ def save_checkpoint(run_dir: str | os.PathLike, *, step: int, model: torch.nn.Mo
     name = f"step-{step:07d}"
     final = ckpt_root / name
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-", dir=ckpt_root))
+    old: Path | None = None
     try:
         save_weights(tmp / "model.safetensors", model.state_dict())
         opt_tensors, opt_meta = optimizer_to_files(optimizer)
         save_weights(tmp / "optimizer.safetensors", opt_tensors, kind="optimizer")
         atomic.write_json(tmp / "optimizer.json", opt_meta)
         atomic.write_json(tmp / "state.json", {**state, "step": step})
-        if final.exists():  # a re-run of the same step (e.g. after a resume): replace it
-            shutil.rmtree(final)
+        if final.exists():  # a re-run of the same step (e.g. after a resume): swap it, never delete it first
+            old = Path(tempfile.mkdtemp(prefix=f".{name}.tmp-old-", dir=ckpt_root))
+            os.replace(final, old / name)
         os.rename(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            if not final.exists() and (old / name).is_dir():
+                os.replace(old / name, final)  # put the previous copy back
+            shutil.rmtree(old, ignore_errors=True)
         raise
+    atomic.fsync_dir(ckpt_root)
     atomic.write_json(ckpt_root / "latest.json", {"step": step, "dir": name})
-    done = sorted(p for p in ckpt_root.glob("step-*") if p.is_dir())
-    for old in done[:-keep] if keep > 0 else []:
+    if old is not None:
         shutil.rmtree(old, ignore_errors=True)
-    for stray in ckpt_root.glob(".step-*.tmp-*"):  # left by a killed writer
-        shutil.rmtree(stray, ignore_errors=True)
+    done = _complete_folders(ckpt_root)
+    for stale in done[:-keep] if keep > 0 else []:
+        shutil.rmtree(stale, ignore_errors=True)
+    atomic.clean_stray_temps(ckpt_root)  # left by a killed writer (one writer per run folder)
     return final
 
 
+def _complete_folders(ckpt_root: Path) -> list[Path]:
+    """The ``step-N`` folders (complete by construction), oldest first by step number."""
+    found = [p for p in ckpt_root.iterdir() if p.is_dir() and _STEP_RE.match(p.name)]
+    return sorted(found, key=lambda p: int(_STEP_RE.match(p.name).group(1)))
+
+
 def latest_checkpoint(run_dir: str | os.PathLike) -> Path | None:
-    """The newest complete checkpoint folder of a run, or None when there is none."""
-    pointer = Path(run_dir) / "checkpoints" / "latest.json"
+    """The newest complete checkpoint folder of a run, or None when there is none.
+
+    Follows ``checkpoints/latest.json``. If the folder it names is missing (a kill in the instant a re-run step is
+    swapped, or a folder deleted by hand), the newest ``step-*`` folder is used instead, with a warning;
+    temporaries (``.step-*.tmp-*``) are never returned.
+
+    Raises:
+        ValueError: ``latest.json`` is not valid JSON or does not name a ``step-N`` folder (names the file).
+    """
+    ckpt_root = Path(run_dir) / "checkpoints"
+    pointer = ckpt_root / "latest.json"
     if not pointer.is_file():
         return None
     info = atomic.read_json(pointer)
-    folder = pointer.parent / info["dir"]
-    return folder if folder.is_dir() else None
+    name = info.get("dir") if isinstance(info, dict) else None
+    if not isinstance(name, str) or not _STEP_RE.match(name):
+        raise ValueError(f"{pointer}: expected {{\"step\": N, \"dir\": \"step-NNNNNNN\"}}, got {info!r}")
+    folder = ckpt_root / name
+    if folder.is_dir():
+        return folder
+    done = _complete_folders(ckpt_root)
+    if done:
+        warnings.warn(f"{pointer} names {name}, which is missing; using the newest complete checkpoint "
+                      f"{done[-1].name}", RuntimeWarning, stacklevel=2)
+        return done[-1]
+    return None
 
 
 def load_checkpoint(folder: str | os.PathLike, *, model: torch.nn.Module, optimizer: torch.optim.Optimizer | None,
                     map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Load a checkpoint folder into ``model`` (strictly) and ``optimizer``; returns its ``state.json``."""
+    """Load a checkpoint folder into ``model`` (strictly) and ``optimizer``; returns its ``state.json``.
+
+    Raises:
+        FileNotFoundError / ValueError: a missing or malformed file of the checkpoint (named), a pickle or foreign
+            weights file, or a ``state.json`` whose step disagrees with the folder name.
+    """
     folder = Path(folder)
+    state = atomic.read_json(folder / "state.json")
+    m = _STEP_RE.match(folder.name)
+    if not isinstance(state, dict) or "step" not in state or (m and int(m.group(1)) != state["step"]):
+        raise ValueError(f"{folder / 'state.json'}: expected a JSON object with the step of {folder.name}, "
+                         f"got {state!r}")
     model.load_state_dict(load_weights(folder / "model.safetensors", map_location=map_location), strict=True)
     if optimizer is not None:
         tensors = load_weights(folder / "optimizer.safetensors", map_location=map_location, kind="optimizer")
         optimizer.load_state_dict(optimizer_from_files(tensors, atomic.read_json(folder / "optimizer.json")))
-    return atomic.read_json(folder / "state.json")
+    return state

@@ -3,11 +3,15 @@
 The notebooks are committed twice: ``notebooks/NN_name.py`` (jupytext py:percent, the reviewed source) and
 ``notebooks/NN_name.ipynb`` (the same cells, no outputs; regenerate with ``make notebooks``). Executed copies
 go to ``OUT/notebooks/NN_name.ipynb`` beside the results. A notebook that fails leaves its executed copy with
-the traceback there, and :class:`NotebookFailed` names the notebook and the cell.
+the traceback there, and :class:`NotebookFailed` names the notebook, the cell (index, ``In [n]``, first source
+line) and the error; :func:`reproduce` prints that to stderr, records it in ``OUT/reproduce.json`` and re-raises,
+so ``metacomp reproduce`` / ``make reproduce`` exit non-zero. A kernel that dies or a cell that times out is
+reported the same way (the cell then comes from the executed copy's papermill status).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -32,7 +36,45 @@ NOTEBOOKS = [
 
 
 class NotebookFailed(RuntimeError):
-    """A notebook raised: carries the notebook, the failing cell and the executed copy's path."""
+    """A notebook raised.
+
+    Attributes:
+        notebook: the notebook stem, e.g. ``"02_baseline_training"``.
+        cell: index of the failing cell in papermill's notebook (parameters injected), or None when unknown.
+        executed: path of the executed copy that holds the traceback.
+        error: ``"ExceptionName: message"`` of the error raised in the notebook.
+    """
+
+    def __init__(self, message: str, *, notebook: str = "", cell: int | None = None,
+                 executed: Path | None = None, error: str = "") -> None:
+        super().__init__(message)
+        self.notebook, self.cell, self.executed, self.error = notebook, cell, executed, error
+
+
+def _first_line(source: Any) -> str:
+    text = "".join(source) if isinstance(source, list) else str(source or "")
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    line = lines[0] if lines else ""
+    return line if len(line) <= 80 else line[:77] + "..."
+
+
+def _failed_cell_of(executed: Path) -> tuple[int | None, Any, str]:
+    """(index, execution count, first source line) of the cell where execution stopped, from the executed copy.
+
+    The cell papermill marks failed; else (a timeout or a dead kernel, after which papermill marks every cell
+    "completed") the last cell that was started (``metadata.papermill.start_time``).
+    """
+    try:
+        cells = json.loads(executed.read_text(encoding="utf-8")).get("cells", [])
+    except (OSError, ValueError):
+        return None, None, ""
+    meta = [c.get("metadata", {}).get("papermill", {}) for c in cells]
+    failed = [i for i, m in enumerate(meta) if m.get("exception") or m.get("status") == "failed"]
+    started = [i for i, m in enumerate(meta) if m.get("start_time")]
+    index = failed[0] if failed else (started[-1] if started else None)
+    if index is None:
+        return None, None, ""
+    return index, cells[index].get("execution_count"), _first_line(cells[index].get("source"))
 
 
 def run_notebook(name: str, *, out_dir: str | os.PathLike, parameters: dict[str, Any],
@@ -65,9 +107,16 @@ def run_notebook(name: str, *, out_dir: str | os.PathLike, parameters: dict[str,
         pm.execute_notebook(str(src), str(dest), parameters=params, kernel_name="python3", cwd=str(REPO_ROOT),
                             progress_bar=progress, execution_timeout=timeout, start_timeout=120)
     except PapermillExecutionError as err:
-        raise NotebookFailed(f"notebook {name} failed in cell {err.cell_index} (execution count "
-                             f"{err.exec_count}): {err.ename}: {err.evalue}\n  executed copy with the traceback: "
-                             f"{dest}") from None
+        error = f"{err.ename}: {err.evalue}"
+        raise NotebookFailed(f"notebook {name} failed in cell {err.cell_index} (In [{err.exec_count}]: "
+                             f"{_first_line(err.source)!r}): {error}\n  executed copy with the traceback: {dest}",
+                             notebook=name, cell=err.cell_index, executed=dest, error=error) from None
+    except Exception as err:  # a dead kernel, a cell timeout, a kernel that never started
+        index, count, first = _failed_cell_of(dest)
+        where = f"in cell {index} (In [{count}]: {first!r})" if index is not None else "before any cell ran"
+        error = f"{type(err).__name__}: {err}"
+        raise NotebookFailed(f"notebook {name} failed {where}: {error}\n  executed copy: {dest}",
+                             notebook=name, cell=index, executed=dest, error=error) from err
     return dest
 
 
@@ -102,9 +151,14 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike = "results/q
         try:
             run_notebook(name, out_dir=out, parameters=params)
         except NotebookFailed as err:
-            print(f"[{i}/{len(names)}] {name} FAILED after {time.perf_counter() - t0:.0f} s\n{err}", file=sys.stderr,
-                  flush=True)
+            hint = ""
+            if name != NOTEBOOKS[0] and not (out / "data" / "manifest.json").exists():
+                hint = (f"\n  hint: {out / 'data' / 'manifest.json'} is missing: run {NOTEBOOKS[0]} first for this "
+                        "results folder (`make reproduce` runs all notebooks in order)")
+            print(f"[{i}/{len(names)}] {name} FAILED after {time.perf_counter() - t0:.0f} s\n{err}{hint}",
+                  file=sys.stderr, flush=True)
             atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "failed": name,
+                                                       "cell": err.cell, "executed": err.executed,
                                                        "error": str(err)})
             raise
         timings[name] = round(time.perf_counter() - t0, 1)

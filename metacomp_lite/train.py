@@ -353,7 +353,7 @@ def _truncate_losses(path: Path, step: int) -> None:
     rows = list(csv.DictReader(open(path, newline="")))
     if not rows:
         return
-    keep = [r for r in rows if int(r["step"]) <= step]
+    keep = [r for r in rows if None not in r.values() and str(r["step"]).isdigit() and int(r["step"]) <= step]
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
     writer.writeheader()

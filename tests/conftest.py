@@ -8,7 +8,9 @@ import pytest
 import torch
 
 # Deterministic, single-process-friendly defaults for every test.
-torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS", "2")))
+# One thread: the tiny test models gain nothing from two, and two threads per process thrash when the machine
+# is shared (e.g. pytest beside a notebook run). METACOMP_TEST_THREADS overrides it.
+torch.set_num_threads(int(os.environ.get("METACOMP_TEST_THREADS", "1")))
 
 #: A model small enough for unit tests (a few thousand parameters), same architecture as the profiles'.
 TINY_MODEL = {"layers": 18, "width": 0.0625, "pose_layers": 18, "pose_width": 0.0625, "norm": "group"}

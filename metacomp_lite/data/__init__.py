@@ -10,13 +10,15 @@ import os
 from pathlib import Path
 from typing import Any, Iterable
 
-from .base import FrameOptions, FrameRecord, Sequence
+from .base import ON_BAD_FRAME, FrameOptions, FrameRecord, Sequence
+from .io import BadFileError
 from .kitti import load_kitti
 from .triplets import TripletDataset, pair_t, pair_t1
 from .vkitti2 import load_vkitti2
 from .void import load_void
 
-__all__ = ["load_sequences", "Sequence", "FrameRecord", "TripletDataset", "pair_t", "pair_t1", "KINDS"]
+__all__ = ["load_sequences", "Sequence", "FrameRecord", "TripletDataset", "pair_t", "pair_t1", "KINDS", "BadFileError",
+           "ON_BAD_FRAME"]
 
 KINDS = ("kitti", "vkitti2", "void")
 
@@ -35,7 +37,8 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
                    crop: tuple[int, int] | list[int] | None = None, downscale: int = 1,
                    sparse_density: float | None = None, resample_density: float | None = None,
                    sparse_seed: int = 0, check_max_255: bool = True, camera: int | None = None,
-                   void_points: int | None = None, void_max_gap: float = 1.5) -> list[Sequence]:
+                   void_points: int | None = None, void_max_gap: float = 1.5,
+                   on_bad_frame: str = "error") -> list[Sequence]:
     """Open the sequences of a dataset root.
 
     Args:
@@ -62,6 +65,12 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         camera: vkitti2 camera index (default 0 = ``Camera_0``).
         void_points: which ``void_<N>`` folder to read when the root holds several.
         void_max_gap: void: split a sequence where the time step exceeds this multiple of its median step.
+        on_bad_frame: ``"error"`` (default): files are read lazily and an unreadable one raises when its frame is
+            read, naming the file. ``"skip"``: every frame of the selected sequences is read once now; a frame with
+            an unreadable or missing image/depth/validity/pose file (:class:`BadFileError` or
+            ``FileNotFoundError``) is dropped, splits its sequence there like a gap (``<name>_part<k>``), is listed
+            in the owning part's ``seq.skipped`` as ``(frame id, message)`` and reported by one ``RuntimeWarning``
+            per sequence. Calibration / intrinsics errors and option errors are never skipped.
 
     Returns:
         The sequences (:class:`Sequence`), sorted by name. Items: ``image`` (3,H,W), ``sparse`` and ``gt`` (1,H,W)
@@ -69,7 +78,8 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
 
     Raises:
         ValueError: unknown kind, an option that does not apply, a root of another layout, or no sequence
-            matching the filters. File-level problems raise errors naming the file.
+            matching the filters. File-level problems raise errors naming the file (:class:`BadFileError`, a
+            ``ValueError``; ``FileNotFoundError``).
     """
     if kind not in KINDS:
         raise ValueError(f"load_sequences: kind must be one of {KINDS}, got {kind!r}")
@@ -82,6 +92,8 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
             raise ValueError(f"load_sequences: crop must be (H, W) with positive sizes, got {crop}")
     if int(downscale) != downscale or int(downscale) < 1:
         raise ValueError(f"load_sequences: downscale must be an integer >= 1, got {downscale}")
+    if on_bad_frame not in ON_BAD_FRAME:
+        raise ValueError(f"load_sequences: on_bad_frame must be one of {ON_BAD_FRAME}, got {on_bad_frame!r}")
     if max_frames is not None and int(max_frames) < 1:
         raise ValueError(f"load_sequences: max_frames must be >= 1, got {max_frames}")
     if sparse_density is not None and kind != "vkitti2":
@@ -102,13 +114,14 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
     mf = None if max_frames is None else int(max_frames)
     if kind == "kitti":
         seqs = load_kitti(root, split=split or "val", options=options, sequences=names, max_frames=mf,
-                          check_max_255=check_max_255)
+                          check_max_255=check_max_255, on_bad_frame=on_bad_frame)
     elif kind == "vkitti2":
         seqs = load_vkitti2(root, options=options, scenes=_name_set(scenes), conditions=_name_set(conditions),
-                            sequences=names, max_frames=mf, camera=0 if camera is None else int(camera))
+                            sequences=names, max_frames=mf, camera=0 if camera is None else int(camera),
+                            on_bad_frame=on_bad_frame)
     else:
         seqs = load_void(root, split=split or "train", options=options, sequences=names, max_frames=mf,
-                         void_points=void_points, max_gap=float(void_max_gap))
+                         void_points=void_points, max_gap=float(void_max_gap), on_bad_frame=on_bad_frame)
     if not seqs:
         raise ValueError(f"{root}: no {kind} sequences match split={split!r}, scenes={scenes}, "
                          f"conditions={conditions}, sequences={sequences}")

@@ -28,10 +28,14 @@ import torch
 
 from ..geometry import crop_intrinsics, resize_intrinsics
 from ..sparsify import binomial_sparsify, resample_to_density
-from .io import check_same_size, load_matrix_txt, load_pose_txt, read_rgb
+from .io import BadFileError, check_same_size, load_matrix_txt, load_pose_txt, read_rgb
 
 __all__ = ["FrameRecord", "FrameOptions", "Sequence", "downscale_depth", "downscale_image", "bottom_crop_offsets",
-           "split_consecutive", "layout_error"]
+           "split_consecutive", "layout_error", "ON_BAD_FRAME", "find_bad_frames", "good_runs", "assign_skipped",
+           "warn_skipped"]
+
+#: Values of ``load_sequences(..., on_bad_frame=)``.
+ON_BAD_FRAME = ("error", "skip")
 
 # Seed-stream salts: the binomial draw of VKITTI2 and the resampling use independent streams.
 _SALT_BINOMIAL = 0
@@ -132,6 +136,8 @@ def layout_error(root: Path, kind: str, expected: list[str], hint: str = "") -> 
     if root.is_dir():
         found = sorted(p.name + ("/" if p.is_dir() else "") for p in root.iterdir())
         found_txt = ", ".join(found[:12]) + (f", ... ({len(found)} entries)" if len(found) > 12 else "")
+    elif root.exists():
+        found_txt = "a file, not a folder"
     else:
         found_txt = "nothing (the folder does not exist)"
     guess = _guess_layout(root)
@@ -154,6 +160,86 @@ def _guess_layout(root: Path) -> str | None:
     return None
 
 
+def find_bad_frames(records: list[FrameRecord], options: FrameOptions,
+                    read_depths: Callable[[FrameRecord], tuple[np.ndarray | None, np.ndarray | None]], *, name: str,
+                    kind: str, seed_key: str | None = None, has_pose: bool = False) -> dict[int, str]:
+    """Read every frame once and report the ones whose files are unreadable (``on_bad_frame="skip"``).
+
+    A frame is bad when reading it raises :class:`~metacomp_lite.data.io.BadFileError` (truncated or corrupt
+    image, 8-bit depth, size mismatch, non-finite pose, ...) or ``FileNotFoundError``. Any other error (e.g. a
+    crop larger than the image: a configuration error, the same for every frame) propagates.
+
+    Args:
+        records: the frames of one sequence, in order.
+        options, read_depths, name, kind, seed_key, has_pose: as for :class:`Sequence`.
+
+    Returns:
+        ``{frame id: error message}`` of the bad frames (empty when all read).
+    """
+    probe = Sequence(name, kind, records, options, read_depths, seed_key=seed_key, has_pose=has_pose)
+    bad: dict[int, str] = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the real sequence warns when it is read
+        for i, rec in enumerate(records):
+            try:
+                probe.load(i)
+            except (BadFileError, FileNotFoundError) as err:
+                bad[rec.frame] = str(err)
+    return bad
+
+
+def good_runs(runs: list[list[int]], bad: set[int] | dict[int, str]) -> list[list[int]]:
+    """Cut each run of consecutive frame positions at its bad frames (a bad frame acts like a gap).
+
+    Args:
+        runs: lists of ids, each a run of consecutive integers (e.g. from :func:`split_consecutive`).
+        bad: ids to drop.
+
+    Returns:
+        The non-empty runs of good ids, in order.
+    """
+    out: list[list[int]] = []
+    for run in runs:
+        cur: list[int] = []
+        for i in run:
+            if i in bad:
+                if cur:
+                    out.append(cur)
+                cur = []
+            else:
+                cur.append(i)
+        if cur:
+            out.append(cur)
+    return out
+
+
+def assign_skipped(runs: list[list[int]], bad: dict[int, str]) -> list[list[tuple[int, str]]]:
+    """Which run "owns" each dropped frame, so that summing ``len(seq.skipped)`` over the parts counts each once.
+
+    A dropped frame belongs to the last run that starts before it (the part it interrupts or ends); dropped
+    frames before the first run belong to the first run.
+
+    Returns:
+        One list of ``(frame id, error message)`` per run.
+    """
+    owned: list[list[tuple[int, str]]] = [[] for _ in runs]
+    if not runs:
+        return owned
+    for f in sorted(bad):
+        k = max([j for j, r in enumerate(runs) if r[0] < f], default=0)
+        owned[k].append((f, bad[f]))
+    return owned
+
+
+def warn_skipped(name: str, bad: dict[int, str], n_total: int) -> None:
+    """One ``RuntimeWarning`` per sequence with dropped frames, naming the first file and the count."""
+    if not bad:
+        return
+    first = min(bad)
+    warnings.warn(f"{name}: skipped {len(bad)} of {n_total} frame(s) with unreadable files (on_bad_frame='skip'); "
+                  f"first: frame {first}: {bad[first]}", RuntimeWarning, stacklevel=3)
+
+
 class Sequence:
     """One video: ``len(seq)`` frames, read lazily; ``seq[i]`` is a dict of tensors.
 
@@ -170,11 +256,14 @@ class Sequence:
         options: the :class:`FrameOptions` applied to every frame.
         seed_key: the string that (with the frame id) seeds this sequence's sparse draws.
         meta: kind-specific information (date, drive, scene, condition, timestamps...).
+        skipped: ``(frame id, error message)`` of the frames dropped by ``on_bad_frame="skip"`` that this part
+            owns (see :func:`assign_skipped`; ``len(seq.skipped)`` is the count, empty by default).
     """
 
     def __init__(self, name: str, kind: str, records: list[FrameRecord], options: FrameOptions,
                  read_depths: Callable[[FrameRecord], tuple[np.ndarray | None, np.ndarray | None]], *,
-                 seed_key: str | None = None, has_pose: bool = False, meta: dict[str, Any] | None = None):
+                 seed_key: str | None = None, has_pose: bool = False, meta: dict[str, Any] | None = None,
+                 skipped: list[tuple[int, str]] | None = None):
         self.name = name
         self.kind = kind
         self.records = list(records)
@@ -182,6 +271,7 @@ class Sequence:
         self.seed_key = seed_key or name
         self.has_pose = has_pose
         self.meta = dict(meta or {})
+        self.skipped = list(skipped or [])
         self._read_depths = read_depths
 
     @property

@@ -2,7 +2,7 @@
 
 Every reader checks what it reads and raises an error naming the file: missing file (``FileNotFoundError``),
 truncated or corrupt PNG/JPEG, an 8-bit depth PNG, non-finite numbers, a missing or malformed calibration key
-(``ValueError``).
+(:class:`BadFileError`, a ``ValueError``).
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import cv2
 import numpy as np
 
 __all__ = [
+    "BadFileError",
     "read_image_file",
     "read_rgb",
     "read_uint16_png",
@@ -34,6 +35,16 @@ _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 _PNG_IEND = b"IEND\xaeB`\x82"
 
 
+class BadFileError(ValueError):
+    """A file exists but its content is not what the reader expects (truncated or corrupt image, 8-bit depth,
+    wrong size, non-finite or malformed numbers). The message names the file and what was expected.
+
+    A subclass of ``ValueError``, so callers that catch ``ValueError`` keep working; readers with
+    ``on_bad_frame="skip"`` catch exactly this (and ``FileNotFoundError``) to drop a frame, never a configuration
+    error such as a crop larger than the image.
+    """
+
+
 def _read_bytes(path: Path) -> bytes:
     if not path.is_file():
         raise FileNotFoundError(f"{path}: file not found")
@@ -44,12 +55,12 @@ def _check_container(path: Path, data: bytes) -> None:
     """Reject truncated files that decoders may silently pad (libjpeg fills a cut JPEG with grey)."""
     if data.startswith(_PNG_SIGNATURE):
         if not data.rstrip(b"\x00").endswith(_PNG_IEND):
-            raise ValueError(f"{path}: truncated or corrupt PNG (no IEND chunk at the end of the file)")
+            raise BadFileError(f"{path}: truncated or corrupt PNG (no IEND chunk at the end of the file)")
     elif data.startswith(b"\xff\xd8"):
         if not data.rstrip(b"\x00\r\n ").endswith(b"\xff\xd9"):
-            raise ValueError(f"{path}: truncated or corrupt JPEG (no end-of-image marker)")
+            raise BadFileError(f"{path}: truncated or corrupt JPEG (no end-of-image marker)")
     elif len(data) == 0:
-        raise ValueError(f"{path}: empty file (expected a PNG or JPEG image)")
+        raise BadFileError(f"{path}: empty file (expected a PNG or JPEG image)")
 
 
 def read_image_file(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
@@ -71,7 +82,7 @@ def read_image_file(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) 
     _check_container(path, data)
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
     if img is None or img.size == 0:
-        raise ValueError(f"{path}: corrupt or truncated image (OpenCV could not decode it)")
+        raise BadFileError(f"{path}: corrupt or truncated image (OpenCV could not decode it)")
     return img
 
 
@@ -86,13 +97,13 @@ def read_rgb(path: str | os.PathLike) -> np.ndarray:
     """
     img = read_image_file(path)
     if img.ndim != 3 or img.shape[2] not in (3, 4):
-        raise ValueError(f"{path}: expected a colour image with 3 channels, got shape {img.shape}")
+        raise BadFileError(f"{path}: expected a colour image with 3 channels, got shape {img.shape}")
     img = cv2.cvtColor(img[:, :, :3], cv2.COLOR_BGR2RGB)
     if img.dtype == np.uint8:
         return img.astype(np.float32) / 255.0
     if img.dtype == np.uint16:
         return img.astype(np.float32) / 65535.0
-    raise ValueError(f"{path}: unsupported image dtype {img.dtype} (expected 8- or 16-bit)")
+    raise BadFileError(f"{path}: unsupported image dtype {img.dtype} (expected 8- or 16-bit)")
 
 
 def read_uint16_png(path: str | os.PathLike, *, what: str = "depth") -> np.ndarray:
@@ -110,11 +121,11 @@ def read_uint16_png(path: str | os.PathLike, *, what: str = "depth") -> np.ndarr
     """
     img = read_image_file(path, cv2.IMREAD_UNCHANGED)
     if img.dtype == np.uint8:
-        raise ValueError(f"{path}: {what} PNG is 8-bit; expected a 16-bit single-channel PNG (uint16)")
+        raise BadFileError(f"{path}: {what} PNG is 8-bit; expected a 16-bit single-channel PNG (uint16)")
     if img.dtype != np.uint16:
-        raise ValueError(f"{path}: {what} PNG has dtype {img.dtype}; expected uint16")
+        raise BadFileError(f"{path}: {what} PNG has dtype {img.dtype}; expected uint16")
     if img.ndim != 2:
-        raise ValueError(f"{path}: {what} PNG has {img.shape[2]} channels; expected a single channel")
+        raise BadFileError(f"{path}: {what} PNG has {img.shape[2]} channels; expected a single channel")
     return img
 
 
@@ -126,15 +137,21 @@ def read_depth_png(path: str | os.PathLike, *, scale: float, invalid_value: int 
         path: depth PNG.
         scale: stored value per metre (KITTI, VOID: 256; VKITTI2: 100).
         invalid_value: a stored value that also means "no depth" besides 0 (VKITTI2: 65535).
-        check_max_255: raise if the largest value is <= 255 (KITTI devkit's guard against depth maps that were
-            saved as 8-bit and widened).
+        check_max_255: raise if the largest value is in 1..255 (KITTI devkit's guard against depth maps that were
+            saved as 8-bit and widened); an all-zero map (no measurement) is accepted.
 
     Returns:
         ``(H,W)`` float32 metres, ``0`` where there is no depth.
+
+    Raises:
+        FileNotFoundError: no such file.
+        BadFileError: truncated/corrupt PNG, an 8-bit or multi-channel PNG, or the devkit check failed.
     """
     raw = read_uint16_png(path, what="depth")
-    if check_max_255 and int(raw.max()) <= 255:
-        raise ValueError(
+    # An all-zero map (no measurement at all, e.g. a LiDAR dropout) reads the same in 8 and 16 bits: it is
+    # accepted, unlike the devkit's bare assert (docs/decisions/robustness.md).
+    if check_max_255 and 0 < int(raw.max()) <= 255:
+        raise BadFileError(
             f"{path}: the largest depth value is {int(raw.max())} <= 255, which looks like an 8-bit depth map "
             f"(KITTI devkit check; KITTI depth is uint16 = metres * 256). Pass check_max_255=False to accept it.")
     depth = raw.astype(np.float32) / np.float32(scale)
@@ -185,7 +202,7 @@ def check_finite(arr: np.ndarray, path: str | os.PathLike, what: str = "values")
     a = np.asarray(arr)
     if np.issubdtype(a.dtype, np.floating) and not np.all(np.isfinite(a)):
         n = int(np.size(a) - np.count_nonzero(np.isfinite(a)))
-        raise ValueError(f"{path}: {what} contain {n} non-finite number(s) (NaN or inf)")
+        raise BadFileError(f"{path}: {what} contain {n} non-finite number(s) (NaN or inf)")
     return arr
 
 
@@ -193,7 +210,7 @@ def check_same_size(ref_shape: tuple[int, int], ref_path, other_shape: tuple[int
                     what: str = "depth") -> None:
     """Raise ``ValueError`` naming both files and sizes if the two ``(H,W)`` shapes differ."""
     if tuple(ref_shape[:2]) != tuple(other_shape[:2]):
-        raise ValueError(
+        raise BadFileError(
             f"size mismatch: image {ref_path} is {ref_shape[0]}x{ref_shape[1]} (HxW) but {what} {other_path} is "
             f"{other_shape[0]}x{other_shape[1]}")
 
@@ -235,14 +252,15 @@ def calib_array(calib: dict[str, str], key: str, path: str | os.PathLike, shape:
         ValueError: the key is missing, not numeric, has the wrong count, or holds NaN/inf.
     """
     if key not in calib:
-        raise ValueError(f"{path}: calibration key {key!r} is missing (keys present: {sorted(calib)})")
+        raise BadFileError(f"{path}: calibration key {key!r} is missing (keys present: {sorted(calib)})")
     try:
         values = np.array([float(v) for v in calib[key].split()], dtype=np.float64)
     except ValueError:
-        raise ValueError(f"{path}: calibration key {key!r} is malformed: {calib[key]!r} is not a list of numbers")
+        raise BadFileError(f"{path}: calibration key {key!r} is malformed: {calib[key]!r} is not a list of "
+                           "numbers") from None
     n = int(np.prod(shape))
     if values.size != n:
-        raise ValueError(f"{path}: calibration key {key!r} has {values.size} numbers, expected {n} "
+        raise BadFileError(f"{path}: calibration key {key!r} has {values.size} numbers, expected {n} "
                          f"(shape {shape})")
     check_finite(values, path, f"calibration key {key!r}")
     return values.reshape(shape)
@@ -279,9 +297,9 @@ def load_matrix_txt(path: str | os.PathLike, shape: tuple[int, int], *, what: st
     try:
         arr = np.loadtxt(path, dtype=np.float64, ndmin=1)
     except ValueError as exc:
-        raise ValueError(f"{path}: {what} file is malformed ({exc})") from None
+        raise BadFileError(f"{path}: {what} file is malformed ({exc})") from None
     if arr.size != int(np.prod(shape)):
-        raise ValueError(f"{path}: {what} file holds {arr.size} numbers, expected {int(np.prod(shape))} "
+        raise BadFileError(f"{path}: {what} file holds {arr.size} numbers, expected {int(np.prod(shape))} "
                          f"(shape {shape})")
     check_finite(arr, path, what)
     return arr.reshape(shape)
@@ -302,14 +320,14 @@ def load_pose_txt(path: str | os.PathLike) -> np.ndarray:
     try:
         arr = np.loadtxt(path, dtype=np.float64, ndmin=1)
     except ValueError as exc:
-        raise ValueError(f"{path}: pose file is malformed ({exc})") from None
+        raise BadFileError(f"{path}: pose file is malformed ({exc})") from None
     if arr.size == 12:
         arr = np.concatenate([arr.reshape(3, 4), [[0.0, 0.0, 0.0, 1.0]]])
     elif arr.size == 16:
         arr = arr.reshape(4, 4)
     else:
-        raise ValueError(f"{path}: pose file holds {arr.size} numbers, expected a 4x4 (16) or 3x4 (12) matrix")
+        raise BadFileError(f"{path}: pose file holds {arr.size} numbers, expected a 4x4 (16) or 3x4 (12) matrix")
     check_finite(arr, path, "pose")
     if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-6):
-        raise ValueError(f"{path}: pose is not a rigid 4x4 transform (last row {arr[3].tolist()}, expected 0 0 0 1)")
+        raise BadFileError(f"{path}: pose is not a rigid 4x4 transform (last row {arr[3].tolist()}, expected 0 0 0 1)")
     return arr

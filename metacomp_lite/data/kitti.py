@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import FrameOptions, FrameRecord, Sequence, layout_error, split_consecutive
-from .io import calib_array, load_matrix_txt, read_calib_file, read_depth_png
+from .base import (FrameOptions, FrameRecord, Sequence, assign_skipped, find_bad_frames, good_runs, layout_error,
+                   split_consecutive, warn_skipped)
+from .io import BadFileError, calib_array, load_matrix_txt, read_calib_file, read_depth_png
 
 __all__ = ["load_kitti", "KITTI_TOP_LEVEL", "read_kitti_K"]
 
@@ -34,7 +35,7 @@ def read_kitti_K(calib_path: Path, camera: int = 2) -> np.ndarray:
     P = calib_array(read_calib_file(calib_path), key, calib_path, (3, 4))
     K = P[:, :3].copy()
     if not (K[0, 0] > 0 and K[1, 1] > 0 and np.allclose(K[2], [0, 0, 1])):
-        raise ValueError(f"{calib_path}: calibration key {key!r} does not hold a pinhole projection "
+        raise BadFileError(f"{calib_path}: calibration key {key!r} does not hold a pinhole projection "
                          f"(expected fx, fy > 0 and a last row 0 0 1 ...), got {P.ravel().tolist()}")
     return K
 
@@ -58,11 +59,16 @@ def _make_reader(check_max_255: bool):
 
 
 def load_kitti(root: Path, *, split: str, options: FrameOptions, sequences: set[str] | None = None,
-               max_frames: int | None = None, check_max_255: bool = True) -> list[Sequence]:
-    """Read the sequences of a KITTI root (see the module docstring; options in ``load_sequences``)."""
+               max_frames: int | None = None, check_max_255: bool = True,
+               on_bad_frame: str = "error") -> list[Sequence]:
+    """Read the sequences of a KITTI root (see the module docstring; options in ``load_sequences``).
+
+    With ``on_bad_frame="skip"`` every frame of a selected drive is read once here; a frame whose files are
+    unreadable (or whose image is missing) is dropped and splits the drive like a gap in the numbering.
+    """
     if split == "val_selection_cropped":
         return _load_selection(root, options=options, sequences=sequences, max_frames=max_frames,
-                               check_max_255=check_max_255)
+                               check_max_255=check_max_255, on_bad_frame=on_bad_frame)
     if split not in ("train", "val"):
         raise ValueError(f"kitti: split must be 'train', 'val' or 'val_selection_cropped', got {split!r}")
     if not (root / "data_depth_velodyne").is_dir() or not (root / "raw").is_dir():
@@ -74,6 +80,7 @@ def load_kitti(root: Path, *, split: str, options: FrameOptions, sequences: set[
         avail = sorted(p.name for p in (root / "data_depth_velodyne").iterdir() if p.is_dir())
         raise FileNotFoundError(f"{split_dir}: split {split!r} not found (splits present: {avail})")
     reader = _make_reader(check_max_255)
+    skip = on_bad_frame == "skip"
     calib_cache: dict[str, np.ndarray] = {}
     out: list[Sequence] = []
     for drive_dir in sorted(p for p in split_dir.iterdir() if p.is_dir()):
@@ -93,26 +100,34 @@ def load_kitti(root: Path, *, split: str, options: FrameOptions, sequences: set[
         img_dir = root / "raw" / date / drive / "image_02" / "data"
         img_files = _frame_files(img_dir)
         missing = sorted(set(sparse_files) - set(img_files))
-        if missing:
+        bad: dict[int, str] = {}
+        if missing and not skip:
             raise FileNotFoundError(f"{img_dir / f'{missing[0]:010d}.png'}: image not found for the sparse depth "
                                     f"{sparse_files[missing[0]]} ({len(missing)} frame(s) of {drive} lack images)")
+        for i in missing:
+            bad[i] = f"{img_dir / f'{i:010d}.png'}: image not found for the sparse depth {sparse_files[i]}"
         if date not in calib_cache:
             calib_cache[date] = read_kitti_K(root / "raw" / date / "calib_cam_to_cam.txt")
         K = calib_cache[date]
-        runs = split_consecutive(sorted(sparse_files))
+        records = {i: FrameRecord(frame=i, image=img_files[i], sparse=sparse_files[i], gt=gt_files.get(i), K=K)
+                   for i in sorted(sparse_files) if i not in bad}
+        if skip:
+            bad.update(find_bad_frames(list(records.values()), options, reader, name=drive, kind="kitti"))
+            warn_skipped(drive, bad, len(sparse_files))
+        runs = good_runs(split_consecutive(sorted(sparse_files)), bad)
+        owned = assign_skipped(runs, bad)
         for k, run in enumerate(runs):
             name = drive if len(runs) == 1 else f"{drive}_part{k}"
             if sequences is not None and name not in sequences and drive not in sequences:
                 continue
-            recs = [FrameRecord(frame=i, image=img_files[i], sparse=sparse_files[i], gt=gt_files.get(i), K=K)
-                    for i in run[:max_frames]]
-            out.append(Sequence(name, "kitti", recs, options, reader,
+            recs = [records[i] for i in run[:max_frames]]
+            out.append(Sequence(name, "kitti", recs, options, reader, skipped=owned[k],
                                 meta={"date": date, "drive": drive, "split": split}))
     return out
 
 
 def _load_selection(root: Path, *, options: FrameOptions, sequences: set[str] | None, max_frames: int | None,
-                    check_max_255: bool) -> list[Sequence]:
+                    check_max_255: bool, on_bad_frame: str = "error") -> list[Sequence]:
     sel = root / "depth_selection" / "val_selection_cropped"
     subdirs = ["image", "velodyne_raw", "groundtruth_depth", "intrinsics"]
     if not sel.is_dir():
@@ -132,26 +147,38 @@ def _load_selection(root: Path, *, options: FrameOptions, sequences: set[str] | 
     if not groups:
         raise FileNotFoundError(f"{sel / 'image'}: no <drive>_image_<frame>_image_0X.png files found")
     reader = _make_reader(check_max_255)
+    skip = on_bad_frame == "skip"
     out: list[Sequence] = []
     for (drive, cam), frames in sorted(groups.items()):
         base = drive if cam == "2" else f"{drive}_image_0{cam}"
         if not _wanted(sequences, base):
             continue
-        runs = split_consecutive(sorted(frames))
+        records: dict[int, FrameRecord] = {}
+        bad: dict[int, str] = {}
+        for i in sorted(frames):
+            tag = f"{i:010d}_image_0{cam}"
+            sparse = sel / "velodyne_raw" / f"{drive}_velodyne_raw_{tag}.png"
+            gt = sel / "groundtruth_depth" / f"{drive}_groundtruth_depth_{tag}.png"
+            k_path = sel / "intrinsics" / f"{drive}_image_{tag}.txt"
+            if not sparse.is_file():
+                msg = f"{sparse}: sparse depth not found for the image {frames[i]}"
+                if not skip:
+                    raise FileNotFoundError(msg)
+                bad[i] = msg
+                continue
+            # Intrinsics are read here (one small file per frame), so a bad one fails fast, naming the file.
+            K = load_matrix_txt(k_path, (3, 3), what="intrinsics")
+            records[i] = FrameRecord(frame=i, image=frames[i], sparse=sparse, gt=gt if gt.is_file() else None, K=K)
+        if skip:
+            bad.update(find_bad_frames(list(records.values()), options, reader, name=base, kind="kitti"))
+            warn_skipped(base, bad, len(frames))
+        runs = good_runs(split_consecutive(sorted(frames)), bad)
+        owned = assign_skipped(runs, bad)
         for k, run in enumerate(runs):
             name = base if len(runs) == 1 else f"{base}_part{k}"
             if sequences is not None and name not in sequences and base not in sequences:
                 continue
-            recs = []
-            for i in run[:max_frames]:
-                tag = f"{i:010d}_image_0{cam}"
-                sparse = sel / "velodyne_raw" / f"{drive}_velodyne_raw_{tag}.png"
-                gt = sel / "groundtruth_depth" / f"{drive}_groundtruth_depth_{tag}.png"
-                K = load_matrix_txt(sel / "intrinsics" / f"{drive}_image_{tag}.txt", (3, 3), what="intrinsics")
-                if not sparse.is_file():
-                    raise FileNotFoundError(f"{sparse}: sparse depth not found for the image {frames[i]}")
-                recs.append(FrameRecord(frame=i, image=frames[i], sparse=sparse, gt=gt if gt.is_file() else None,
-                                        K=K))
-            out.append(Sequence(name, "kitti", recs, options, reader,
+            recs = [records[i] for i in run[:max_frames]]
+            out.append(Sequence(name, "kitti", recs, options, reader, skipped=owned[k],
                                 meta={"drive": drive, "camera": int(cam), "split": "val_selection_cropped"}))
     return out

@@ -15,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import FrameOptions, FrameRecord, Sequence, layout_error, split_consecutive
-from .io import check_finite, read_depth_png
+from .base import (FrameOptions, FrameRecord, Sequence, assign_skipped, find_bad_frames, good_runs, layout_error,
+                   split_consecutive, warn_skipped)
+from .io import BadFileError, check_finite, read_depth_png
 
 __all__ = ["load_vkitti2", "VKITTI2_TOP_LEVEL", "read_vkitti2_table"]
 
@@ -39,20 +40,20 @@ def read_vkitti2_table(path: Path, n_values: int) -> dict[tuple[int, int], np.nd
         raise FileNotFoundError(f"{path}: VKITTI2 text ground truth not found")
     lines = path.read_text().splitlines()
     if not lines or not lines[0].split() or lines[0].split()[0] != "frame":
-        raise ValueError(f"{path}: expected a header line starting with 'frame cameraID ...'")
+        raise BadFileError(f"{path}: expected a header line starting with 'frame cameraID ...'")
     table: dict[tuple[int, int], np.ndarray] = {}
     for lineno, line in enumerate(lines[1:], start=2):
         parts = line.split()
         if not parts:
             continue
         if len(parts) != 2 + n_values:
-            raise ValueError(f"{path}: line {lineno} has {len(parts)} columns, expected {2 + n_values} "
+            raise BadFileError(f"{path}: line {lineno} has {len(parts)} columns, expected {2 + n_values} "
                              f"(frame cameraID and {n_values} numbers)")
         try:
             key = (int(parts[0]), int(parts[1]))
             values = np.array([float(v) for v in parts[2:]], dtype=np.float64)
         except ValueError:
-            raise ValueError(f"{path}: line {lineno} is not numeric: {line.strip()!r}") from None
+            raise BadFileError(f"{path}: line {lineno} is not numeric: {line.strip()!r}") from None
         check_finite(values, path, f"line {lineno}")
         table[key] = values
     return table
@@ -72,12 +73,17 @@ def _scene_matches(scene: str, wanted: set[str] | None) -> bool:
 
 def load_vkitti2(root: Path, *, options: FrameOptions, scenes: set[str] | None = None,
                  conditions: set[str] | None = None, sequences: set[str] | None = None,
-                 max_frames: int | None = None, camera: int = 0) -> list[Sequence]:
-    """Read the sequences of a VKITTI2 root (see the module docstring; options in ``load_sequences``)."""
+                 max_frames: int | None = None, camera: int = 0, on_bad_frame: str = "error") -> list[Sequence]:
+    """Read the sequences of a VKITTI2 root (see the module docstring; options in ``load_sequences``).
+
+    With ``on_bad_frame="skip"`` every frame of a selected scene/condition is read once here; a frame whose files
+    are unreadable (or whose depth file is missing) is dropped and splits the sequence like a gap.
+    """
     if not all((root / d).is_dir() for d in VKITTI2_TOP_LEVEL):
         raise layout_error(root, "vkitti2", VKITTI2_TOP_LEVEL)
     rgb_root, depth_root, text_root = (root / d for d in VKITTI2_TOP_LEVEL)
     cam = f"Camera_{camera}"
+    skip = on_bad_frame == "skip"
     out: list[Sequence] = []
     for scene_dir in sorted(p for p in rgb_root.iterdir() if p.is_dir()):
         scene = scene_dir.name
@@ -100,31 +106,40 @@ def load_vkitti2(root: Path, *, options: FrameOptions, scenes: set[str] | None =
             depth = {int(m.group(1)): p for p in (depth_dir.iterdir() if depth_dir.is_dir() else [])
                      if (m := _DEPTH_RE.match(p.name))}
             missing = sorted(set(rgb) - set(depth))
-            if missing:
+            if missing and not skip:
                 raise FileNotFoundError(f"{depth_dir / f'depth_{missing[0]:05d}.png'}: depth not found for "
                                         f"{rgb[missing[0]]} ({len(missing)} frame(s) lack depth)")
+            bad = {i: f"{depth_dir / f'depth_{i:05d}.png'}: depth not found for {rgb[i]}" for i in missing}
             intr_path = text_root / scene / cond / "intrinsic.txt"
             extr_path = text_root / scene / cond / "extrinsic.txt"
             intr = read_vkitti2_table(intr_path, 4)
             extr = read_vkitti2_table(extr_path, 16)
-            runs = split_consecutive(sorted(rgb))
+            records: dict[int, FrameRecord] = {}
+            for i in sorted(rgb):
+                if i in bad:
+                    continue
+                for table, path in ((intr, intr_path), (extr, extr_path)):
+                    if (i, camera) not in table:
+                        raise BadFileError(f"{path}: no row for key 'frame {i} cameraID {camera}'")
+                fx, fy, cx, cy = intr[(i, camera)]
+                K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+                E = extr[(i, camera)].reshape(4, 4)
+                if not np.allclose(E[3], [0, 0, 0, 1]):
+                    raise BadFileError(f"{extr_path}: row 'frame {i} cameraID {camera}' is not a rigid 4x4 "
+                                       f"(last row {E[3].tolist()})")
+                records[i] = FrameRecord(frame=i, image=rgb[i], sparse=None, gt=depth[i], K=K,
+                                         pose=np.linalg.inv(E), extra={"scene": scene})
+            if skip:
+                bad.update(find_bad_frames(list(records.values()), options, _read_depths, name=base,
+                                           kind="vkitti2", seed_key=scene, has_pose=True))
+                warn_skipped(base, bad, len(rgb))
+            runs = good_runs(split_consecutive(sorted(rgb)), bad)
+            owned = assign_skipped(runs, bad)
             for k, run in enumerate(runs):
                 name = base if len(runs) == 1 else f"{base}_part{k}"
                 if sequences is not None and name not in sequences and base not in sequences:
                     continue
-                recs = []
-                for i in run[:max_frames]:
-                    for table, path in ((intr, intr_path), (extr, extr_path)):
-                        if (i, camera) not in table:
-                            raise ValueError(f"{path}: no row for key 'frame {i} cameraID {camera}'")
-                    fx, fy, cx, cy = intr[(i, camera)]
-                    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-                    E = extr[(i, camera)].reshape(4, 4)
-                    if not np.allclose(E[3], [0, 0, 0, 1]):
-                        raise ValueError(f"{extr_path}: row 'frame {i} cameraID {camera}' is not a rigid 4x4 "
-                                         f"(last row {E[3].tolist()})")
-                    recs.append(FrameRecord(frame=i, image=rgb[i], sparse=None, gt=depth[i], K=K,
-                                            pose=np.linalg.inv(E), extra={"scene": scene}))
+                recs = [records[i] for i in run[:max_frames]]
                 out.append(Sequence(name, "vkitti2", recs, options, _read_depths, seed_key=scene, has_pose=True,
-                                    meta={"scene": scene, "condition": cond, "camera": camera}))
+                                    skipped=owned[k], meta={"scene": scene, "condition": cond, "camera": camera}))
     return out

@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import FrameOptions, FrameRecord, Sequence, layout_error
-from .io import load_matrix_txt, read_depth_png, read_uint16_png
+from .base import (FrameOptions, FrameRecord, Sequence, assign_skipped, find_bad_frames, good_runs, layout_error,
+                   warn_skipped)
+from .io import BadFileError, load_matrix_txt, read_depth_png, read_uint16_png
 
 __all__ = ["load_void", "VOID_LISTS"]
 
@@ -56,7 +57,7 @@ def _read_depths(rec: FrameRecord):
     sparse = read_depth_png(rec.sparse, scale=256.0)
     validity = read_uint16_png(rec.validity, what="validity map")
     if validity.shape != sparse.shape:
-        raise ValueError(f"size mismatch: sparse depth {rec.sparse} is {sparse.shape[0]}x{sparse.shape[1]} but "
+        raise BadFileError(f"size mismatch: sparse depth {rec.sparse} is {sparse.shape[0]}x{sparse.shape[1]} but "
                          f"validity map {rec.validity} is {validity.shape[0]}x{validity.shape[1]}")
     sparse = np.where(validity > 0, sparse, 0.0).astype(np.float32)
     gt = read_depth_png(rec.gt, scale=256.0)
@@ -75,8 +76,13 @@ def _split_by_time(times: np.ndarray, max_gap: float) -> list[np.ndarray]:
 
 def load_void(root: Path, *, split: str, options: FrameOptions, sequences: set[str] | None = None,
               max_frames: int | None = None, void_points: int | None = None,
-              max_gap: float = 1.5) -> list[Sequence]:
-    """Read the sequences of a VOID root (see the module docstring; options in ``load_sequences``)."""
+              max_gap: float = 1.5, on_bad_frame: str = "error") -> list[Sequence]:
+    """Read the sequences of a VOID root (see the module docstring; options in ``load_sequences``).
+
+    With ``on_bad_frame="skip"`` every frame of a selected sequence is read once here (image, depths, validity
+    map, pose); a frame with an unreadable file is dropped and splits the sequence like a time gap. Frame ids stay
+    the positions in the full time order, so the dropped frame shows as a missing id.
+    """
     if split not in ("train", "test"):
         raise ValueError(f"void: split must be 'train' or 'test', got {split!r}")
     void_dir, base = _resolve_void_dir(root, void_points)
@@ -115,22 +121,28 @@ def load_void(root: Path, *, split: str, options: FrameOptions, sequences: set[s
         times = np.array([t for t, _ in entries])
         if len(np.unique(times)) != len(times):
             raise ValueError(f"{list_paths['image']}: sequence {seq!r} lists a timestamp twice")
-        runs = _split_by_time(times, max_gap)
+        records: dict[int, FrameRecord] = {}
+        for idx, (t, j) in enumerate(entries):
+            kpath = lists["intrinsics"][j]
+            if kpath not in k_cache:
+                k_cache[kpath] = load_matrix_txt(base / kpath, (3, 3), what="intrinsics (K.txt)")
+            records[idx] = FrameRecord(frame=idx, image=base / lists["image"][j],
+                                       sparse=base / lists["sparse_depth"][j], gt=base / lists["ground_truth"][j],
+                                       validity=base / lists["validity_map"][j], K=k_cache[kpath],
+                                       pose=base / lists["absolute_pose"][j], extra={"timestamp": t})
+        bad: dict[int, str] = {}
+        if on_bad_frame == "skip":
+            bad = find_bad_frames(list(records.values()), options, _read_depths, name=seq, kind="void",
+                                  has_pose=True)
+            warn_skipped(seq, bad, len(records))
+        runs = good_runs([list(map(int, r)) for r in _split_by_time(times, max_gap)], bad)
+        owned = assign_skipped(runs, bad)
         for r, run in enumerate(runs):
             name = seq if len(runs) == 1 else f"{seq}_part{r}"
             if sequences is not None and name not in sequences and seq not in sequences:
                 continue
-            recs = []
-            for idx in run[:max_frames]:
-                j = entries[idx][1]
-                kpath = lists["intrinsics"][j]
-                if kpath not in k_cache:
-                    k_cache[kpath] = load_matrix_txt(base / kpath, (3, 3), what="intrinsics (K.txt)")
-                recs.append(FrameRecord(frame=int(idx), image=base / lists["image"][j],
-                                        sparse=base / lists["sparse_depth"][j], gt=base / lists["ground_truth"][j],
-                                        validity=base / lists["validity_map"][j], K=k_cache[kpath],
-                                        pose=base / lists["absolute_pose"][j], extra={"timestamp": entries[idx][0]}))
-            out.append(Sequence(name, "void", recs, options, _read_depths, has_pose=True,
+            recs = [records[idx] for idx in run[:max_frames]]
+            out.append(Sequence(name, "void", recs, options, _read_depths, has_pose=True, skipped=owned[r],
                                 meta={"void": void_dir.name, "split": split,
-                                      "timestamps": [r.extra["timestamp"] for r in recs]}))
+                                      "timestamps": [rec.extra["timestamp"] for rec in recs]}))
     return out
