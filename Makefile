@@ -42,7 +42,7 @@ reproduce: setup
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(OUT) --figures paper_figures
 
 notebooks: setup
-	$(VENV)/bin/jupytext --to ipynb notebooks/[0-9]*.py
+	$(VENV)/bin/jupytext --update --to ipynb notebooks/[0-9]*.py
 
 bench: setup
 	$(PY) benchmarks/run_all.py --profile quick --out benchmarks/results

@@ -98,7 +98,8 @@ def optimizer_from_files(tensors: dict[str, torch.Tensor], meta: dict[str, Any])
 
 
 def save_checkpoint(run_dir: str | os.PathLike, *, step: int, model: torch.nn.Module,
-                    optimizer: torch.optim.Optimizer, state: dict[str, Any], keep: int = 2) -> Path:
+                    optimizer: torch.optim.Optimizer, state: dict[str, Any], keep: int = 2,
+                    keep_steps: tuple[int, ...] = ()) -> Path:
     """Write checkpoint ``step`` of a run atomically and point ``checkpoints/latest.json`` at it.
 
     Order: fill ``.step-N.tmp-*``; move an existing ``step-N`` aside (a re-run of the same step); rename the
@@ -114,6 +115,7 @@ def save_checkpoint(run_dir: str | os.PathLike, *, step: int, model: torch.nn.Mo
         optimizer: its state goes to ``optimizer.safetensors`` + ``optimizer.json``.
         state: JSON-able loop state (epoch, position in the epoch, ...), written to ``state.json``.
         keep: how many complete checkpoints to keep (older ones are deleted after the pointer moved).
+        keep_steps: checkpoints of these steps are never deleted (e.g. the warm start of meta-training).
     Returns:
         The checkpoint folder.
     """
@@ -145,7 +147,8 @@ def save_checkpoint(run_dir: str | os.PathLike, *, step: int, model: torch.nn.Mo
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     done = _complete_folders(ckpt_root)
-    for stale in done[:-keep] if keep > 0 else []:
+    kept = {f"step-{k:07d}" for k in keep_steps}
+    for stale in [p for p in (done[:-keep] if keep > 0 else []) if p.name not in kept]:
         shutil.rmtree(stale, ignore_errors=True)
     atomic.clean_stray_temps(ckpt_root)  # left by a killed writer (one writer per run folder)
     return final

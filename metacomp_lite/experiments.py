@@ -79,6 +79,10 @@ def context(profile: str | dict[str, Any], out_dir: str | os.PathLike, *, device
             raise ValueError(f"unknown dataset root {key!r}; expected one of {sorted(default)}")
         if value is not None:
             default[key] = Path(value)
+    if prof.get("threads"):  # the notebook's own work (figures, statistics) follows the profile's thread count
+        import torch  # noqa: PLC0415
+
+        torch.set_num_threads(int(prof["threads"]))
     return Context(profile=prof, out=out, roots=default, device=device, progress=progress)
 
 
@@ -146,11 +150,15 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
         train_density = None
     hp = dict(ctx.profile["train"][method])
     warm = hp.pop("init_from_lf", False) and method != "lf"
+    init_step = hp.pop("init_step", None)
     data = source_spec(ctx, source, train_density)
     model_config = {**ctx.profile["model"], "use_coarse": use_coarse}
     init = (run_spec(ctx, method="lf", use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
             if warm else None)
-    init_from = init["out_dir"] if init else None
+    init_from = None
+    if init is not None:  # the L_f run's checkpoint at init_step (kept by its keep_steps), or its final weights
+        init_from = (str(Path(init["out_dir"]) / "checkpoints" / f"step-{int(init_step):07d}") if init_step
+                     else init["out_dir"])
     key = config_hash({"method": method, "data": data, "model": model_config, "hp": hp, "seed": seed,
                        "init_from": init_from})
     dens = "native" if train_density is None else f"{train_density:g}"
@@ -158,7 +166,8 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
     kwargs = dict(method=method, data=data, out_dir=out_dir, model_config=model_config,
                   steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"], lr=hp["lr"],
                   alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed,
-                  device=ctx.device, ckpt_every=hp.get("ckpt_every", 50), init_from=init_from)
+                  device=ctx.device, ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())),
+                  init_from=init_from)
     return {"out_dir": out_dir, "kwargs": kwargs, "init": init}
 
 
@@ -406,55 +415,80 @@ def _seeds(ctx: Context, seeds: list[int] | None) -> list[int]:
     return list(seeds if seeds is not None else ctx.profile["seeds"])
 
 
-def run_table_1(ctx: Context, *, seeds: list[int] | None = None,
-                targets: tuple[str, ...] = ("kitti", "kitti_real"), keep_frames: tuple[int, ...] = (1, 5, 9)
-                ) -> pd.DataFrame:
+def cells_table_1(ctx: Context, *, seeds: list[int] | None = None,
+                  targets: tuple[str, ...] = ("kitti", "kitti_real"), keep_frames: tuple[int, ...] = (1, 5, 9)
+                  ) -> list[dict[str, Any]]:
     """Table I: ten rows (a)-(j), source vkitti2 at 5 %, on the kitti-like videos and the real KITTI frames.
 
     The first seed keeps the predicted depth of ``keep_frames`` for Fig. 4's four rows.
     """
-    rows = []
-    for seed in _seeds(ctx, seeds):
+    seeds = _seeds(ctx, seeds)
+    cells = []
+    for seed in seeds:
         for target in targets:
             if target == "kitti_real" and not ctx.roots["kitti_real"].exists():
                 continue
             for method, use_coarse, oa in TABLE1_ROWS:
-                keep = keep_frames if (seed == _seeds(ctx, seeds)[0] and target == "kitti"
+                keep = keep_frames if (seed == seeds[0] and target == "kitti"
                                        and row_label(method, use_coarse, oa) in FIG4_LABELS) else ()
-                rows.append(dict(method=method, use_coarse=use_coarse, oa=oa, source="vkitti2",
-                                 train_density=0.05, target=target, seed=seed, keep_frames=keep))
-    return evaluate_cells(ctx, rows)
+                cells.append(dict(method=method, use_coarse=use_coarse, oa=oa, source="vkitti2", train_density=0.05,
+                                  target=target, seed=seed, keep_frames=keep))
+    return cells
 
 
-def run_table_2(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
+def cells_table_2(ctx: Context, *, seeds: list[int] | None = None) -> list[dict[str, Any]]:
     """Table II: models pre-trained on the void-like world, adapted on the kitti-like videos."""
-    return evaluate_cells(ctx, [dict(method=m, use_coarse=c, oa=oa, source="void", train_density=None,
-                                     target="kitti", seed=seed)
-                                for seed in _seeds(ctx, seeds) for m, c, oa in METHOD_ROWS])
+    return [dict(method=m, use_coarse=c, oa=oa, source="void", train_density=None, target="kitti", seed=seed)
+            for seed in _seeds(ctx, seeds) for m, c, oa in METHOD_ROWS]
 
 
-def run_table_3(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
+def cells_table_3(ctx: Context, *, seeds: list[int] | None = None) -> list[dict[str, Any]]:
     """Table III: training density x test density x {L_f, L_f+OA, BML(+OA), DML(+OA)} (no-OA cells for the (*))."""
     g = ctx.profile["grid"]
-    return evaluate_cells(ctx, [dict(method=m, use_coarse=True, oa=oa, source="vkitti2", train_density=tr,
-                                     target="kitti", test_density=te, seed=seed)
-                                for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
-                                for te in g["test_densities"] for m, _, oa in METHOD_ROWS])
+    return [dict(method=m, use_coarse=True, oa=oa, source="vkitti2", train_density=tr, target="kitti",
+                 test_density=te, seed=seed)
+            for seed in _seeds(ctx, seeds) for tr in g["train_densities"] for te in g["test_densities"]
+            for m, _, oa in METHOD_ROWS]
 
 
-def run_table_4(ctx: Context, *, seeds: list[int] | None = None) -> pd.DataFrame:
+def cells_table_4(ctx: Context, *, seeds: list[int] | None = None) -> list[dict[str, Any]]:
     """Table IV: no CoarseNet, training density varies, test density 5 %."""
     g = ctx.profile["grid"]
-    return evaluate_cells(ctx, [dict(method=m, use_coarse=False, oa=oa, source="vkitti2", train_density=tr,
-                                     target="kitti", test_density=0.05, seed=seed)
-                                for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
-                                for m, oa in (("lf", False), ("lf", True), ("bml", False), ("bml", True))])
+    return [dict(method=m, use_coarse=False, oa=oa, source="vkitti2", train_density=tr, target="kitti",
+                 test_density=0.05, seed=seed)
+            for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
+            for m, oa in (("lf", False), ("lf", True), ("bml", False), ("bml", True))]
 
 
-def run_table_5(ctx: Context, *, seeds: list[int] | None = None,
-                conditions: tuple[str, ...] = ("clone", "fog", "morning", "overcast", "rain", "sunset")
-                ) -> pd.DataFrame:
+def cells_table_5(ctx: Context, *, seeds: list[int] | None = None,
+                  conditions: tuple[str, ...] = ("clone", "fog", "morning", "overcast", "rain", "sunset")
+                  ) -> list[dict[str, Any]]:
     """Table V: models pre-trained on the kitti-like train split, adapted on vkitti-like Scene01 per condition."""
-    return evaluate_cells(ctx, [dict(method=m, use_coarse=True, oa=oa, source="kitti", train_density=None,
-                                     target="vkitti2", test_density=0.05, condition=cond, seed=seed)
-                                for seed in _seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS])
+    return [dict(method=m, use_coarse=True, oa=oa, source="kitti", train_density=None, target="vkitti2",
+                 test_density=0.05, condition=cond, seed=seed)
+            for seed in _seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS]
+
+
+def run_table_1(ctx: Context, **kw: Any) -> pd.DataFrame:
+    """Evaluate (training what is missing) every cell of Table I; see :func:`cells_table_1`."""
+    return evaluate_cells(ctx, cells_table_1(ctx, **kw))
+
+
+def run_table_2(ctx: Context, **kw: Any) -> pd.DataFrame:
+    """Evaluate every cell of Table II; see :func:`cells_table_2`."""
+    return evaluate_cells(ctx, cells_table_2(ctx, **kw))
+
+
+def run_table_3(ctx: Context, **kw: Any) -> pd.DataFrame:
+    """Evaluate every cell of Table III; see :func:`cells_table_3`."""
+    return evaluate_cells(ctx, cells_table_3(ctx, **kw))
+
+
+def run_table_4(ctx: Context, **kw: Any) -> pd.DataFrame:
+    """Evaluate every cell of Table IV; see :func:`cells_table_4`."""
+    return evaluate_cells(ctx, cells_table_4(ctx, **kw))
+
+
+def run_table_5(ctx: Context, **kw: Any) -> pd.DataFrame:
+    """Evaluate every cell of Table V; see :func:`cells_table_5`."""
+    return evaluate_cells(ctx, cells_table_5(ctx, **kw))

@@ -168,7 +168,13 @@ def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
     l_in1 = loss_c(out1, D_t, reduction=reduction, **_only_c(kw))
     after1 = sgd_update(params, l_in1, group_names(model, params, "coarse"), alpha=alpha, first_order=first_order,
                         grad_reduce=grad_reduce)
-    out2 = forward_with(model, after1, D_t)
+    # Step 2's forward: CoarseNet with its adapted weights, then DepthNet. PoseNet's weights and inputs are those
+    # of step 1, so its output (still a function of theta^p in the graph) is reused instead of recomputed.
+    state = _state(model, after1, copy_buffers=True)
+    coarse2, conf2 = functional_call(model.coarse_net, _sub(state, "coarse_net."), (D_t["sparse"],))
+    depth2 = functional_call(model.depth_net, _sub(state, "depth_net."), (D_t["image"], coarse2))
+    out2 = {"depth": depth2, "coarse": coarse2, "confidence": conf2, "T_t_to_s": out1["T_t_to_s"],
+            "pose_vec": out1["pose_vec"]}
     l_in2 = loss_f(out2, D_t, reduction=reduction, **_only_f(kw))
     after2 = sgd_update(after1, l_in2, group_names(model, after1, "depth", "pose"), alpha=alpha,
                         first_order=first_order, grad_reduce=grad_reduce)

@@ -31,11 +31,20 @@ _MODEL_PAPER = {"layers": 34, "width": 1.0, "pose_layers": 18, "pose_width": 1.0
 
 def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: float, meta_lr: float,
            epochs_lf: int | None = None, epochs_meta: int | None = None, ckpt_every: int = 50,
-           init_meta_from_lf: bool = True) -> dict[str, Any]:
-    """Training hyper-parameters of the three methods (baseline L_f, BML, DML)."""
-    lf = {"steps": steps_lf, "epochs": epochs_lf, "batch_size": batch, "lr": lr, "ckpt_every": ckpt_every}
+           warm_start: int | None = None) -> dict[str, Any]:
+    """Training hyper-parameters of the three methods (baseline L_f, BML, DML).
+
+    ``warm_start=N``: meta-training starts from step N of the L_f run of the same cell, and the L_f run lasts
+    N + ``steps_meta`` steps, so that every method makes the same number of updates (docs/decisions.md).
+    None: everything from scratch (the paper profile).
+    """
+    lf = {"steps": steps_lf + (steps_meta if warm_start else 0), "epochs": epochs_lf, "batch_size": batch, "lr": lr,
+          "ckpt_every": ckpt_every}
+    if warm_start:
+        lf["keep_steps"] = [warm_start]
     meta = {"steps": steps_meta, "epochs": epochs_meta, "batch_size": batch, "lr": meta_lr, "alpha": alpha,
-            "first_order": False, "ckpt_every": ckpt_every, "init_from_lf": init_meta_from_lf}
+            "first_order": False, "ckpt_every": ckpt_every, "init_from_lf": bool(warm_start),
+            "init_step": warm_start}
     return {"lf": lf, "bml": dict(meta), "dml": dict(meta)}
 
 
@@ -43,7 +52,7 @@ PROFILES: dict[str, dict[str, Any]] = {
     "smoke": {
         "seeds": [0],
         "workers": 1,  # processes for independent runs of the grid (experiments.train_models / evaluate_cells)
-        "threads": None,  # torch threads per run (None: torch's default)
+        "threads": 1,  # torch threads per run (None: torch's default); tiny runs gain nothing from more
         "model": dict(_MODEL_CPU),
         "data": {
             "vkitti2": {"height": 32, "width": 112, "scenes": 2, "frames": 6, "conditions": list(CONDITIONS)},
@@ -51,8 +60,8 @@ PROFILES: dict[str, dict[str, Any]] = {
             "void": {"height": 48, "width": 64, "sequences": {"train": [6], "test": [5]}},
             "kitti_real_downscale": 2,  # the committed 64x224 real sample read at 32x112
         },
-        "train": _train(3, 2, 2, alpha=1e-4, lr=2e-4, meta_lr=2e-4, ckpt_every=2),
-        "online": {"lr": 1e-4, "steps_per_frame": 1, "max_frames": 6},
+        "train": _train(2, 2, 2, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, ckpt_every=2, warm_start=2),
+        "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": 6},
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05]},
     },
     "quick": {
@@ -66,8 +75,12 @@ PROFILES: dict[str, dict[str, Any]] = {
             "void": {"height": 96, "width": 128, "sequences": {"train": [40, 40], "test": [20]}},
             "kitti_real_downscale": 1,
         },
-        "train": _train(300, 150, 4, alpha=1e-4, lr=2e-4, meta_lr=1e-4),
-        "online": {"lr": 1e-4, "steps_per_frame": 1, "max_frames": None},
+        # alpha: the paper's 1e-7 (measured: one inner step lowers L_{f+c} by 0.7-2.5 %, 1e-6 already doubles it);
+        # lr = beta = 1e-3 (the paper's ratio beta = baseline lr, at the rate that trains in 300 steps).
+        "train": _train(300, 50, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, warm_start=300),
+        # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md): RMSE 6378 mm
+        # without OA; 6153 / 5741 / 4867 / 4000 / 3435 / 3635 / 5837 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 / 3e-3 / 1e-2.
+        "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
     },
     "full": {
@@ -81,8 +94,8 @@ PROFILES: dict[str, dict[str, Any]] = {
             "void": {"height": 96, "width": 128, "sequences": {"train": [100] * 4, "test": [60, 60]}},
             "kitti_real_downscale": 1,
         },
-        "train": _train(3000, 1500, 4, alpha=1e-4, lr=2e-4, meta_lr=1e-4, ckpt_every=200),
-        "online": {"lr": 1e-4, "steps_per_frame": 1, "max_frames": None},
+        "train": _train(3000, 500, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=3000),
+        "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
     },
     "paper": {
@@ -93,8 +106,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         # Real dataset roots are given as parameters; the crop is KITTI-DC's 352x1216 bottom crop.
         "data": {"crop": [352, 1216], "kitti_real_downscale": 1},
         "train": _train(0, 0, 8, alpha=D.META_ALPHA, lr=D.BASELINE_LR, meta_lr=D.META_BETA,
-                        epochs_lf=D.BASELINE_EPOCHS, epochs_meta=D.META_EPOCHS, ckpt_every=2000,
-                        init_meta_from_lf=False),
+                        epochs_lf=D.BASELINE_EPOCHS, epochs_meta=D.META_EPOCHS, ckpt_every=2000),
         "online": {"lr": D.ONLINE_LR, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
     },

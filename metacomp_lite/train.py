@@ -160,7 +160,8 @@ def _run_config(**kw: Any) -> dict[str, Any]:
 def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, model_config: dict[str, Any],
           steps: int | None = None, epochs: int | None = None, batch_size: int = 4,
           lr: float = DEF.BASELINE_LR, alpha: float = DEF.META_ALPHA, first_order: bool = False,
-          seed: int = 0, device: str = "auto", ckpt_every: int = 50, init_from: str | None = None,
+          seed: int = 0, device: str = "auto", ckpt_every: int = 50, keep_steps: tuple[int, ...] = (),
+          init_from: str | None = None,
           loss_kwargs: dict[str, Any] | None = None, progress: bool = True,
           stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None,
           amp: bool | str = False) -> Path:
@@ -180,6 +181,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         seed: seeds the initial weights and the data order.
         device: ``"auto"`` (CUDA when present), ``"cpu"`` or ``"cuda[:i]"``.
         ckpt_every: write a checkpoint every this many steps (and at the end).
+        keep_steps: also write checkpoints at these steps and never prune them (``checkpoints/step-N/`` then
+            serves as ``init_from`` of another run, e.g. meta-training warm-started from step N of L_f).
         init_from: a finished run folder whose final weights initialise this run (e.g. meta-training
             warm-started from the baseline); its path and config hash are recorded.
         loss_kwargs: loss weights (w_sd, w_ph, w_sm, w_csd, w_cph, lam) overriding the paper's defaults.
@@ -217,6 +220,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
                          loss_kwargs=dict(loss_kwargs or {}))
     if amp_dtype is not None:  # only when on, so that the configs (and hashes) of fp32 runs are unchanged
         config["amp"] = amp
+    if keep_steps:
+        config["keep_steps"] = sorted(int(k) for k in keep_steps)
     if (out / "config.json").exists():
         old = atomic.read_json(out / "config.json")
         if _comparable(old) != _comparable(config):
@@ -290,9 +295,10 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
                 on_step(step, info)
             bar.update(1)
             bar.set_postfix(loss=f"{info['loss']:.4g}")
-            if main and (step % ckpt_every == 0 or step == total):
+            if main and (step % ckpt_every == 0 or step == total or step in keep_steps):
                 state = {"epoch": epoch, **({"scaler": scaler.state_dict()} if scaler is not None else {})}
-                checkpoint.save_checkpoint(out, step=step, model=model, optimizer=optimizer, state=state)
+                checkpoint.save_checkpoint(out, step=step, model=model, optimizer=optimizer, state=state,
+                                           keep_steps=tuple(keep_steps))
             if stop_after is not None and step - start >= stop_after and step < total:
                 distributed.barrier()  # every rank returns once rank 0's checkpoint is on disk
                 return out
@@ -324,7 +330,7 @@ def _dml(model, optimizer, batch, *, alpha, first_order, kw, grad_reduce=None, g
 
 
 def _comparable(cfg: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in cfg.items() if k not in ("ckpt_every",)}
+    return {k: v for k, v in cfg.items() if k not in ("ckpt_every", "keep_steps")}
 
 
 def _progress(total: int, start: int, method: str, *, enabled: bool):

@@ -43,9 +43,9 @@ print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 from metacomp_lite import viz
 
 # %%
-cells3 = X.run_table_3(ctx, seeds=SEEDS)
-cells4 = X.run_table_4(ctx, seeds=SEEDS)
-len(cells3), len(cells4)
+# one call, so that the models of both tables are trained side by side
+cells = X.evaluate_cells(ctx, X.cells_table_3(ctx, seeds=SEEDS) + X.cells_table_4(ctx, seeds=SEEDS))
+len(cells)
 
 # %%
 from metacomp_lite import report
@@ -59,4 +59,4 @@ t4.display
 
 # %%
 viz.save_outputs(ctx, "07_sparsity", tables={"table_3": t3.numeric, "table_4": t4.numeric,
-                                             "cells_3": cells3, "cells_4": cells4})
+                                             "cells": cells})
