@@ -75,6 +75,8 @@ def test_kill_9_during_training_then_resume_is_bit_identical(smoke_worlds, tmp_p
     whole = train(out_dir=tmp_path / "whole", **kw)
     script = textwrap.dedent(f"""
         import os, signal
+        import torch
+        torch.set_num_threads({torch.get_num_threads()})  # bit-identity on CPU holds for one thread count
         from metacomp_lite.train import train
         def die(step, info):
             if step == 5:
