@@ -149,7 +149,8 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
     params = [p for p in net.parameters()]
     for p in params:
         p.requires_grad_(mode != "none")
-    optimizer = torch.optim.Adam(params, lr=lr) if mode != "none" else None
+    # foreach: one multi-tensor Adam step instead of one per tensor (~2x faster on CPU for ~160 tensors)
+    optimizer = torch.optim.Adam(params, lr=lr, foreach=True) if mode != "none" else None
     guard = _Guard(explode_ratio)  # L_f / L_{f+c} losses (and DML's step 2)
     guard_c = _Guard(explode_ratio)  # DML's step 1 (L_c has its own scale)
     n = len(sequence) if max_frames is None else min(len(sequence), max_frames)

@@ -242,7 +242,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     if init_from:
         model.load_state_dict(checkpoint.load_weights(Path(init_from) / "model.safetensors", map_location=dev))
     model.train()
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr)
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)  # multi-tensor step: faster on CPU
     # fp16 only: a GradScaler starting at 1 (the unscaled gradients are already near fp16's range; it halves
     # on overflow and grows after 2000 clean steps)
     scaler = torch.amp.GradScaler(dev.type, init_scale=1.0) if amp_dtype == torch.float16 else None
