@@ -159,8 +159,9 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
     if init is not None:  # the L_f run's checkpoint at init_step (kept by its keep_steps), or its final weights
         init_from = (str(Path(init["out_dir"]) / "checkpoints" / f"step-{int(init_step):07d}") if init_step
                      else init["out_dir"])
-    key = config_hash({"method": method, "data": data, "model": model_config, "hp": hp, "seed": seed,
-                       "init_from": init_from})
+    key = config_hash({"method": method, "data": _portable(ctx, data), "model": model_config, "hp": hp,
+                       "seed": seed, "init_from": Path(init_from).name if init_from else None,
+                       "init_run": Path(init["out_dir"]).name if init else None})
     dens = "native" if train_density is None else f"{train_density:g}"
     out_dir = str(ctx.out / "runs" / f"{method}{'' if use_coarse else '-nc'}_{source}_d{dens}_s{seed}-{key}")
     kwargs = dict(method=method, data=data, out_dir=out_dir, model_config=model_config,
@@ -169,6 +170,15 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
                   device=ctx.device, ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())),
                   init_from=init_from)
     return {"out_dir": out_dir, "kwargs": kwargs, "init": init}
+
+
+def _portable(ctx: Context, data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` with its root relative to the results folder or the repository, for keys that survive a move."""
+    root = Path(data["root"]).resolve()
+    for base, tag in ((ctx.out.resolve(), "<out>"), (REPO_ROOT, "<repo>")):
+        if root == base or base in root.parents:
+            return {**data, "root": f"{tag}/{root.relative_to(base).as_posix()}"}
+    return data
 
 
 def _is_done(out_dir: str) -> bool:
@@ -184,24 +194,36 @@ def _train_job(kwargs: dict[str, Any], threads: int | None) -> str:
     return str(train(progress=False, **kwargs))
 
 
-def train_models(ctx: Context, specs: list[dict[str, Any]]) -> list[Path]:
-    """Train every run of ``specs`` that is not finished (and the L_f runs they start from), in waves.
-
-    With ``profile["workers"] > 1`` the runs of a wave go to a pool of worker processes with
-    ``profile["threads"]`` torch threads each (small CPU convolutions scale badly with threads; two
-    single-threaded runs side by side beat one two-threaded run). Runs are independent and deterministic, so
-    the result does not depend on the number of workers.
-    """
-    waves: list[dict[str, dict[str, Any]]] = [{}, {}]
+def _train_jobs(specs: list[dict[str, Any]]) -> dict[str, tuple[dict[str, Any], str | None]]:
+    """Unfinished runs of ``specs`` (and the unfinished L_f runs they start from): {out_dir: (kwargs, dependency)}."""
+    jobs: dict[str, tuple[dict[str, Any], str | None]] = {}
     for spec in specs:
-        if spec["init"] is not None and not _is_done(spec["init"]["out_dir"]):
-            waves[0][spec["init"]["out_dir"]] = spec["init"]["kwargs"]
+        init = spec["init"]
+        if init is not None and not _is_done(init["out_dir"]):
+            jobs[init["out_dir"]] = (init["kwargs"], None)
         if not _is_done(spec["out_dir"]):
-            waves[1 if spec["init"] is not None else 0][spec["out_dir"]] = spec["kwargs"]
-    for wave in waves:
-        _map(ctx, _train_job, [(kw, ctx.profile.get("threads")) for kw in wave.values()],
-             desc=f"training {len(wave)} model(s)")
+            dep = init["out_dir"] if init is not None and init["out_dir"] in jobs else None
+            jobs[spec["out_dir"]] = (spec["kwargs"], dep)
+    return jobs
+
+
+def train_models(ctx: Context, specs: list[dict[str, Any]]) -> list[Path]:
+    """Train every run of ``specs`` that is not finished (and the L_f runs they start from).
+
+    With ``profile["workers"] > 1`` the runs go to a pool of worker processes with ``profile["threads"]`` torch
+    threads each (small CPU convolutions scale badly with threads: two single-threaded runs side by side beat one
+    two-threaded run); a meta-run starts as soon as the L_f run it warm-starts from is done. Runs are
+    independent and deterministic, so the result does not depend on the number of workers.
+    """
+    _schedule(ctx, _train_jobs(specs), {})
     return [Path(s["out_dir"]) for s in specs]
+
+
+def train_named(ctx: Context, named: dict[str, dict[str, Any]]) -> dict[str, Path]:
+    """Train several grid models side by side: {label: run_spec keywords} -> {label: run folder}."""
+    specs = {label: run_spec(ctx, **kw) for label, kw in named.items()}
+    train_models(ctx, list(specs.values()))
+    return {label: Path(spec["out_dir"]) for label, spec in specs.items()}
 
 
 def train_model(ctx: Context, *, method: str, use_coarse: bool = True, source: str = "vkitti2",
@@ -211,29 +233,78 @@ def train_model(ctx: Context, *, method: str, use_coarse: bool = True, source: s
     return train_models(ctx, [spec])[0]
 
 
-def _map(ctx: Context, fn: Any, jobs: list[tuple], *, desc: str) -> list[Any]:
-    """``[fn(*job) for job in jobs]``, in a process pool when the profile has ``workers > 1``."""
-    if not jobs:
-        return []
-    workers = min(int(ctx.profile.get("workers", 1)), len(jobs))
-    from tqdm.auto import tqdm  # noqa: PLC0415
+_POOLS: dict[int, Any] = {}
 
-    bar = tqdm(total=len(jobs), desc=desc, disable=not ctx.progress, leave=False)
-    try:
-        if workers <= 1:
-            out = []
-            for job in jobs:
-                out.append(fn(*job))
-                bar.update(1)
-            return out
+
+def _pool(workers: int) -> Any:
+    """A pool of ``workers`` spawned processes, kept for the life of this process (one torch import each)."""
+    if workers not in _POOLS:
+        import atexit  # noqa: PLC0415
         import multiprocessing as mp  # noqa: PLC0415
         from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
 
-        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(fn, *job) for job in jobs]
-            for fut in futures:
-                fut.add_done_callback(lambda _f: bar.update(1))
-            return [f.result() for f in futures]
+        _POOLS[workers] = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+        atexit.register(_POOLS[workers].shutdown, wait=False, cancel_futures=True)
+    return _POOLS[workers]
+
+
+def _schedule(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | None]],
+              eval_jobs: dict[str, tuple[dict[str, Any], str]]) -> dict[str, dict[str, Any]]:
+    """Run training jobs {out_dir: (kwargs, dependency)} and evaluation jobs {key: (cell, run out_dir)}.
+
+    A job starts once the training run it depends on is finished. Returns {key: store row} of the evaluations.
+    With one worker everything runs in this process, in dependency order.
+    """
+    threads = ctx.profile.get("threads")
+    total = len(train_jobs) + len(eval_jobs)
+    if total == 0:
+        return {}
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    bar = tqdm(total=total, desc=f"{len(train_jobs)} training run(s), {len(eval_jobs)} evaluation(s)",
+               disable=not ctx.progress, leave=False)
+    rows: dict[str, dict[str, Any]] = {}
+    workers = min(int(ctx.profile.get("workers", 1)), total)
+    try:
+        if workers <= 1:
+            order = sorted(train_jobs, key=lambda k: train_jobs[k][1] is not None)  # L_f runs before meta-runs
+            for out_dir in order:
+                _train_job(train_jobs[out_dir][0], threads)
+                bar.update(1)
+            for key, (cell, _) in eval_jobs.items():
+                rows[key] = _eval_job(cell, str(ctx.out), ctx.device, threads)
+                bar.update(1)
+            return rows
+        from concurrent.futures import FIRST_COMPLETED, wait  # noqa: PLC0415
+
+        pool = _pool(workers)
+        waiting_train, waiting_eval = dict(train_jobs), dict(eval_jobs)
+        running: dict[Any, tuple[str, str]] = {}
+
+        def pending(run: str | None) -> bool:
+            return run is not None and (run in waiting_train or ("train", run) in running.values())
+
+        def submit_ready() -> None:
+            for out_dir, (kwargs, dep) in list(waiting_train.items()):
+                if not pending(dep):
+                    running[pool.submit(_train_job, kwargs, threads)] = ("train", out_dir)
+                    del waiting_train[out_dir]
+            for key, (cell, run) in list(waiting_eval.items()):
+                if not pending(run):
+                    running[pool.submit(_eval_job, cell, str(ctx.out), ctx.device, threads)] = ("eval", key)
+                    del waiting_eval[key]
+
+        submit_ready()
+        while running:
+            done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for fut in done:
+                kind, name = running.pop(fut)
+                result = fut.result()  # re-raises a worker's error; finished runs and cells stay cached
+                if kind == "eval":
+                    rows[name] = result
+                bar.update(1)
+            submit_ready()
+        return rows
     finally:
         bar.close()
 
@@ -263,8 +334,8 @@ def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, s
     data, preset = target_spec(ctx, target, test_density=test_density, condition=condition)
     online = dict(ctx.profile["online"])
     mode = method if oa else "none"
-    key = config_hash({"run": Path(run["out_dir"]).name, "data": data, "preset": preset, "mode": mode,
-                       "online": online})
+    key = config_hash({"run": Path(run["out_dir"]).name, "data": _portable(ctx, data), "preset": preset,
+                       "mode": mode, "online": online})
     meta = {"key": key, "label": row_label(method, use_coarse, oa), "method": method, "use_coarse": use_coarse,
             "oa": oa, "source": source, "train_density": _nan(train_density), "target": target,
             "test_density": _nan(test_density), "condition": condition or "", "seed": seed}
@@ -307,20 +378,19 @@ def _cached(ctx: Context, store: pd.DataFrame, cell: dict[str, Any]) -> dict[str
 
 
 def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
-    """Evaluate many cells: train the missing models (in waves), run the missing evaluations, store the rows.
+    """Evaluate many cells: train the missing models, run the missing evaluations, store the rows.
 
-    Finished cells are read back from the store; the store is written by this process only (workers return
-    their rows), atomically after each batch of evaluations.
+    Finished cells are read back from the store; an evaluation starts as soon as its model is trained; the store is
+    written by this process only (workers return their rows), atomically once the batch is done.
     """
     specs = [cell_spec(ctx, **c) for c in cells]
-    train_models(ctx, [s["run"] for s in specs])
     store = read_store(ctx)
     todo = {s["key"]: s for s in specs if _cached(ctx, store, s) is None}
-    rows = _map(ctx, _eval_job, [(s, str(ctx.out), ctx.device, ctx.profile.get("threads")) for s in todo.values()],
-                desc=f"evaluating {len(todo)} cell(s)")
+    rows = _schedule(ctx, _train_jobs([s["run"] for s in specs]),
+                     {key: (s, s["run"]["out_dir"]) for key, s in todo.items()})
     if rows:
         store = read_store(ctx)
-        store = pd.concat([store[~store["key"].isin(todo)], pd.DataFrame(rows)], ignore_index=True)
+        store = pd.concat([store[~store["key"].isin(rows)], pd.DataFrame(list(rows.values()))], ignore_index=True)
         _write_store(ctx, store)
     return pd.DataFrame([_cached(ctx, store, s) for s in specs])
 

@@ -162,6 +162,9 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike = "results/q
                                                        "error": str(err)})
             raise
         timings[name] = round(time.perf_counter() - t0, 1)
+        # written after every notebook, so that notebook 09 (and a killed run) sees the timings so far
+        atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "running": True,
+                                                   "total_seconds": round(time.perf_counter() - t_all, 1)})
         print(f"[{i}/{len(names)}] {name} done in {timings[name]:.0f} s "
               f"(total {time.perf_counter() - t_all:.0f} s)", flush=True)
     summary = {"profile": profile, "seconds": timings, "total_seconds": round(time.perf_counter() - t_all, 1)}

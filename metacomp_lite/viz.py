@@ -329,7 +329,7 @@ def provenance(ctx: Context) -> dict[str, Any]:
     rep = ctx.out / "reproduce.json"
     timing = atomic.read_json(rep) if rep.exists() else {}
     return {"profile": ctx.profile["name"], "commit": commit, "date": _dt.date.today().isoformat(),
-            "seconds": timing.get("total_seconds"), "notebook_seconds": timing.get("seconds"),
+            "seconds_of_notebooks_before_this_one": timing.get("total_seconds"), "notebook_seconds": timing.get("seconds"),
             "seeds": ctx.profile["seeds"]}
 
 

@@ -48,10 +48,11 @@ print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 from metacomp_lite import viz
 
 # %%
-runs = {
-    "L_f(-)": X.train_model(ctx, method="lf", use_coarse=False, source="vkitti2", train_density=0.05, seed=SEED),
-    "L_f": X.train_model(ctx, method="lf", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED),
-}
+# both models in one call, so that they train side by side (profile "workers")
+runs = X.train_named(ctx, {
+    "L_f(-)": dict(method="lf", use_coarse=False, source="vkitti2", train_density=0.05, seed=SEED),
+    "L_f": dict(method="lf", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED),
+})
 runs
 
 # %% [markdown]

@@ -49,10 +49,10 @@ print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 from metacomp_lite import viz
 
 # %%
-runs = {
-    "BML(-)": X.train_model(ctx, method="bml", use_coarse=False, source="vkitti2", train_density=0.05, seed=SEED),
-    "BML": X.train_model(ctx, method="bml", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED),
-}
+runs = X.train_named(ctx, {
+    "BML(-)": dict(method="bml", use_coarse=False, source="vkitti2", train_density=0.05, seed=SEED),
+    "BML": dict(method="bml", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED),
+})
 runs
 
 # %% [markdown]

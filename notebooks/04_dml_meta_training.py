@@ -44,7 +44,7 @@ print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 from metacomp_lite import viz
 
 # %%
-runs = {"DML": X.train_model(ctx, method="dml", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED)}
+runs = X.train_named(ctx, {"DML": dict(method="dml", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED)})
 runs
 
 # %%
