@@ -16,7 +16,7 @@ The pieces the training loop and the evaluation tool use:
 - :func:`broadcast_module`, :func:`check_replicas`: identical model replicas;
 - :func:`assign_videos`: a deterministic split of the evaluation videos over the ranks.
 
-Why the sums are exact (docs/decisions/distributed.md): every loss of a step is a sum over batch items
+Why the sums are exact (docs/decisions.md): every loss of a step is a sum over batch items
 (the meta-losses) or a mean that is written as a sum divided by the *global* batch size (the baseline), so
 the loss of the global batch is the sum over the ranks of the rank losses. The inner gradient is linear in
 that sum, hence it is the all-reduced (summed) rank gradient; and the adjoint of "every rank receives the

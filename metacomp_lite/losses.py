@@ -9,7 +9,7 @@
 Every loss is computed **per batch item** (a masked mean over that item's pixels) and then reduced over
 the batch with ``reduction="mean"`` (default), ``"sum"`` (Algorithm 1's ``L_in``, a sum over items) or
 ``"none"`` (a ``(B,)`` tensor). Choices the paper leaves open are listed in
-docs/decisions/geometry_losses_metrics.md. Images are RGB in [0, 1]; depths in metres.
+docs/decisions.md. Images are RGB in [0, 1]; depths in metres.
 """
 
 from __future__ import annotations

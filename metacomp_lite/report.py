@@ -4,7 +4,7 @@ Every builder is a pure function of the store DataFrame (:func:`metacomp_lite.ex
 it selects the evaluations of its cells, averages them over seeds, puts the paper's number beside ours and
 returns a :class:`Table`. Nothing is written by the builders; :func:`write_tables` writes the files.
 
-Conventions (docs/decisions/report.md):
+Conventions (docs/decisions.md):
 
 - **ours** = mean over seeds; the std over seeds uses ``ddof=1`` and is shown as ``mean ± std`` only when a
   cell has >= 2 seeds (a value without ``±`` comes from 1 seed; captions give the seed counts).

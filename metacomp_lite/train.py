@@ -116,7 +116,7 @@ def amp_forward(model: torch.nn.Module, D: dict[str, Any], dtype: torch.dtype) -
 
     CoarseNet (NConv divides by sums of confidences regularised by eps = 1e-8, below fp16's range) runs in
     fp32; the pose matrix is rebuilt in fp32 from the (fp32-cast) pose vector; the outputs are cast to fp32,
-    so the losses (warp, SSIM, smoothness) are computed in fp32. See docs/decisions/distributed.md.
+    so the losses (warp, SSIM, smoothness) are computed in fp32. See docs/decisions.md.
     """
     dev_type = D["image"].device.type
     coarse = conf = None
@@ -136,7 +136,7 @@ def resolve_amp(amp: bool | str | None, device: torch.device) -> torch.dtype | N
     """``False``/None/"off" -> None (fp32); True/"auto" -> bf16 (CPU, and CUDA GPUs that support it), else
     fp16 (older GPUs; with a GradScaler); "bf16" / "fp16" -> that dtype. Why bf16 first: the baseline's
     gradients reach ~5e4 at initialisation (the x100 output gain), near fp16's 65504, so fp16 overflows
-    even unscaled (docs/decisions/distributed.md)."""
+    even unscaled (docs/decisions.md)."""
     if amp in (False, None, "off", "none", "fp32"):
         return None
     if amp is True or amp == "auto":
@@ -191,7 +191,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         on_step: callback(step, info) after each step (on every rank; ``info`` is the global batch's).
         amp: mixed precision for the baseline (``lf``) only: True/"auto" (bf16; fp16 + GradScaler on GPUs
             without bf16), "bf16" or "fp16" (:func:`resolve_amp`); BML/DML refuse it (their second-order
-            meta-gradients stay fp32, docs/decisions/distributed.md). In ``config.json`` only when on.
+            meta-gradients stay fp32, docs/decisions.md). In ``config.json`` only when on.
 
     Distributed: launched by torchrun with ``WORLD_SIZE > 1`` (or called inside an initialised process group),
     the ranks split each global batch of ``batch_size`` (which must be >= the world size) and produce the
@@ -212,7 +212,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     amp_dtype = resolve_amp(amp, dev)
     if amp_dtype is not None and method != "lf":
         raise ValueError(f"amp is for the baseline only: {method} back-propagates through its inner SGD step "
-                         "(second-order meta-gradients), which stays fp32 (docs/decisions/distributed.md)")
+                         "(second-order meta-gradients), which stays fp32 (docs/decisions.md)")
     lo, hi = distributed.shard_bounds(batch_size, rank=rank, world=world) if dist_on else (0, batch_size)
     config = _run_config(method=method, data=data, model_config=dict(model_config), steps=steps, epochs=epochs,
                          batch_size=batch_size, lr=lr, alpha=alpha, first_order=first_order, seed=seed,

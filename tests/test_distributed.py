@@ -4,7 +4,7 @@ One torchrun job (``tests/distributed_worker.py``, module-scoped fixture) does a
 tests compare its outputs with single-process references computed here. Both sides use one thread per
 process, so the comparisons are not blurred by thread-count-dependent float rounding.
 
-Tolerances (docs/decisions/distributed.md): in float64 the distributed gradients and weights equal the
+Tolerances (docs/decisions.md): in float64 the distributed gradients and weights equal the
 single-process ones to ~1e-15 (gradients) and ~1e-13 (weights) relative: the sums are only reordered. In float32 the logged losses agree to
 ~1e-7 relative; the weights after Adam agree to ~1e-5 absolute, because Adam divides each gradient element
 by its own magnitude, so an element whose gradient is at rounding level moves by up to lr either way (one

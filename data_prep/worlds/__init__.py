@@ -6,7 +6,7 @@
 - ``generate_all``: all three under one folder, with a ``manifest.json``.
 
 Ray casting is vectorised numpy on the CPU; every output is a deterministic function of the arguments.
-Choices are documented in docs/decisions/worlds.md.
+Choices are documented in docs/decisions.md.
 """
 
 from __future__ import annotations

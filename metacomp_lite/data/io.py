@@ -149,7 +149,7 @@ def read_depth_png(path: str | os.PathLike, *, scale: float, invalid_value: int 
     """
     raw = read_uint16_png(path, what="depth")
     # An all-zero map (no measurement at all, e.g. a LiDAR dropout) reads the same in 8 and 16 bits: it is
-    # accepted, unlike the devkit's bare assert (docs/decisions/robustness.md).
+    # accepted, unlike the devkit's bare assert (docs/decisions.md).
     if check_max_255 and 0 < int(raw.max()) <= 255:
         raise BadFileError(
             f"{path}: the largest depth value is {int(raw.max())} <= 255, which looks like an 8-bit depth map "

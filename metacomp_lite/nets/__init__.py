@@ -1,7 +1,7 @@
 """The three networks of MetaComp: CoarseNet (stacked normalized convolutions), DepthNet (Ma et al.'s
 sparse-to-dense net) and PoseNet (monodepth2's separate ResNet pose net), plus the NConv2d layer.
 
-See docs/decisions/networks.md for the choices the paper leaves open.
+See docs/decisions.md for the choices the paper leaves open.
 """
 
 from metacomp_lite.nets.depth_net import DepthNet

@@ -10,7 +10,7 @@ Layout (channel counts at width 1; every count is multiplied by ``width``):
   convt2 192->64 (+conv2 = 128), convt1 (stride 1) 128->64 (+conv1 = 128), final 1x1 128->1 with bias.
 
 Decoder / first-layer blocks are conv -> norm -> LeakyReLU(0.2) as in Ma's code; the ResNet blocks are
-torchvision ``BasicBlock`` s. See docs/decisions/networks.md for every choice made here.
+torchvision ``BasicBlock`` s. See docs/decisions.md for every choice made here.
 """
 
 from __future__ import annotations

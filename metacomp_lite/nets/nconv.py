@@ -78,7 +78,7 @@ class NConv2d(nn.Module):
         bias_init: initial value of the bias b (NConv: 0.01), in the data's unit.
         init_noise: amplitude of the U[0,1) noise added to the Poisson kernel (NConv: 1; 0 gives the pure
             Poisson kernel). The noise breaks the symmetry between output channels.
-        eps: the denominator's regulariser (see docs/decisions/networks.md for why 1e-8, not NConv's 1e-20).
+        eps: the denominator's regulariser (see docs/decisions.md for why 1e-8, not NConv's 1e-20).
         channels_last: run the two convolutions in channels-last memory layout (same result to float
             rounding; ~2x faster fwd+bwd on CPU for these 1-4 channel convolutions). Off by default.
     """
