@@ -13,7 +13,6 @@ Run: ``python benchmarks/bench_data.py --profile quick``.
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import sys
 import tempfile
@@ -112,13 +111,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
 
 def main(argv: list[str] | None = None) -> int:
     """CLI: run the benchmark, write ``<out>/bench_data.json``, print the table."""
-    parser = common.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
-    args = parser.parse_args(argv)
-    res = run(**common.settings_from_args(args))
-    path = common.write_result(args.out, res)
-    print(common.format_table([res]))
-    print(f"wrote {path}")
-    return 0
+    return common.cli_main(__doc__, run, argv)
 
 
 if __name__ == "__main__":

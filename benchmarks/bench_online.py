@@ -115,13 +115,7 @@ def options_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """CLI: run the benchmark, write ``<out>/bench_online.json``, print the table."""
-    parser = add_args(common.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0])))
-    args = parser.parse_args(argv)
-    res = run(**common.settings_from_args(args), **options_from_args(args))
-    path = common.write_result(args.out, res)
-    print(common.format_table([res]))
-    print(f"wrote {path}")
-    return 0
+    return common.cli_main(__doc__, run, argv, add_args=add_args, options_from_args=options_from_args)
 
 
 if __name__ == "__main__":

@@ -256,13 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["--memory-child"]:
         print(json.dumps(memory_child(json.loads(argv[1]))))
         return 0
-    parser = add_args(common.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0])))
-    args = parser.parse_args(argv)
-    res = run(**common.settings_from_args(args), **options_from_args(args))
-    path = common.write_result(args.out, res)
-    print(common.format_table([res]))
-    print(f"wrote {path}")
-    return 0
+    return common.cli_main(__doc__, run, argv, add_args=add_args, options_from_args=options_from_args)
 
 
 if __name__ == "__main__":

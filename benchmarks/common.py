@@ -410,6 +410,23 @@ def format_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def cli_main(doc: str, run: Callable[..., dict[str, Any]], argv: list[str] | None = None, *,
+             add_args: Callable[[argparse.ArgumentParser], argparse.ArgumentParser] | None = None,
+             options_from_args: Callable[[argparse.Namespace], dict[str, Any]] | None = None) -> int:
+    """The command line of one benchmark: parse the common (and its own) options, ``run``, write the JSON
+    into ``--out``, print the table. ``doc``'s first line is the ``--help`` description."""
+    parser = add_common_args(argparse.ArgumentParser(description=doc.splitlines()[0]))
+    if add_args is not None:
+        parser = add_args(parser)
+    args = parser.parse_args(argv)
+    own = options_from_args(args) if options_from_args is not None else {}
+    res = run(**settings_from_args(args), **own)
+    path = write_result(args.out, res)
+    print(format_table([res]))
+    print(f"wrote {path}")
+    return 0
+
+
 def load_profile(name: str) -> dict[str, Any]:
     """:func:`metacomp_lite.profiles.get_profile` (kept here so every script resolves profiles alike)."""
     return get_profile(name)
