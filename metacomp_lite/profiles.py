@@ -71,13 +71,14 @@ PROFILES: dict[str, dict[str, Any]] = {
         "model": dict(_MODEL_CPU),
         "data": {
             "vkitti2": {"height": 64, "width": 224, "scenes": 3, "frames": 24, "conditions": list(CONDITIONS)},
-            "kitti": {"height": 64, "width": 224, "videos": {"train": [24, 24, 24], "val": [20, 60]}},
+            "kitti": {"height": 64, "width": 224, "videos": {"train": [24, 24, 24], "val": [20, 50]}},
             "void": {"height": 96, "width": 128, "sequences": {"train": [40, 40], "test": [20]}},
             "kitti_real_downscale": 1,
         },
         # alpha: the paper's 1e-7 (measured: one inner step lowers L_{f+c} by 0.7-2.5 %, 1e-6 already doubles it);
         # lr = beta = 1e-3 (the paper's ratio beta = baseline lr, at the rate that trains in 300 steps).
-        "train": _train(300, 50, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, warm_start=300),
+        # 260 + 40: every method makes 300 updates, and the whole quick run fits its 30-minute budget.
+        "train": _train(260, 40, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, warm_start=260),
         # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md): RMSE 6378 mm
         # without OA; 6153 / 5741 / 4867 / 4000 / 3435 / 3635 / 5837 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 / 3e-3 / 1e-2.
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
