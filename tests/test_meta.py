@@ -161,7 +161,7 @@ def test_bml_without_coarse_uses_lf_inner_loss():
     l_out, info = bml_outer_loss(model, params, batch, alpha=0.0)
     # alpha = 0: the adapted parameters are the original ones, so L_out is plain L_f on D_{t+1}
     D1 = pair_t1(batch)
-    assert float(l_out) == pytest.approx(float(loss_f(model(D1), D1, reduction="sum")), rel=1e-10)
+    assert float(l_out.detach()) == pytest.approx(float(loss_f(model(D1), D1, reduction="sum").detach()), rel=1e-10)
     assert math.isfinite(info["loss_in"])
 
 
