@@ -1,4 +1,5 @@
-"""data_prep.kitti_raw on the real snippet (needs ../shared) and the committed sample data/kitti_snippet (does not)."""
+"""data_prep.kitti_raw on the real snippet (needs ../shared), on a synthetic raw drive of known geometry and on the
+committed sample data/kitti_snippet (these two do not)."""
 
 from __future__ import annotations
 
@@ -114,3 +115,73 @@ def test_committed_sample_reads_back():
     (small,) = load_sequences("kitti", SAMPLE, downscale=2, max_frames=3, resample_density=0.05)
     it = small[2]
     assert it["image"].shape == (3, 32, 112) and abs(float((it["sparse"] > 0).float().mean()) - 0.05) < 0.02
+
+
+ELEVATIONS_DEG = np.linspace(3.0, -18.0, 8)  # 3 degrees apart: ~3 output pixels at fx = 60
+
+
+def _synthetic_raw_drive(root: Path, *, h0: int, w0: int, fx: float, cx: float, cy: float, wall_m: float,
+                         rings: int, frames: int) -> None:
+    """A KITTI raw date folder without ../shared: a camera facing a wall ``wall_m`` metres ahead, a Velodyne at the
+    camera centre (KITTI's axis convention) sweeping ``rings`` lasers ring by ring, each from azimuth 0 up through
+    +180 deg, then from -180 deg back to 0 (KITTI's scan order)."""
+    date = root / DATE
+    drive = date / DRIVE
+    (drive / "image_02" / "data").mkdir(parents=True)
+    (drive / "velodyne_points" / "data").mkdir(parents=True)
+    p = [fx, 0, cx, 0, 0, fx, cy, 0, 0, 0, 1, 0]
+    (date / "calib_cam_to_cam.txt").write_text(
+        "calib_time: 09-Jan-2012 13:57:47\n"
+        f"S_rect_02: {w0:.6e} {h0:.6e}\n"
+        "R_rect_00: 1 0 0 0 1 0 0 0 1\n"
+        "P_rect_02: " + " ".join(f"{x:.6e}" for x in p) + "\n")
+    # Velodyne x forward, y left, z up -> camera x right, y down, z forward.
+    (date / "calib_velo_to_cam.txt").write_text(
+        "calib_time: 15-Mar-2012 11:37:16\nR: 0 -1 0 0 0 -1 1 0 0\nT: 0 0 0\n")
+    az = np.radians(np.concatenate([np.arange(0.0, 180.0, 0.2), np.arange(-180.0, 0.0, 0.2)]))
+    elevations = np.radians(ELEVATIONS_DEG[:rings])  # top laser first
+    rng = np.random.default_rng(0)
+    for fid in range(frames):
+        pts = []
+        for el in elevations:
+            d = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.full_like(az, np.sin(el))], 1)
+            # in front: on the wall x = wall_m; behind the sensor: 5 m away (never projects into the image)
+            t = np.where(d[:, 0] > 1e-3, wall_m / np.maximum(d[:, 0], 1e-3), 5.0)
+            pts.append(np.concatenate([d * t[:, None], np.full((len(az), 1), 0.5)], 1))
+        np.concatenate(pts).astype(np.float32).tofile(drive / "velodyne_points" / "data" / f"{fid:010d}.bin")
+        img = rng.integers(0, 256, (h0, w0, 3), dtype=np.uint8)
+        assert cv2.imwrite(str(drive / "image_02" / "data" / f"{fid:010d}.png"), img)
+
+
+def test_convert_a_synthetic_drive_with_known_geometry(tmp_path):
+    """Runs without ../shared: every ground-truth pixel holds the wall's depth, the sparse input keeps every second
+    ring, and K follows the crop and the downscale (pixel-centre convention, computed here independently)."""
+    h0, w0, fx, cx, cy, wall = 100, 240, 120.0, 119.5, 49.5, 10.0
+    _synthetic_raw_drive(tmp_path / "raw", h0=h0, w0=w0, fx=fx, cx=cx, cy=cy, wall_m=wall, rings=8, frames=2)
+    summary = convert_kitti_raw(tmp_path / "raw", tmp_path / "dc", crop=(80, 220), downscale=2.0)
+    top, left = h0 - 80, (w0 - 220) // 2
+    k_expected = [[fx / 2, 0, (cx - left + 0.5) / 2 - 0.5], [0, fx / 2, (cy - top + 0.5) / 2 - 0.5], [0, 0, 1]]
+    np.testing.assert_allclose(summary["K"], k_expected, atol=1e-9)
+    assert summary["size"] == [40, 110] and [f["rings"] for f in summary["frames"]] == [8, 8]
+    assert summary["totals"]["outliers"] == 0  # a flat wall has no parallax outlier
+    (seq,) = load_sequences("kitti", tmp_path / "dc")
+    assert len(seq) == 2
+    item = seq[1]
+    assert item["image"].shape == (3, 40, 110)
+    np.testing.assert_allclose(item["K"].double().numpy(), k_expected, atol=1e-5)
+    gt, sp = item["gt"][0].numpy(), item["sparse"][0].numpy()
+    assert (gt > 0).sum() > 100
+    np.testing.assert_allclose(gt[gt > 0], wall, atol=1 / 256)  # uint16 / 256 encoding
+    assert np.all(gt[sp > 0] > 0)  # the sparse input is a subset of the ground truth here
+    # Every second ring: back-project each input pixel onto the wall and read off its laser's elevation; it must be
+    # one of the kept rings (0, 2, 4, ..., top first), and every kept ring that crosses the image must be present.
+    kinv = np.linalg.inv(np.array(k_expected))
+    elevation = {}
+    for name, m in (("gt", gt), ("sparse", sp)):
+        v, u = np.nonzero(m > 0)
+        ray = kinv @ np.stack([u, v, np.ones_like(u)]).astype(np.float64)
+        xyz = ray / ray[2] * wall
+        el = np.degrees(np.arctan2(-xyz[1], np.hypot(xyz[0], xyz[2])))
+        elevation[name] = np.abs(el[:, None] - ELEVATIONS_DEG[None, :]).argmin(1)
+    assert set(np.unique(elevation["sparse"])) == {r for r in np.unique(elevation["gt"]) if r % 2 == 0}
+    assert len(np.unique(elevation["gt"])) >= 4
