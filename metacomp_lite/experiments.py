@@ -53,14 +53,17 @@ class Context:
     roots: dict[str, Path]
     device: str = "auto"
     progress: bool = True
+    seeds: list[int] | None = None  # the seeds of the multi-seed tables; None: the profile's
     store_path: Path = field(init=False)
 
     def __post_init__(self) -> None:
         self.store_path = self.out / "store" / "results.csv"
+        if self.seeds is None:
+            self.seeds = list(self.profile["seeds"])
 
 
 def context(profile: str | dict[str, Any], out_dir: str | os.PathLike, *, device: str = "auto",
-            roots: dict[str, str | None] | None = None, progress: bool = True) -> Context:
+            roots: dict[str, str | None] | None = None, progress: bool = True, seed: int | None = None) -> Context:
     """Build the shared context of a profile run.
 
     Args:
@@ -69,6 +72,8 @@ def context(profile: str | dict[str, Any], out_dir: str | os.PathLike, *, device
         device: ``auto`` / ``cpu`` / ``cuda``.
         roots: dataset roots overriding the stand-ins: keys ``vkitti2``, ``kitti``, ``void``, ``kitti_real``
             (a value of None keeps the default).
+        seed: the first seed: the profile's seeds shifted so that they start there (``ctx.seeds``; the profile's
+            ``[0, 1, 2]`` with ``seed=5`` gives ``[5, 6, 7]``). None: the profile's seeds.
     """
     prof = get_profile(profile) if isinstance(profile, str) else profile
     out = Path(out_dir)
@@ -83,7 +88,8 @@ def context(profile: str | dict[str, Any], out_dir: str | os.PathLike, *, device
         import torch  # noqa: PLC0415
 
         torch.set_num_threads(int(prof["threads"]))
-    return Context(profile=prof, out=out, roots=default, device=device, progress=progress)
+    seeds = [int(seed) + s - prof["seeds"][0] for s in prof["seeds"]] if seed is not None else None
+    return Context(profile=prof, out=out, roots=default, device=device, progress=progress, seeds=seeds)
 
 
 # ------------------------------------------------------------------------------------------- data specs
@@ -482,7 +488,7 @@ FIG4_LABELS = ("L_f", "L_f+OA", "BML+OA", "DML+OA")
 
 
 def _seeds(ctx: Context, seeds: list[int] | None) -> list[int]:
-    return list(seeds if seeds is not None else ctx.profile["seeds"])
+    return list(seeds if seeds is not None else ctx.seeds)
 
 
 def cells_table_1(ctx: Context, *, seeds: list[int] | None = None,

@@ -136,14 +136,8 @@ def bml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: di
 
     ``grad_reduce`` (data parallel): the inner and the outer gradients are summed over the ranks; the returned
     values are this rank's share (sum them over the ranks for the batch's)."""
-    optimizer.zero_grad(set_to_none=True)
-    params = parameters_of(model)
-    l_out, info = bml_outer_loss(model, params, batch, alpha=alpha, first_order=first_order,
-                                 grad_reduce=grad_reduce, **kw)
-    l_out.backward()
-    reduce_param_grads(list(params.values()), grad_reduce)
-    optimizer.step()
-    return {"loss": info["loss_out"], **info}
+    return _outer_step(bml_outer_loss, model, optimizer, batch, alpha=alpha, first_order=first_order,
+                       grad_reduce=grad_reduce, **kw)
 
 
 # ------------------------------------------------------------------------------------------------ DML
@@ -201,10 +195,18 @@ def dml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: di
     """One DML optimisation (Algorithm 2 for one batch): two inner SGD steps, outer Adam step on theta.
 
     ``grad_reduce``: as :func:`bml_step`."""
+    return _outer_step(dml_outer_loss, model, optimizer, batch, alpha=alpha, first_order=first_order,
+                       grad_reduce=grad_reduce, **kw)
+
+
+def _outer_step(outer_loss: Callable[..., tuple[torch.Tensor, dict[str, float]]], model: torch.nn.Module,
+                optimizer: torch.optim.Optimizer, batch: dict[str, Any], *, grad_reduce: GradReduce | None,
+                **kw: Any) -> dict[str, float]:
+    """The outer update shared by BML and DML: back-propagate ``outer_loss`` (through its inner steps) into theta,
+    sum the gradients over the ranks (``grad_reduce``), take one optimizer step."""
     optimizer.zero_grad(set_to_none=True)
     params = parameters_of(model)
-    l_out, info = dml_outer_loss(model, params, batch, alpha=alpha, first_order=first_order,
-                                 grad_reduce=grad_reduce, **kw)
+    l_out, info = outer_loss(model, params, batch, grad_reduce=grad_reduce, **kw)
     l_out.backward()
     reduce_param_grads(list(params.values()), grad_reduce)
     optimizer.step()

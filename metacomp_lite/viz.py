@@ -330,7 +330,7 @@ def provenance(ctx: Context) -> dict[str, Any]:
     timing = atomic.read_json(rep) if rep.exists() else {}
     return {"profile": ctx.profile["name"], "commit": commit, "date": _dt.date.today().isoformat(),
             "seconds_of_notebooks_before_this_one": timing.get("total_seconds"), "notebook_seconds": timing.get("seconds"),
-            "seeds": ctx.profile["seeds"]}
+            "seeds": ctx.seeds}
 
 
 def paper_readme(ctx: Context, figures_dir: str | os.PathLike, *, tables: Any, claims: list[dict[str, Any]],

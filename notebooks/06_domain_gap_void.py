@@ -34,9 +34,9 @@ KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
 # %%
 from metacomp_lite import experiments as X
 
-ctx = X.context(PROFILE, OUT_DIR, device=DEVICE,
+ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
                 roots={"vkitti2": VKITTI2_ROOT, "kitti": KITTI_ROOT, "void": VOID_ROOT, "kitti_real": KITTI_REAL_ROOT})
-SEEDS = [SEED + s - ctx.profile["seeds"][0] for s in ctx.profile["seeds"]]
+SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
 from metacomp_lite import viz

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 
 import pytest
@@ -14,6 +15,18 @@ torch.set_num_threads(int(os.environ.get("METACOMP_TEST_THREADS", "1")))
 
 #: A model small enough for unit tests (a few thousand parameters), same architecture as the profiles'.
 TINY_MODEL = {"layers": 18, "width": 0.0625, "pose_layers": 18, "pose_width": 0.0625, "norm": "group"}
+
+
+@contextlib.contextmanager
+def one_thread():
+    """One torch thread inside the block, whatever METACOMP_TEST_THREADS says: float results that are compared
+    with a single-threaded child process (torchrun ranks, a killed run) depend on the thread count."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
 
 
 @pytest.fixture(scope="session")

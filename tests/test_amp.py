@@ -3,7 +3,6 @@ the meta-methods refuse it (their second-order meta-gradients stay fp32)."""
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 
@@ -13,17 +12,7 @@ import torch
 from metacomp_lite import checkpoint
 from metacomp_lite.train import resolve_amp, train
 
-from conftest import TINY_MODEL
-
-
-@contextlib.contextmanager
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
+from conftest import TINY_MODEL, one_thread
 
 
 def _kw(worlds, **over):

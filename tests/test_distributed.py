@@ -14,7 +14,6 @@ the difference relative to the norm of the update.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import os
@@ -33,7 +32,7 @@ from metacomp_lite.distributed import assign_videos, shard_bounds
 from metacomp_lite.model import build_model
 from metacomp_lite.train import train
 
-from conftest import TINY_MODEL
+from conftest import TINY_MODEL, one_thread
 from distributed_worker import float64_steps
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,16 +40,6 @@ WORKER = Path(__file__).resolve().parent / "distributed_worker.py"
 MODEL = {**TINY_MODEL, "use_coarse": True}
 TRAIN = {"lf": 3, "bml": 2, "dml": 2}  # method -> global batch (3 over 2 ranks: an uneven 1 + 2 split)
 STEPS, LR, ALPHA = 2, 1e-3, 1e-3  # alpha large enough that the inner step changes L_out by ~80 %
-
-
-@contextlib.contextmanager
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
 
 
 def _free_port() -> int:
