@@ -169,3 +169,191 @@ def test_dml_refuses_a_model_without_coarse_net():
     with pytest.raises(ValueError, match="CoarseNet"):
         dml_inner(tiny_model(use_coarse=False), parameters_of(tiny_model(use_coarse=False)),
                   pair_t(make_batch()), alpha=0.1)
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Algorithms 1 and 2 pinned against an independent reference built here from the losses, torch.func.functional_call
+# on the whole model and explicit parameter dicts (nothing of meta.py's inner code is used).
+# ------------------------------------------------------------------------------------------------------------------
+from torch.func import functional_call  # noqa: E402
+
+from metacomp_lite.losses import loss_c  # noqa: E402
+
+# The paper's constants, stated here literally (Sec. IV-B), so that a changed default also changes the reference.
+PAPER_F = {"w_sd": 1.0, "w_ph": 2.0, "w_sm": 0.1, "alpha": 0.85}
+PAPER_C = {"w_csd": 1.0, "w_cph": 2.0, "alpha": 0.85}
+PAPER_LAMBDA = 0.1
+# An inner step large enough to matter (the meta-gradient differs from the plain gradient at theta by more than
+# 100 %) and small enough not to overshoot: with the tiny model's L_sd gradients (~1e4) alpha = 1e-4 multiplies the
+# outer loss by ten. At 3e-6 the mistakes below move the meta-gradient by 2e-8 (L_f as BML's inner loss) to 0.14
+# (D_t and D_{t+1} swapped), relative, while the code matches the reference to ~1e-21 in float64.
+ALPHA_REF = 3e-6
+REF_RTOL = 1e-12
+
+
+def _pairs(batch: dict) -> tuple[dict, dict]:
+    """D_t = (I_{t-1}, I_t, S_t) and D_{t+1} = (I_t, I_{t+1}, S_{t+1}), built from the triplet's keys."""
+    D_t = {"image_prev": batch["image_prev"], "image": batch["image"], "sparse": batch["sparse"], "K": batch["K"]}
+    D_t1 = {"image_prev": batch["image"], "image": batch["image_next"], "sparse": batch["sparse_next"],
+            "K": batch["K"]}
+    return D_t, D_t1
+
+
+def _run(model, params: dict, D: dict) -> dict:
+    return functional_call(model, params, (D,))
+
+
+def _lf(model, params, D):
+    return loss_f(_run(model, params, D), D, reduction="sum", **PAPER_F)
+
+
+def _sgd(params: dict, loss: torch.Tensor, names: list[str], alpha: float) -> dict:
+    grads = torch.autograd.grad(loss, [params[n] for n in names], create_graph=True, allow_unused=True)
+    new = dict(params)
+    for n, g in zip(names, grads):
+        if g is not None:
+            new[n] = params[n] - alpha * g
+    return new
+
+
+def _names(model, *groups: str) -> list[str]:
+    return [n for n, _ in model.named_parameters() if n.split(".", 1)[0] in {f"{g}_net" for g in groups}]
+
+
+def reference_bml(model, theta: dict, batch: dict, alpha: float, *, swap: bool = False,
+                  inner_lf_only: bool = False) -> torch.Tensor:
+    """Algorithm 1: theta' = theta - alpha grad sum_i L_{f+c}(theta; D_t^i); return sum_i L_f(theta'; D_{t+1}^i).
+
+    ``swap`` / ``inner_lf_only``: the two mistakes the test must be able to see (D_t and D_{t+1} exchanged, L_f as
+    the inner loss)."""
+    D_t, D_t1 = _pairs(batch)
+    if swap:
+        D_t, D_t1 = D_t1, D_t
+    out = _run(model, theta, D_t)
+    l_in = loss_f(out, D_t, reduction="sum", **PAPER_F)
+    if not inner_lf_only:
+        l_in = l_in + PAPER_LAMBDA * loss_c(out, D_t, reduction="sum", **PAPER_C)
+    fast = _sgd(theta, l_in, list(theta), alpha)
+    return _lf(model, fast, D_t1)
+
+
+def reference_dml(model, theta: dict, batch: dict, alpha: float, *, swap: bool = False,
+                  stale_coarse: bool = False, one_step: bool = False) -> tuple[torch.Tensor, dict, dict]:
+    """Algorithm 2. Step 1: theta^c' = theta^c - alpha grad_{theta^c} sum_i L_c(theta^c, theta^p; D_t^i).
+    Step 2: theta^{d,p}' = theta^{d,p} - alpha grad_{theta^{d,p}} sum_i L_f(theta^c', theta^d, theta^p; D_t^i).
+    Returns (sum_i L_f(theta'; D_{t+1}^i), parameters after step 1, after step 2).
+
+    Mistakes it can make on purpose: ``swap`` (D_t <-> D_{t+1}), ``stale_coarse`` (step 2 through the un-adapted
+    CoarseNet), ``one_step`` (the BML-like single step on L_f over all parameters at once)."""
+    D_t, D_t1 = _pairs(batch)
+    if swap:
+        D_t, D_t1 = D_t1, D_t
+    coarse, depth_pose = _names(model, "coarse"), _names(model, "depth", "pose")
+    if one_step:
+        after2 = _sgd(theta, _lf(model, theta, D_t), list(theta), alpha)
+        return _lf(model, after2, D_t1), theta, after2
+    after1 = _sgd(theta, loss_c(_run(model, theta, D_t), D_t, reduction="sum", **PAPER_C), coarse, alpha)
+    at = {**after1, **{n: theta[n] for n in coarse}} if stale_coarse else after1
+    after2 = _sgd(at, _lf(model, at, D_t), depth_pose, alpha)
+    if stale_coarse:
+        after2 = {**after2, **{n: after1[n] for n in coarse}}
+    return _lf(model, after2, D_t1), after1, after2
+
+
+def _leaves(model) -> dict:
+    return {k: v.detach().clone().requires_grad_(True) for k, v in parameters_of(model).items()}
+
+
+def _grad(loss, theta: dict) -> dict:
+    gs = torch.autograd.grad(loss, list(theta.values()), allow_unused=True)
+    return {k: (torch.zeros_like(v) if g is None else g) for (k, v), g in zip(theta.items(), gs)}
+
+
+def _flat(d: dict) -> torch.Tensor:
+    return torch.cat([d[k].detach().reshape(-1) for k in sorted(d)])
+
+
+def _rel(a: dict, b: dict) -> float:
+    fa, fb = _flat(a), _flat(b)
+    return float((fa - fb).norm() / fb.norm())
+
+
+def _step_gradient(step, model, batch, alpha) -> dict:
+    """The gradient that bml_step / dml_step hand to the optimizer: read off an SGD(lr=1) step, theta - theta_new."""
+    before = {k: v.detach().clone() for k, v in model.named_parameters()}
+    opt = torch.optim.SGD(model.parameters(), lr=1.0)
+    info = step(model, opt, batch, alpha=alpha)
+    assert math.isfinite(info["loss"])
+    return {k: before[k] - v.detach() for k, v in model.named_parameters()}, info
+
+
+@pytest.fixture(scope="module")
+def ref_batch():
+    return make_batch()
+
+
+def test_reference_sees_the_mistakes_it_must_catch(ref_batch):
+    """The fixture is sensitive: each mistake moves the meta-gradient by far more than the comparison tolerance."""
+    model = tiny_model()
+    theta = _leaves(model)
+    g = _grad(reference_dml(model, theta, ref_batch, ALPHA_REF)[0], theta)
+    for bad in ({"swap": True}, {"stale_coarse": True}, {"one_step": True}):
+        assert _rel(_grad(reference_dml(model, theta, ref_batch, ALPHA_REF, **bad)[0], theta), g) > 1e3 * REF_RTOL, bad
+    g0 = _grad(reference_dml(model, theta, ref_batch, 0.0)[0], theta)
+    assert _rel(g0, g) > 1e-3  # the inner steps matter at ALPHA_REF
+    gb = _grad(reference_bml(model, theta, ref_batch, ALPHA_REF), theta)
+    for bad in ({"swap": True}, {"inner_lf_only": True}):
+        assert _rel(_grad(reference_bml(model, theta, ref_batch, ALPHA_REF, **bad), theta), gb) > 1e3 * REF_RTOL, bad
+    assert _rel(_grad(reference_bml(model, theta, ref_batch, 0.0), theta), gb) > 1e-3
+
+
+def test_dml_matches_algorithm_2(ref_batch):
+    model = tiny_model()
+    theta = _leaves(model)
+    l_ref, ref1, ref2 = reference_dml(model, theta, ref_batch, ALPHA_REF)
+    g_ref = _grad(l_ref, theta)
+    groups = {k: model.group_of(k) for k in theta}
+    # the public pieces: the two inner steps (step 1 moves CoarseNet only, step 2 DepthNet and PoseNet only)
+    after1, after2, inner = dml_inner(model, theta, pair_t(ref_batch), alpha=ALPHA_REF)
+    for k in theta:
+        torch.testing.assert_close(after1[k], ref1[k], rtol=REF_RTOL, atol=1e-15)
+        torch.testing.assert_close(after2[k], ref2[k], rtol=REF_RTOL, atol=1e-15)
+    assert {groups[k] for k in theta if not torch.equal(after1[k], theta[k])} == {"coarse"}
+    assert {groups[k] for k in theta if not torch.equal(after2[k], after1[k])} == {"depth", "pose"}
+    D_t, _ = _pairs(ref_batch)
+    assert float(inner["loss_in1"].detach()) == pytest.approx(
+        float(loss_c(_run(model, theta, D_t), D_t, reduction="sum", **PAPER_C).detach()), rel=1e-12)
+    # the outer loss and the meta-gradient the Adam step of dml_step receives
+    l_out, info = dml_outer_loss(model, theta, ref_batch, alpha=ALPHA_REF)
+    assert float(l_out.detach()) == pytest.approx(float(l_ref.detach()), rel=1e-12)
+    g_step, info = _step_gradient(dml_step, model, ref_batch, ALPHA_REF)
+    assert info["loss_out"] == pytest.approx(float(l_ref.detach()), rel=1e-12)
+    assert _rel(g_step, g_ref) < REF_RTOL
+    assert {groups[k] for k in g_step if g_step[k].abs().max() > 0} == {"coarse", "depth", "pose"}
+
+
+def test_bml_matches_algorithm_1(ref_batch):
+    model = tiny_model()
+    theta = _leaves(model)
+    l_ref = reference_bml(model, theta, ref_batch, ALPHA_REF)
+    g_ref = _grad(l_ref, theta)
+    l_out, info = bml_outer_loss(model, theta, ref_batch, alpha=ALPHA_REF)
+    assert float(l_out.detach()) == pytest.approx(float(l_ref.detach()), rel=1e-12)
+    D_t, _ = _pairs(ref_batch)
+    out = _run(model, theta, D_t)
+    l_in = loss_f(out, D_t, reduction="sum", **PAPER_F) + PAPER_LAMBDA * loss_c(out, D_t, reduction="sum", **PAPER_C)
+    assert info["loss_in"] == pytest.approx(float(l_in.detach()), rel=1e-12)
+    g_step, info = _step_gradient(bml_step, model, ref_batch, ALPHA_REF)
+    assert info["loss_out"] == pytest.approx(float(l_ref.detach()), rel=1e-12)
+    assert _rel(g_step, g_ref) < REF_RTOL
+
+
+@pytest.mark.parametrize("outer", [bml_outer_loss, dml_outer_loss])
+def test_at_alpha_zero_the_outer_loss_is_lf_on_the_next_pair(outer, ref_batch):
+    model = tiny_model()
+    theta = _leaves(model)
+    _, D_t1 = _pairs(ref_batch)
+    l_out, _ = outer(model, theta, ref_batch, alpha=0.0)
+    assert float(l_out.detach()) == pytest.approx(float(_lf(model, theta, D_t1).detach()), rel=1e-12)
+    g = _grad(l_out, theta)
+    assert _rel(g, _grad(_lf(model, theta, D_t1), theta)) < REF_RTOL
