@@ -44,6 +44,16 @@ def row_label(method: str, use_coarse: bool, oa: bool) -> str:
     return name + ("" if use_coarse else "(-)") + ("+OA" if oa else "")
 
 
+#: Reference rows that need no model (metacomp_lite.references): their store rows have source ``"none"``.
+FILL_REFERENCES = ("nearest", "classical")
+REFERENCE_SOURCE = "none"
+
+
+def reference_label(method: str, oa: bool = False) -> str:
+    """The row name of a model's CoarseNet map scored alone: ``CoarseNet only (L_f)`` (``+OA`` after adaptation)."""
+    return f"CoarseNet only ({row_label(method, True, False)})" + ("+OA" if oa else "")
+
+
 @dataclass
 class Context:
     """Where a profile's data, runs and results live, and the settings every cell shares."""
@@ -332,21 +342,57 @@ def _write_store(ctx: Context, df: pd.DataFrame) -> None:
 
 def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, source: str = "vkitti2",
               train_density: float | None = 0.05, target: str = "kitti", test_density: float | None = None,
-              condition: str | None = None, seed: int = 0, keep_frames: tuple[int, ...] = ()) -> dict[str, Any]:
-    """The resolved evaluation of one table cell: its training run, target data, mode and store key."""
+              condition: str | None = None, seed: int = 0, keep_frames: tuple[int, ...] = (),
+              output: str = "depth") -> dict[str, Any]:
+    """The resolved evaluation of one table cell: its training run, target data, mode and store key.
+
+    ``output="coarse"`` scores the CoarseNet map of the same run instead of the final depth (the ``CoarseNet only``
+    reference rows, label :func:`reference_label`); ``method`` ``nearest`` / ``classical`` is a reference fill
+    that needs no run (:func:`reference_spec`).
+    """
+    if method in FILL_REFERENCES:
+        return reference_spec(ctx, method=method, target=target, test_density=test_density, condition=condition,
+                              keep_frames=keep_frames)
+    if output not in ("depth", "coarse"):
+        raise ValueError(f"output must be 'depth' or 'coarse', got {output!r}")
+    if output == "coarse" and not use_coarse:
+        raise ValueError("output 'coarse' scores CoarseNet's map: the cell needs use_coarse=True")
     if source != "vkitti2":
         train_density = None
     run = run_spec(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
     data, preset = target_spec(ctx, target, test_density=test_density, condition=condition)
     online = dict(ctx.profile["online"])
     mode = method if oa else "none"
-    key = config_hash({"run": Path(run["out_dir"]).name, "data": _portable(ctx, data), "preset": preset,
-                       "mode": mode, "online": online})
-    meta = {"key": key, "label": row_label(method, use_coarse, oa), "method": method, "use_coarse": use_coarse,
+    what = {"run": Path(run["out_dir"]).name, "data": _portable(ctx, data), "preset": preset, "mode": mode,
+            "online": online}
+    if output != "depth":  # the final-depth cells keep the keys they always had
+        what["output"] = output
+    key = config_hash(what)
+    label = reference_label(method, oa) if output == "coarse" else row_label(method, use_coarse, oa)
+    meta = {"key": key, "label": label, "method": method, "use_coarse": use_coarse,
             "oa": oa, "source": source, "train_density": _nan(train_density), "target": target,
             "test_density": _nan(test_density), "condition": condition or "", "seed": seed}
     return {"key": key, "run": run, "data": data, "preset": preset, "mode": mode, "online": online,
-            "keep_frames": tuple(keep_frames), "row": meta}
+            "keep_frames": tuple(keep_frames), "row": meta, "output": output}
+
+
+def reference_spec(ctx: Context, *, method: str, target: str = "kitti", test_density: float | None = None,
+                   condition: str | None = None, keep_frames: tuple[int, ...] = ()) -> dict[str, Any]:
+    """A reference fill (``nearest`` / ``classical``, :mod:`metacomp_lite.references`) on a target: no run.
+
+    The same data, preset and frames (the profile's ``online.max_frames``) as the model cells of that target; the
+    store row has source ``"none"``, no training density, seed 0 (a fill is deterministic) and label ``method``.
+    """
+    if method not in FILL_REFERENCES:
+        raise ValueError(f"unknown reference {method!r}; expected one of {FILL_REFERENCES}")
+    data, preset = target_spec(ctx, target, test_density=test_density, condition=condition)
+    max_frames = ctx.profile["online"].get("max_frames")
+    key = config_hash({"reference": method, "data": _portable(ctx, data), "preset": preset, "max_frames": max_frames})
+    meta = {"key": key, "label": method, "method": method, "use_coarse": False, "oa": False,
+            "source": REFERENCE_SOURCE, "train_density": math.nan, "target": target,
+            "test_density": _nan(test_density), "condition": condition or "", "seed": 0}
+    return {"key": key, "run": None, "reference": method, "data": data, "preset": preset,
+            "online": {"max_frames": max_frames}, "keep_frames": tuple(keep_frames), "row": meta}
 
 
 def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) -> dict[str, Any]:
@@ -358,10 +404,17 @@ def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) 
     t0 = time.perf_counter()
     data, online = cell["data"], cell["online"]
     seqs = load_sequences(data["kind"], data["root"], **data["options"])
-    model = load_trained(cell["run"]["out_dir"], device=device)
-    res = evaluate(model, seqs, mode=cell["mode"], lr=online["lr"], steps_per_frame=online.get("steps_per_frame", 1),
-                   preset=cell["preset"], max_frames=online.get("max_frames"), device=device,
-                   keep_frames=cell["keep_frames"])
+    if cell.get("reference"):  # a fill: no model, the same frames, scoring and averaging
+        from .references import evaluate_reference  # noqa: PLC0415
+
+        res = evaluate_reference(seqs, cell["reference"], preset=cell["preset"], max_frames=online.get("max_frames"),
+                                 keep_frames=cell["keep_frames"])
+    else:
+        model = load_trained(cell["run"]["out_dir"], device=device)
+        res = evaluate(model, seqs, mode=cell["mode"], lr=online["lr"],
+                       steps_per_frame=online.get("steps_per_frame", 1), preset=cell["preset"],
+                       max_frames=online.get("max_frames"), device=device, keep_frames=cell["keep_frames"],
+                       output=cell.get("output", "depth"))
     out_dir = Path(out)
     frames_csv = out_dir / "store" / "frames" / f"{cell['key']}.csv"
     frames_csv.parent.mkdir(parents=True, exist_ok=True)
@@ -370,7 +423,8 @@ def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) 
         _save_predictions(out_dir, cell["key"], res["predictions"])
     return {**cell["row"], **{m: res["overall"][m] for m in ("mae", "rmse", "imae", "irmse")},
             "n_videos": len(seqs), "n_frames": int(len(res["frames"])), "skipped": res["skipped"],
-            "frames_csv": os.path.relpath(frames_csv, out_dir), "run_dir": os.path.relpath(cell["run"]["out_dir"], out_dir),
+            "frames_csv": os.path.relpath(frames_csv, out_dir),
+            "run_dir": os.path.relpath(cell["run"]["out_dir"], out_dir) if cell["run"] else "",
             "seconds": round(time.perf_counter() - t0, 3)}
 
 
@@ -392,8 +446,8 @@ def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
     specs = [cell_spec(ctx, **c) for c in cells]
     store = read_store(ctx)
     todo = {s["key"]: s for s in specs if _cached(ctx, store, s) is None}
-    rows = _schedule(ctx, _train_jobs([s["run"] for s in specs]),
-                     {key: (s, s["run"]["out_dir"]) for key, s in todo.items()})
+    rows = _schedule(ctx, _train_jobs([s["run"] for s in specs if s["run"] is not None]),
+                     {key: (s, s["run"]["out_dir"] if s["run"] else None) for key, s in todo.items()})
     if rows:
         store = read_store(ctx)
         store = pd.concat([store[~store["key"].isin(rows)], pd.DataFrame(list(rows.values()))], ignore_index=True)
@@ -491,12 +545,29 @@ def _seeds(ctx: Context, seeds: list[int] | None) -> list[int]:
     return list(seeds if seeds is not None else ctx.seeds)
 
 
+def reference_cells(*, seeds: list[int], targets: tuple[str, ...] = ("kitti",), source: str = "vkitti2",
+                    train_density: float | None = 0.05, test_density: float | None = None,
+                    conditions: tuple[str | None, ...] = (None,)) -> list[dict[str, Any]]:
+    """The reference rows of a table (issue 12): ``nearest`` and ``classical`` on each target (and condition), and
+    ``CoarseNet only`` of the L_f, BML and DML models of the table's cells (every seed), without OA."""
+    cells: list[dict[str, Any]] = []
+    for target in targets:
+        for cond in conditions:
+            cells += [dict(method=m, oa=False, target=target, test_density=test_density, condition=cond)
+                      for m in FILL_REFERENCES]
+            cells += [dict(method=m, use_coarse=True, oa=False, source=source, train_density=train_density,
+                           target=target, test_density=test_density, condition=cond, seed=seed, output="coarse")
+                      for seed in seeds for m in ("lf", "bml", "dml")]
+    return cells
+
+
 def cells_table_1(ctx: Context, *, seeds: list[int] | None = None,
-                  targets: tuple[str, ...] = ("kitti", "kitti_real"), keep_frames: tuple[int, ...] = (1, 5, 9)
-                  ) -> list[dict[str, Any]]:
+                  targets: tuple[str, ...] = ("kitti", "kitti_real"), keep_frames: tuple[int, ...] = (1, 5, 9),
+                  references: bool = True) -> list[dict[str, Any]]:
     """Table I: ten rows (a)-(j), source vkitti2 at 5 %, on the kitti-like videos and the real KITTI frames.
 
-    The first seed keeps the predicted depth of ``keep_frames`` for Fig. 4's four rows.
+    The first seed keeps the predicted depth of ``keep_frames`` for Fig. 4's four rows. With ``references``, the
+    reference rows of :func:`reference_cells` follow.
     """
     seeds = _seeds(ctx, seeds)
     cells = []
@@ -509,13 +580,20 @@ def cells_table_1(ctx: Context, *, seeds: list[int] | None = None,
                                        and row_label(method, use_coarse, oa) in FIG4_LABELS) else ()
                 cells.append(dict(method=method, use_coarse=use_coarse, oa=oa, source="vkitti2", train_density=0.05,
                                   target=target, seed=seed, keep_frames=keep))
+    if references:
+        present = tuple(t for t in targets if t != "kitti_real" or ctx.roots["kitti_real"].exists())
+        cells += reference_cells(seeds=seeds, targets=present)
     return cells
 
 
-def cells_table_2(ctx: Context, *, seeds: list[int] | None = None) -> list[dict[str, Any]]:
-    """Table II: models pre-trained on the void-like world, adapted on the kitti-like videos."""
-    return [dict(method=m, use_coarse=c, oa=oa, source="void", train_density=None, target="kitti", seed=seed)
-            for seed in _seeds(ctx, seeds) for m, c, oa in METHOD_ROWS]
+def cells_table_2(ctx: Context, *, seeds: list[int] | None = None, references: bool = True) -> list[dict[str, Any]]:
+    """Table II: models pre-trained on the void-like world, adapted on the kitti-like videos (and, with
+    ``references``, the reference rows of :func:`reference_cells`)."""
+    cells = [dict(method=m, use_coarse=c, oa=oa, source="void", train_density=None, target="kitti", seed=seed)
+             for seed in _seeds(ctx, seeds) for m, c, oa in METHOD_ROWS]
+    if references:
+        cells += reference_cells(seeds=_seeds(ctx, seeds), source="void", train_density=None)
+    return cells
 
 
 def cells_table_3(ctx: Context, *, seeds: list[int] | None = None) -> list[dict[str, Any]]:
@@ -537,12 +615,17 @@ def cells_table_4(ctx: Context, *, seeds: list[int] | None = None) -> list[dict[
 
 
 def cells_table_5(ctx: Context, *, seeds: list[int] | None = None,
-                  conditions: tuple[str, ...] = ("clone", "fog", "morning", "overcast", "rain", "sunset")
-                  ) -> list[dict[str, Any]]:
-    """Table V: models pre-trained on the kitti-like train split, adapted on vkitti-like Scene01 per condition."""
-    return [dict(method=m, use_coarse=True, oa=oa, source="kitti", train_density=None, target="vkitti2",
-                 test_density=0.05, condition=cond, seed=seed)
-            for seed in _seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS]
+                  conditions: tuple[str, ...] = ("clone", "fog", "morning", "overcast", "rain", "sunset"),
+                  references: bool = True) -> list[dict[str, Any]]:
+    """Table V: models pre-trained on the kitti-like train split, adapted on vkitti-like Scene01 per condition (and,
+    with ``references``, the reference rows of :func:`reference_cells` per condition)."""
+    cells = [dict(method=m, use_coarse=True, oa=oa, source="kitti", train_density=None, target="vkitti2",
+                  test_density=0.05, condition=cond, seed=seed)
+             for seed in _seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS]
+    if references:
+        cells += reference_cells(seeds=_seeds(ctx, seeds), targets=("vkitti2",), source="kitti", train_density=None,
+                                 test_density=0.05, conditions=tuple(conditions))
+    return cells
 
 
 def run_table_1(ctx: Context, **kw: Any) -> pd.DataFrame:

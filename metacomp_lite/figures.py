@@ -3,6 +3,8 @@
 - :func:`figure_4` — qualitative depth maps (Image, L_f, L_f+OA, BML+OA, DML+OA), one colour scale per row.
 - :func:`figure_5` — RMSE (mm) vs adaptation step on a short video, four panels (a)-(d) as the paper.
 - :func:`figure_6` — RMSE vs step on a long video (raw and running mean).
+  Both draw the reference rows (nearest sparse point, classical fill, CoarseNet only; issue 12) as horizontal
+  lines at their mean RMSE over the frames of the plotted video (:func:`reference_frames_from_store`).
 - :func:`figure_network`, :func:`figure_dml`, :func:`figure_online` — the schematics of Figs. 1-3, drawn with
   patches (no image files).
 - :func:`save_figure` — PNG + PDF, atomically; :func:`write_readme` — ``paper_figures/README.md``.
@@ -25,12 +27,18 @@ from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
 
 from . import atomic
 
-__all__ = ["FIG4_LABELS", "CURVE_LABELS", "FIGURE_TEXT", "figure_4", "figure_5", "figure_6", "figure_network",
-           "figure_dml", "figure_online", "save_figure", "frames_from_store", "write_readme"]
+__all__ = ["FIG4_LABELS", "CURVE_LABELS", "REFERENCE_LINES", "FIGURE_TEXT", "figure_4", "figure_5", "figure_6",
+           "figure_network", "figure_dml", "figure_online", "save_figure", "frames_from_store",
+           "reference_frames_from_store", "reference_level", "write_readme"]
 
 FIG4_LABELS = ("L_f", "L_f+OA", "BML+OA", "DML+OA")
 CURVE_LABELS = ("L_f", "L_f+OA", "DML", "DML+OA")
 _METHOD_COLOURS = {"L_f": "tab:blue", "BML": "tab:green", "DML": "tab:red"}
+#: The reference rows drawn as horizontal lines in Figs. 5 and 6 (store labels, metacomp_lite.report).
+REFERENCE_LINES = ("nearest", "classical", "CoarseNet only (L_f)", "CoarseNet only (DML)")
+_REFERENCE_STYLE = {"nearest": {"color": "0.15", "linestyle": ":"}, "classical": {"color": "0.45", "linestyle": "-."},
+                    "CoarseNet only (L_f)": {"color": _METHOD_COLOURS["L_f"], "linestyle": ":"},
+                    "CoarseNet only (DML)": {"color": _METHOD_COLOURS["DML"], "linestyle": ":"}}
 
 FIGURE_TEXT = {
     "figure_network": "The self-supervised framework (paper Fig. 1): CoarseNet turns the sparse depth S_t into a "
@@ -47,9 +55,12 @@ FIGURE_TEXT = {
     "figure_4": "Qualitative comparison (paper Fig. 4): RGB image and the depth predicted by L_f, L_f+OA, BML+OA "
                 "and DML+OA on the same frames; one colour scale per row (metres).",
     "figure_5": "RMSE (mm) against the adaptation step on a short target video (paper Fig. 5): (a) L_f with and "
-                "without OA, (b) DML with and without OA, (c) L_f and DML without OA, (d) both with OA.",
+                "without OA, (b) DML with and without OA, (c) L_f and DML without OA, (d) both with OA. Horizontal "
+                "lines: the reference rows' mean RMSE on the same video (nearest sparse point, classical fill, "
+                "and the CoarseNet map alone of the panel's methods).",
     "figure_6": "RMSE (mm) against the adaptation step on a long target video (paper Fig. 6): L_f, L_f+OA, DML and "
-                "DML+OA, thin lines per frame and thick lines the running mean.",
+                "DML+OA, thin lines per frame and thick lines the running mean. Horizontal lines: the reference "
+                "rows' mean RMSE on the same video (nearest sparse point, classical fill, CoarseNet only).",
 }
 
 
@@ -121,6 +132,31 @@ def _pick_video(frames_by_label: Mapping[str, pd.DataFrame], labels: Sequence[st
     lengths = lengths[sorted(common)]
     order = lengths.sort_values(kind="stable")
     return str(order.index[-1] if longest else order.index[0])
+
+
+def reference_level(reference: pd.DataFrame | float, video: Any, label: str = "reference") -> float:
+    """The height (RMSE, mm) of a reference line on ``video``: a number as is, or the mean RMSE of a per-frame
+    table's frames of that video (NaN when it has none)."""
+    if isinstance(reference, pd.DataFrame):
+        c = _curve(_check_frames(reference, label), video)
+        return float(c["rmse"].mean()) if len(c) else math.nan
+    return float(reference)
+
+
+def _draw_references(ax: Any, references: Mapping[str, pd.DataFrame | float] | None, video: Any,
+                     labels: Iterable[str]) -> int:
+    """Horizontal lines of the ``references`` among ``labels`` on ``video``; returns how many were drawn."""
+    drawn = 0
+    for lab in labels:
+        if not references or lab not in references:
+            continue
+        y = reference_level(references[lab], video, lab)
+        if not np.isfinite(y):
+            continue
+        ax.axhline(y, lw=1.0, label=f"{_tex(lab)} ({y:.0f})",
+                   **_REFERENCE_STYLE.get(lab, {"color": "0.6", "linestyle": ":"}))
+        drawn += 1
+    return drawn
 
 
 def _no_data(ax: Any, text: str = "not in the store") -> None:
@@ -210,7 +246,7 @@ def figure_4(images: Any, predictions: Mapping[str, Sequence[Any]], gts: Sequenc
 # ============================================================================ Figs. 5 and 6
 
 def figure_5(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *, sharey: bool = True,
-             panel_width: float = 3.4) -> Figure:
+             panel_width: float = 3.4, references: Mapping[str, pd.DataFrame | float] | None = None) -> Figure:
     """RMSE (mm) vs adaptation step on one short video, four panels as the paper's Fig. 5.
 
     (a) L_f with and without OA, (b) DML with and without OA, (c) L_f and DML (no OA), (d) L_f+OA and DML+OA.
@@ -221,6 +257,10 @@ def figure_5(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *, 
         video: the video name; None = the shortest video present for every label.
         sharey: one RMSE axis range for the four panels.
         panel_width: inches per panel.
+        references: ``{label: per-frame DataFrame or RMSE in mm}`` of the reference rows
+            (:data:`REFERENCE_LINES`): horizontal lines at their mean RMSE on ``video``
+            (:func:`reference_level`). ``nearest`` and ``classical`` appear in every panel, ``CoarseNet only
+            (L_f)`` / ``(DML)`` in the panels of that method. None: no lines.
     Returns:
         A Figure with 4 axes.
     Raises:
@@ -243,7 +283,10 @@ def figure_5(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *, 
             if len(c):
                 ax.plot(c["index"], c["rmse"], label=_tex(lab), lw=1.4, **_style(lab))
                 drawn += 1
+        methods = {lab.replace("+OA", "") for lab in labs}
+        ref_labels = ["nearest", "classical"] + [f"CoarseNet only ({m})" for m in ("L_f", "DML") if m in methods]
         if drawn:
+            _draw_references(ax, references, video, ref_labels)
             ax.legend(fontsize=8)
         else:
             _no_data(ax)
@@ -259,7 +302,8 @@ def figure_5(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *, 
 
 
 def figure_6(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *,
-             labels: Sequence[str] = CURVE_LABELS, window: int = 20, size: tuple[float, float] = (9.0, 3.4)) -> Figure:
+             labels: Sequence[str] = CURVE_LABELS, window: int = 20, size: tuple[float, float] = (9.0, 3.4),
+             references: Mapping[str, pd.DataFrame | float] | None = None) -> Figure:
     """RMSE (mm) vs adaptation step on one long video: each label raw (thin) and running mean (thick).
 
     Args:
@@ -268,6 +312,8 @@ def figure_6(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *,
         labels: curves drawn (paper: L_f, L_f+OA, DML, DML+OA).
         window: frames of the trailing running mean (``min_periods=1``, so it starts at step 0).
         size: figure size in inches.
+        references: ``{label: per-frame DataFrame or RMSE in mm}`` of the reference rows: horizontal lines at
+            their mean RMSE on ``video`` (every label of :data:`REFERENCE_LINES` given). None: no lines.
     Returns:
         A Figure with 1 axis.
     """
@@ -290,6 +336,7 @@ def figure_6(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *,
         drawn += 1
     if not drawn:
         raise ValueError(f"figure_6: video {video!r} is in none of the per-frame tables of {list(labels)}")
+    _draw_references(ax, references, video, REFERENCE_LINES)
     ax.set_xlabel("adaptation step")
     ax.set_ylabel("RMSE (mm)")
     ax.set_title(f"RMSE w.r.t. adaptation steps on video {video}", fontsize=10)
@@ -488,6 +535,53 @@ def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
         path = Path(results_dir) / str(row["frames_csv"])
         if not path.exists():
             raise FileNotFoundError(f"{path}: per-frame table of store row {lab!r} (seed {row['seed']}) is missing")
+        out[lab] = pd.read_csv(path)
+    return out
+
+
+def reference_frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
+                                labels: Sequence[str] = REFERENCE_LINES, source: str = "vkitti2",
+                                train_density: float | None = 0.05, target: str = "kitti",
+                                test_density: float | None = None, condition: str = "",
+                                seed: int | None = None) -> dict[str, pd.DataFrame]:
+    """The per-frame tables of the reference rows of one table's selection (the ``references`` of Figs. 5, 6).
+
+    ``nearest`` / ``classical`` are read from their source-free store rows on the same target, density and
+    condition; ``CoarseNet only (X)`` from the cell of the same source, training density and ``seed`` (None: the
+    smallest seed). A label not in the store is left out.
+
+    Returns:
+        ``{label: DataFrame}`` (columns as :func:`frames_from_store`).
+    """
+    from .report import FILL_REFERENCE_ROWS, REFERENCE_SOURCE
+
+    out: dict[str, pd.DataFrame] = {}
+    fills = [lab for lab in labels if lab in FILL_REFERENCE_ROWS]
+    others = [lab for lab in labels if lab not in FILL_REFERENCE_ROWS]
+    if fills:
+        out.update(_frames_any_density(store, results_dir, fills, source=REFERENCE_SOURCE, target=target,
+                                       test_density=test_density, condition=condition))
+    if others:
+        out.update(frames_from_store(store, results_dir, labels=others, source=source, train_density=train_density,
+                                     target=target, test_density=test_density, condition=condition, seed=seed))
+    return {lab: out[lab] for lab in labels if lab in out}
+
+
+def _frames_any_density(store: pd.DataFrame, results_dir: str | os.PathLike, labels: Sequence[str], *, source: str,
+                        target: str, test_density: float | None, condition: str) -> dict[str, pd.DataFrame]:
+    from .report import _ANY, _index, _pick
+
+    df = _index(store)
+    out: dict[str, pd.DataFrame] = {}
+    for lab in labels:
+        rows = _pick(df, lab, source=source, target=target, train_density=_ANY, test_density=test_density,
+                     condition=condition)
+        if rows.empty:
+            continue
+        row = rows.sort_values("seed").iloc[0]
+        path = Path(results_dir) / str(row["frames_csv"])
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: per-frame table of store row {lab!r} is missing")
         out[lab] = pd.read_csv(path)
     return out
 

@@ -48,6 +48,9 @@ from .metrics import depth_metrics, overall_means, video_means
 from .utils import resolve_device
 
 MODES = ("none", "lf", "bml", "dml")
+#: What is scored: the final depth ``P_t`` (the paper's rows) or CoarseNet's coarse map ``C_t`` (the
+#: "CoarseNet only" reference rows; same frames, same order of scoring and adapting, same ranges and clamps).
+OUTPUTS = ("depth", "coarse")
 
 # Evaluation presets: which ground-truth pixels count and how predictions are clamped before scoring.
 EVAL_PRESETS: dict[str, dict[str, Any]] = {
@@ -113,7 +116,8 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
                  steps_per_frame: int = 1, preset: str | dict[str, Any] = "kitti",
                  loss_kwargs: dict[str, Any] | None = None, explode_ratio: float | None = 10.0,
                  max_frames: int | None = None, keep_frames: Iterable[int] = (),
-                 device: str | torch.device = "auto") -> tuple[list[dict[str, Any]], dict[int, torch.Tensor]]:
+                 device: str | torch.device = "auto", output: str = "depth",
+                 ) -> tuple[list[dict[str, Any]], dict[int, torch.Tensor]]:
     """Run one video through the online protocol (score, then adapt) from a copy of ``model``.
 
     Args:
@@ -128,6 +132,9 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         max_frames: only the first ``max_frames`` frames.
         keep_frames: frame indices whose predicted depth (1,H,W, metres, CPU) is returned for figures.
         device: ``auto`` / ``cpu`` / ``cuda``.
+        output: ``"depth"`` scores the final depth (metres); ``"coarse"`` scores CoarseNet's coarse map of the
+            same weights at the same moment (metres; the "CoarseNet only" reference rows; needs a CoarseNet).
+            The adaptation itself is the same either way.
     Returns:
         (rows, predictions): one dict per frame with video, frame, index, mae, rmse (mm), imae, irmse
         (1/km), loss (the adaptation loss of that frame; NaN when not adapted), skipped (updates refused),
@@ -137,6 +144,10 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if mode == "dml" and getattr(model, "coarse_net", None) is None:
         raise ValueError("mode 'dml' adapts CoarseNet first; this model has no CoarseNet (use_coarse=False)")
+    if output not in OUTPUTS:
+        raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
+    if output == "coarse" and getattr(model, "coarse_net", None) is None:
+        raise ValueError("output 'coarse' scores CoarseNet's map; this model has no CoarseNet (use_coarse=False)")
     dev = resolve_device(device)
     pre = EVAL_PRESETS[preset] if isinstance(preset, str) else dict(preset)
     kw = dict(loss_kwargs or {})
@@ -165,19 +176,20 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         adapt = mode != "none" and prev is not None
         if not adapt:
             with torch.no_grad():
-                depth = _predict(net, cur)
+                depth = _predict(net, cur, output)
             scores = _score(depth, cur["gt"], pre)
         else:
             D = {"image_prev": prev["image"], "image": cur["image"], "sparse": cur["sparse"], "K": cur["K"]}
             depth = None
             for k in range(steps_per_frame):
                 if mode == "dml":
-                    d, loss = _dml_frame(net, optimizer, D, guard_c, guard, f_kw, c_kw, score=(k == 0))
+                    d, loss = _dml_frame(net, optimizer, D, guard_c, guard, f_kw, c_kw, score=(k == 0),
+                                         output=output)
                     skipped += loss[1]
                     loss_value = loss[0]
                 else:
                     out = net(D)
-                    d = out["depth"]
+                    d = out["coarse"] if output == "coarse" else out["depth"]
                     if mode == "bml" and out.get("coarse") is not None:
                         l = loss_fc(out, D, lam=lam, **f_kw, **c_kw)
                     else:
@@ -195,20 +207,24 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
     return rows, kept
 
 
-def _predict(net: torch.nn.Module, cur: dict[str, Any]) -> torch.Tensor:
-    """Final depth of the current weights without PoseNet (scoring needs no previous frame)."""
+def _predict(net: torch.nn.Module, cur: dict[str, Any], output: str = "depth") -> torch.Tensor:
+    """Final depth (or, with ``output="coarse"``, the coarse map) of the current weights without PoseNet."""
+    if output == "coarse":
+        return net.forward_coarse(cur["sparse"])[0]
     depth_in = cur["sparse"]
     if getattr(net, "coarse_net", None) is not None and getattr(net, "use_coarse", True):
         depth_in = net.forward_coarse(cur["sparse"])[0]
     return net.forward_depth(cur["image"], depth_in)
 
 
-def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool):
-    """Eq. (7) on one frame. Returns (pre-update depth, (L_f value, refused updates))."""
+def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool, output: str = "depth"):
+    """Eq. (7) on one frame. Returns (pre-update depth or coarse map, (L_f value, refused updates))."""
     T, vec = net.forward_pose(D["image_prev"], D["image"])  # the pose first, shared by both steps
     coarse, conf = net.forward_coarse(D["sparse"])
     depth_before = None
-    if score:
+    if score and output == "coarse":
+        depth_before = coarse.detach()
+    elif score:
         with torch.no_grad():
             depth_before = net.forward_depth(D["image"], coarse.detach())
     out_c = {"coarse": coarse, "confidence": conf, "T_t_to_s": T, "pose_vec": vec, "depth": None}
@@ -230,7 +246,7 @@ def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: flo
 
     Args:
         model, mode, lr, kwargs: as :func:`adapt_online` (kwargs: steps_per_frame, preset, loss_kwargs,
-            explode_ratio, max_frames, keep_frames, device).
+            explode_ratio, max_frames, keep_frames, device, output).
         sequences: the videos (each starts again from ``model``).
         out_dir: when given, writes ``frames.csv`` (video, frame, index, mae, rmse, imae, irmse, loss, skipped,
             seconds), ``videos.csv`` (per-video means), ``curves.csv`` (video, step, rmse, running mean RMSE) and

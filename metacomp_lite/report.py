@@ -12,6 +12,10 @@ Conventions (docs/decisions.md):
   (same selection), whenever that no-OA cell is in the store, shown in the table or not.
 - **—** marks a cell that is not in the store; nothing is ever filled in.
 - Units: RMSE and MAE in mm, iRMSE and iMAE in 1/km (as the store).
+- **Reference rows** (Tables I, II, V; issue 12) follow the paper's methods: ``nearest`` (nearest sparse point),
+  ``classical`` (morphological fill after Ku et al. 2018) and ``CoarseNet only (X)`` (the coarse map of method
+  X's model, no OA), scored by the same tool on the same frames. They have no paper number (—), no (*), and
+  take no part in the summaries, ranks and claims about the paper's methods (``reference`` column = True).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ import pandas as pd
 from . import atomic
 from . import paper_numbers as P
 
-__all__ = ["MISSING", "Table", "normalise_store", "table_1", "table_2", "table_3", "table_4", "table_5",
+__all__ = ["MISSING", "REFERENCE_ROWS", "FILL_REFERENCE_ROWS", "COARSE_REFERENCE_ROWS", "Table", "normalise_store", "table_1", "table_2", "table_3", "table_4", "table_5",
            "build_tables", "claims", "claims_from_tables", "claims_frame", "write_tables"]
 
 MISSING = "—"
@@ -41,7 +45,19 @@ _REQUIRED = ["label", "method", "use_coarse", "oa", "source", "train_density", "
 _CELL_KEYS = ["label", "method", "use_coarse", "oa", "source", "train_density", "target", "test_density",
               "condition"]
 _LONG_COLUMNS = ["group", "row", "column", "metric", "paper", "paper_star", "mean", "std", "n_seeds", "star",
-                 "no_oa_mean", "paper_text", "ours"]
+                 "no_oa_mean", "paper_text", "ours", "reference"]
+
+#: Reference rows (store labels; metacomp_lite.experiments.FILL_REFERENCES and reference_label write them).
+FILL_REFERENCE_ROWS = ["nearest", "classical"]
+COARSE_REFERENCE_ROWS = ["CoarseNet only (L_f)", "CoarseNet only (BML)", "CoarseNet only (DML)"]
+REFERENCE_ROWS = FILL_REFERENCE_ROWS + COARSE_REFERENCE_ROWS
+REFERENCE_SOURCE = "none"  # the store's source of the fills (they use no training data)
+REFERENCE_NAMES = {r: f"[ref] {r}" for r in REFERENCE_ROWS}
+_REFERENCE_NOTE = ("Reference rows ([ref], below the paper's methods; not ranked, no paper number): nearest = every "
+                   "pixel takes the depth of the nearest sparse point; classical = the morphological fill of Ku et "
+                   "al. 2018 (IP-Basic; invert, 5x5 diamond dilation, closing, hole fills, top extension, median "
+                   "and Gaussian blur); CoarseNet only (X) = the coarse map of method X's model without OA. All "
+                   "are scored by the same tool on the same frames, ranges and clamps as the rows above.")
 
 
 def _pct(d: float) -> str:
@@ -148,7 +164,8 @@ def normalise_store(store: pd.DataFrame) -> pd.DataFrame:
         raise ValueError(f"result store lacks the columns {missing}; expected metacomp_lite.experiments."
                          f"STORE_COLUMNS (got {list(store.columns)})")
     df = store.copy()
-    df["condition"] = df["condition"].fillna("").astype(str).str.strip()
+    cond = df["condition"].astype(object)
+    df["condition"] = cond.where(cond.notna(), "").astype(str).str.strip()
     for c in ("label", "method", "source", "target"):
         df[c] = df[c].astype(str)
     for c in ("use_coarse", "oa"):
@@ -251,6 +268,36 @@ def _cell_record(df: _Indexed, *, group: str, row: str, column: str, metric: str
     return rec, sel
 
 
+def _long(recs: list[dict[str, Any]]) -> pd.DataFrame:
+    """The long frame of a table's records (``reference`` False unless a record says otherwise)."""
+    frame = pd.DataFrame(recs, columns=_LONG_COLUMNS)
+    frame["reference"] = frame["reference"].map(lambda x: x is True).astype(bool)
+    return frame
+
+
+def _reference_where(row: str, where: dict[str, Any]) -> dict[str, Any]:
+    """The selection of a reference row: a fill has source ``none`` and no training density; the CoarseNet map
+    is the table's own cell (same source, densities, target, condition)."""
+    if row in FILL_REFERENCE_ROWS:
+        return {**where, "source": REFERENCE_SOURCE, "train_density": _ANY}
+    return dict(where)
+
+
+def _reference_records(df: _Indexed, *, columns: list[tuple[str, str]], where: dict[str, Any], digits: int,
+                       group: str = "") -> tuple[list[dict[str, Any]], list[pd.DataFrame]]:
+    """Records of the reference rows (one per (row, column title, metric)): paper NaN, no (*)."""
+    recs, used = [], []
+    for row in REFERENCE_ROWS:
+        for title, metric in columns:
+            rec, sel = _cell_record(df, group=group, row=row, column=title, metric=metric,
+                                    where=_reference_where(row, where), paper=math.nan, paper_star=False,
+                                    digits=digits)
+            rec["reference"] = True
+            recs.append(rec)
+            used.append(sel)
+    return recs, used
+
+
 def _display(long: pd.DataFrame, *, rows: list[str], columns: list[str], groups: list[str] | None = None,
              group_title: str | None = None, row_title: str = "Method",
              row_names: Mapping[str, str] | None = None) -> pd.DataFrame:
@@ -271,6 +318,16 @@ def _display(long: pd.DataFrame, *, rows: list[str], columns: list[str], groups:
 
 
 def _seed_note(long: pd.DataFrame, used: list[pd.DataFrame]) -> str:
+    refs = long[long["reference"]] if "reference" in long.columns else long.iloc[0:0]
+    long = long[~long["reference"]] if "reference" in long.columns else long
+    note = _seed_note_methods(long, used)
+    if len(refs):
+        have = int((refs["n_seeds"] > 0).sum())
+        note += f" {_REFERENCE_NOTE} Reference cells in the store: {have}/{len(refs)}."
+    return note
+
+
+def _seed_note_methods(long: pd.DataFrame, used: list[pd.DataFrame]) -> str:
     filled = long[long["n_seeds"] > 0]
     total = len(long)
     if filled.empty:
@@ -300,7 +357,11 @@ _MARKS = (f"(*) marks an OA cell not better than the same method without OA (our
 
 def _summary(long: pd.DataFrame, *, skip_columns: Iterable[str] = (), focus: str = "DML+OA",
              what: str = "lowest value") -> str:
-    """A paragraph computed from a table: which row is lowest per column, ours and paper, and (*) counts."""
+    """A paragraph computed from a table: which row is lowest per column, ours and paper, and (*) counts.
+
+    Reference rows are left out: the summary is about the paper's methods."""
+    if "reference" in long.columns:
+        long = long[~long["reference"]]
     skip = set(skip_columns)
     agree = n_cols = ours_focus = paper_focus = paper_cols = 0
     for (_, col), cell in long.groupby(["group", "column"], sort=False):
@@ -369,9 +430,12 @@ def table_1(store: pd.DataFrame, target: str = "kitti", *, source: str = "vkitti
                                     paper=P.TABLE_1[row][m], paper_star=False, digits=digits)
             recs.append(rec)
             used.append(sel)
-    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
-    names = {r: f"({P.TABLE_1_LETTERS[r]}) {r}" for r in P.TABLE_1_ROWS}
-    display = _display(long, rows=P.TABLE_1_ROWS, columns=[METRIC_TITLES[m] for m in P.METRICS], row_names=names)
+    ref_recs, _ = _reference_records(df, columns=[(METRIC_TITLES[m], m) for m in P.METRICS], where=where,
+                                     digits=digits)
+    long = _long(recs + ref_recs)
+    names = {**{r: f"({P.TABLE_1_LETTERS[r]}) {r}" for r in P.TABLE_1_ROWS}, **REFERENCE_NAMES}
+    display = _display(long, rows=P.TABLE_1_ROWS + REFERENCE_ROWS, columns=[METRIC_TITLES[m] for m in P.METRICS],
+                       row_names=names)
     real = target == "kitti_real"
     where_txt = "the real KITTI frames (data/kitti_snippet)" if real else f"target `{target}` (KITTI stand-in)"
     caption = (f"Table I{' (real KITTI frames)' if real else ''} — quantitative results on {where_txt}, pre-trained "
@@ -408,8 +472,11 @@ def table_2(store: pd.DataFrame, *, source: str = "void", target: str = "kitti",
                                     paper=P.TABLE_2[row][m], paper_star=False, digits=digits)
             recs.append(rec)
             used.append(sel)
-    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
-    display = _display(long, rows=P.TABLE_2_ROWS, columns=[METRIC_TITLES[m] for m in P.METRICS])
+    ref_recs, _ = _reference_records(df, columns=[(METRIC_TITLES[m], m) for m in P.METRICS], where=where,
+                                     digits=digits)
+    long = _long(recs + ref_recs)
+    display = _display(long, rows=P.TABLE_2_ROWS + REFERENCE_ROWS, columns=[METRIC_TITLES[m] for m in P.METRICS],
+                       row_names=REFERENCE_NAMES)
     caption = (f"Table II — quantitative results on `{target}` (KITTI stand-in) pre-trained on `{source}` (VOID "
                f"stand-in, native density), native test density. RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
                + _seed_note(long, used) + " " + _MARKS)
@@ -446,7 +513,7 @@ def table_3(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitt
                                         paper=paper, paper_star=(tr, row, te) in P.TABLE_3_STARS, digits=digits)
                 recs.append(rec)
                 used.append(sel)
-    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
+    long = _long(recs)
     display = _display(long, rows=P.TABLE_3_ROWS, columns=[_pct(t) for t in tes], groups=[_pct(t) for t in trs],
                        group_title="Training density")
     caption = (f"Table III — RMSE (mm) on `{target}` (KITTI stand-in) for the sensitivity to sparsity: trained on "
@@ -487,7 +554,7 @@ def table_4(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitt
                                     paper_star=(row, tr) in P.TABLE_4_STARS, digits=digits)
             recs.append(rec)
             used.append(sel)
-    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
+    long = _long(recs)
     display = _display(long, rows=P.TABLE_4_ROWS, columns=[_pct(t) for t in trs])
     caption = (f"Table IV — RMSE (mm) on `{target}` (KITTI stand-in) without CoarseNet ((-)): trained on `{source}` "
                f"(VKITTI stand-in) at each training density (columns), tested at {_pct(test_density)}. "
@@ -538,32 +605,39 @@ def table_5(store: pd.DataFrame, *, source: str = "kitti", target: str = "vkitti
     where = dict(source=source, target=target, train_density=_ANY, test_density=test_density,
                  native_as=test_density)
     recs, used = [], []
-    for row in P.TABLE_5_ROWS:
+    for row in P.TABLE_5_ROWS + REFERENCE_ROWS:
+        ref = row in REFERENCE_ROWS
+        w = _reference_where(row, where) if ref else where
+        paper_row = {} if ref else P.TABLE_5.get(row, {})
         for c in conds:
             rec, sel = _cell_record(df, group="", row=row, column=CONDITION_TITLES.get(c, c), metric="rmse",
-                                    where={**where, "condition": c}, paper=P.TABLE_5.get(row, {}).get(c, math.nan),
+                                    where={**w, "condition": c}, paper=paper_row.get(c, math.nan),
                                     paper_star=False, digits=digits)
+            rec["reference"] = ref
             recs.append(rec)
-            used.append(sel)
-        (m, ms, mn), (s, ss, sn) = _condition_stats(df, row, where, conds, ddof)
+            if not ref:
+                used.append(sel)
+        (m, ms, mn), (s, ss, sn) = _condition_stats(df, row, w, conds, ddof)
         star, base_mean = False, math.nan
         base = _no_oa(row)
         if base is not None and mn:
-            (base_mean, _, bn), _ = _condition_stats(df, base, where, conds, ddof)
+            (base_mean, _, bn), _ = _condition_stats(df, base, w, conds, ddof)
             star = bool(bn) and not (m < base_mean)
-        same = tuple(conds) == tuple(P.CONDITIONS)
+        same = tuple(conds) == tuple(P.CONDITIONS) and not ref
         pm = P.TABLE_5_MEAN.get(row, math.nan) if same else math.nan
         ps = P.TABLE_5_STD.get(row, math.nan) if same else math.nan
         recs.append({"group": "", "row": row, "column": MEAN_COL, "metric": "rmse", "paper": pm, "paper_star": False,
                      "mean": m, "std": ms, "n_seeds": mn, "star": star, "no_oa_mean": base_mean,
-                     "paper_text": _paper_text(pm, False, digits), "ours": _ours_text(m, ms, mn, star, digits)})
+                     "paper_text": _paper_text(pm, False, digits), "ours": _ours_text(m, ms, mn, star, digits),
+                     "reference": ref})
         recs.append({"group": "", "row": row, "column": STD_COL, "metric": "rmse_std", "paper": ps,
                      "paper_star": False, "mean": s, "std": ss, "n_seeds": sn, "star": False,
                      "no_oa_mean": math.nan, "paper_text": _paper_text(ps, False, digits),
-                     "ours": _ours_text(s, ss, sn, False, digits)})
-    long = pd.DataFrame(recs, columns=_LONG_COLUMNS)
-    display = _display(long, rows=P.TABLE_5_ROWS, columns=[CONDITION_TITLES.get(c, c) for c in conds]
-                       + [MEAN_COL, STD_COL])
+                     "ours": _ours_text(s, ss, sn, False, digits), "reference": ref})
+    long = _long(recs)
+    display = _display(long, rows=P.TABLE_5_ROWS + REFERENCE_ROWS,
+                       columns=[CONDITION_TITLES.get(c, c) for c in conds] + [MEAN_COL, STD_COL],
+                       row_names=REFERENCE_NAMES)
     caption = (f"Table V — RMSE (mm) on `{target}` Scene01 (VKITTI stand-in) under each condition, pre-trained on "
                f"`{source}` (KITTI stand-in), {_pct(test_density) if test_density else 'native'} test density. "
                f"Mean and Standard deviation are across the {len(conds)} conditions (std with ddof={ddof}, "

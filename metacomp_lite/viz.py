@@ -241,31 +241,41 @@ def curves_for(ctx: Context, *, target: str = "kitti", seed: int = 0) -> dict[st
     return {row["label"]: frames_of(ctx, row) for _, row in sel.iterrows()}
 
 
+def reference_curves_for(ctx: Context, *, target: str = "kitti", seed: int = 0) -> dict[str, pd.DataFrame]:
+    """Per-frame tables of the reference rows (nearest, classical, CoarseNet only) beside :func:`curves_for`."""
+    from .figures import reference_frames_from_store  # noqa: PLC0415
+
+    return reference_frames_from_store(read_store(ctx), ctx.out, target=target, seed=seed)
+
+
 def _video_by_length(frames: pd.DataFrame, which: str) -> str:
     lengths = frames.groupby("video").size().sort_values()
     return str(lengths.index[0] if which == "short" else lengths.index[-1])
 
 
-def figure_5_from(curves: dict[str, pd.DataFrame], *, video: str = "short") -> Figure | None:
-    """Fig. 5 on the shortest (``"short"``) or a named video of the kitti-like target."""
+def figure_5_from(curves: dict[str, pd.DataFrame], *, video: str = "short",
+                  references: dict[str, pd.DataFrame] | None = None) -> Figure | None:
+    """Fig. 5 on the shortest (``"short"``) or a named video of the kitti-like target; ``references``
+    (:func:`reference_curves_for`) as horizontal lines."""
     from .figures import figure_5  # noqa: PLC0415
 
     if not curves:
         return None
     any_frames = next(iter(curves.values()))
     name = _video_by_length(any_frames, video) if video in ("short", "long") else video
-    return figure_5(curves, name)
+    return figure_5(curves, name, references=references)
 
 
-def figure_6_from(curves: dict[str, pd.DataFrame], *, video: str = "long") -> Figure | None:
-    """Fig. 6 on the longest (``"long"``) or a named video of the kitti-like target."""
+def figure_6_from(curves: dict[str, pd.DataFrame], *, video: str = "long",
+                  references: dict[str, pd.DataFrame] | None = None) -> Figure | None:
+    """Fig. 6 on the longest (``"long"``) or a named video of the kitti-like target; ``references`` as lines."""
     from .figures import figure_6  # noqa: PLC0415
 
     if not curves:
         return None
     any_frames = next(iter(curves.values()))
     name = _video_by_length(any_frames, video) if video in ("short", "long") else video
-    return figure_6(curves, name)
+    return figure_6(curves, name, references=references)
 
 
 def figure_4_inputs(ctx: Context, *, seed: int = 0) -> tuple[list[Any], dict[str, list[Any]], list[Any]] | None:
@@ -304,8 +314,9 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
         images, preds, gts = fig4
         made["figure_4"] = F.figure_4(images, preds, gts)
     curves = curves_for(ctx, target="kitti", seed=seed)
-    made["figure_5"] = figure_5_from(curves, video="short")
-    made["figure_6"] = figure_6_from(curves, video="long")
+    refs = reference_curves_for(ctx, target="kitti", seed=seed)
+    made["figure_5"] = figure_5_from(curves, video="short", references=refs)
+    made["figure_6"] = figure_6_from(curves, video="long", references=refs)
     paths = {}
     for name, fig in made.items():
         if fig is not None:
@@ -345,6 +356,7 @@ def paper_readme(ctx: Context, figures_dir: str | os.PathLike, *, tables: Any, c
 
 
 __all__ = ["manifest_table", "show_domains", "show_conditions", "domain_statistics", "density_histograms",
-           "plot_loss_curves", "final_losses", "show_predictions", "save_outputs", "curves_for", "figure_5_from",
+           "plot_loss_curves", "final_losses", "show_predictions", "save_outputs", "curves_for",
+           "reference_curves_for", "figure_5_from",
            "figure_6_from", "figure_4_inputs", "paper_figures", "claims_frame", "provenance", "paper_readme",
            "row_label"]

@@ -21,7 +21,10 @@
 # for BML, and for DML Eq. 7 (pose first, CoarseNet with $\mathcal{L}_c$, then DepthNet and PoseNet with
 # $\mathcal{L}_f$).
 #
-# Rows (a)–(j) of Table I on the kitti-like videos and on the real KITTI frames.
+# Rows (a)–(j) of Table I on the kitti-like videos and on the real KITTI frames, and below them the reference rows
+# (issue 12), scored by the same tool on the same frames: `nearest` (each pixel takes the depth of the nearest
+# sparse point), `classical` (the morphological fill of Ku et al. 2018, `metacomp_lite.references`) and
+# `CoarseNet only (X)` (the coarse map of method X's model, without OA). They are not ranked with the paper's rows.
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper
@@ -45,11 +48,15 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import viz
+from metacomp_lite import report, viz
 
 # %%
-cells = X.run_table_1(ctx, seeds=SEEDS)
+cells = X.run_table_1(ctx, seeds=SEEDS)  # the paper's rows and the reference rows
 cells[["label", "target", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
+
+# %%
+references = cells[cells["label"].isin(report.REFERENCE_ROWS)]
+references[["label", "target", "seed", "rmse", "mae", "irmse", "imae"]]
 
 # %%
 from metacomp_lite import report
@@ -66,9 +73,11 @@ t1_real.display
 
 # %%
 curves = viz.curves_for(ctx, target="kitti", seed=SEEDS[0])
-fig5 = viz.figure_5_from(curves, video="short")
-fig6 = viz.figure_6_from(curves, video="long")
+ref_curves = viz.reference_curves_for(ctx, target="kitti", seed=SEEDS[0])  # horizontal lines: the reference rows
+fig5 = viz.figure_5_from(curves, video="short", references=ref_curves)
+fig6 = viz.figure_6_from(curves, video="long", references=ref_curves)
 
 # %%
 viz.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6},
-                 tables={"table_1": t1.numeric, "table_1_real": t1_real.numeric, "cells": cells})
+                 tables={"table_1": t1.numeric, "table_1_real": t1_real.numeric, "cells": cells,
+                         "references": references})

@@ -16,6 +16,8 @@
 #
 # The same three methods pre-trained on the void-like indoor world (0.2–5 m, ~0.5 % sparse points, 4:3 images)
 # and adapted online on the kitti-like videos: a large gap in depth range, density, resolution and content.
+# Below the paper's rows, the reference rows (issue 12) on the same frames: `nearest`, `classical` (the same
+# fills as Table I: they use no training data) and `CoarseNet only (X)` of the void-pretrained models.
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper
@@ -42,7 +44,7 @@ print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 from metacomp_lite import viz
 
 # %%
-cells = X.run_table_2(ctx, seeds=SEEDS)
+cells = X.run_table_2(ctx, seeds=SEEDS)  # the paper's rows and the reference rows
 cells[["label", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
 
 # %%

@@ -16,7 +16,9 @@
 #
 # Models pre-trained on the kitti-like training videos and adapted online on one vkitti-like scene (Scene01)
 # rendered under its six conditions: identical geometry and sparse input, different appearance. The mean and
-# the standard deviation over the six conditions measure accuracy and stability.
+# the standard deviation over the six conditions measure accuracy and stability. Below the paper's rows, the
+# reference rows (issue 12) per condition on the same frames: `nearest`, `classical` and `CoarseNet only (X)` of
+# the kitti-pretrained models; none of them sees the image, so they do not change with the condition.
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper
@@ -43,7 +45,7 @@ print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 from metacomp_lite import viz
 
 # %%
-cells = X.run_table_5(ctx, seeds=SEEDS)
+cells = X.run_table_5(ctx, seeds=SEEDS)  # the paper's rows and the reference rows
 cells[["label", "condition", "seed", "rmse", "skipped"]]
 
 # %%

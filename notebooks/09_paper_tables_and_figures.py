@@ -17,6 +17,8 @@
 # Runs from a finished result store without training anything: Tables I–V (ours beside the paper's), the claims
 # summary (each claim of the paper marked holds / fails with the numbers), Figures 4–6 and the three schematic
 # figures, all written to `FIGURES_DIR` (PNG + PDF, CSV + Markdown + LaTeX) with a README that shows them.
+# Tables I, II and V end with the reference rows (`[ref] nearest`, `[ref] classical`, `[ref] CoarseNet only (X)`;
+# "—" in the paper column, not ranked), and Figs. 5–6 draw them as horizontal lines.
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper
@@ -52,6 +54,10 @@ print(f"{len(store)} evaluations in the store")
 tables = report.write_tables(store, FIGURES_DIR)
 claims = report.claims(store)
 viz.claims_frame(claims)
+
+# %%
+t1 = tables["tables"]["table_1"]
+t1.display[t1.display["Method"].str.startswith("[ref]")]  # the reference rows of Table I
 
 # %%
 figures = viz.paper_figures(ctx, FIGURES_DIR, seed=SEEDS[0])
