@@ -180,12 +180,46 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
                        "init_run": Path(init["out_dir"]).name if init else None})
     dens = "native" if train_density is None else f"{train_density:g}"
     out_dir = str(ctx.out / "runs" / f"{method}{'' if use_coarse else '-nc'}_{source}_d{dens}_s{seed}-{key}")
-    kwargs = dict(method=method, data=data, out_dir=out_dir, model_config=model_config,
-                  steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"], lr=hp["lr"],
-                  alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed,
-                  device=ctx.device, ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())),
-                  init_from=init_from)
+    kwargs = train_arguments(ctx.profile, method=method, data=data, out_dir=out_dir, use_coarse=use_coarse, seed=seed,
+                             device=ctx.device, lf_run=init["out_dir"] if init else None)
+    assert kwargs["init_from"] == init_from and kwargs["model_config"] == model_config
     return {"out_dir": out_dir, "kwargs": kwargs, "init": init}
+
+
+def warm_start_step(profile: dict[str, Any], method: str) -> int | None | bool:
+    """False when ``method`` trains from scratch under ``profile``; else the step of the L_f run it starts from
+    (None: the L_f run's final weights)."""
+    hp = profile["train"][method]
+    if method == "lf" or not hp.get("init_from_lf", False):
+        return False
+    return hp.get("init_step")
+
+
+def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[str, Any], out_dir: str | os.PathLike,
+                    use_coarse: bool = True, seed: int = 0, device: str = "auto",
+                    lf_run: str | os.PathLike | None = None, warm_start: bool = True) -> dict[str, Any]:
+    """The keywords of :func:`metacomp_lite.train.train` for one run: the one resolver from (profile, method, data,
+    seed) to a training run, shared by the grid (:func:`run_spec`, hence the notebooks) and ``metacomp train``.
+
+    ``lf_run``: the L_f run (same profile, data, CoarseNet and seed) that meta-training warm-starts from when the
+    profile says ``init_from_lf`` (:func:`warm_start_step`; its ``checkpoints/step-N`` is kept by its
+    ``keep_steps``); required then, ignored otherwise. ``warm_start=False``: meta-training from scratch whatever the
+    profile says (``metacomp train --from-scratch``).
+    """
+    prof = get_profile(profile) if isinstance(profile, str) else profile
+    hp = dict(prof["train"][method])
+    warm = warm_start_step(prof, method) if warm_start else False
+    init_from = None
+    if warm is not False:
+        if lf_run is None:
+            raise ValueError(f"profile {prof.get('name', '?')!r}: {method} starts from the L_f run (init_from_lf); "
+                             "pass lf_run=its folder")
+        init_from = (str(Path(lf_run) / "checkpoints" / f"step-{int(warm):07d}") if warm else str(lf_run))
+    return dict(method=method, data=data, out_dir=str(out_dir),
+                model_config={**prof["model"], "use_coarse": use_coarse},
+                steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"], lr=hp["lr"],
+                alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed, device=device,
+                ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())), init_from=init_from)
 
 
 def _portable(ctx: Context, data: dict[str, Any]) -> dict[str, Any]:
