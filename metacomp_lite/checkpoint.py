@@ -57,6 +57,11 @@ def load_weights(path: str | os.PathLike, *, map_location: str | torch.device = 
         raise ValueError(f"{path}: refused: weights are read from safetensors files only (pickle checkpoints "
                          "can run arbitrary code); convert it to .safetensors first")
     if not path.is_file():
+        beside = [path.with_suffix(sfx) for sfx in sorted(_PICKLE_SUFFIXES) if path.with_suffix(sfx).is_file()]
+        if beside:
+            raise ValueError(f"{beside[0]}: a pickle checkpoint was found where {path.name} was expected, and is "
+                             "refused: weights are read from safetensors files only (pickle checkpoints can run "
+                             "arbitrary code); convert it to .safetensors with a trusted tool")
         raise FileNotFoundError(f"{path}: expected a safetensors weights file, found nothing")
     try:
         from safetensors import safe_open
@@ -70,6 +75,14 @@ def load_weights(path: str | os.PathLike, *, map_location: str | torch.device = 
                          f"(metadata {meta!r}, expected producer={PRODUCER!r}, kind={kind!r})")
     device = str(map_location) if not isinstance(map_location, str) else map_location
     return load_file(str(path), device=device)
+
+
+def pickle_files(folder: str | os.PathLike) -> list[Path]:
+    """The pickle checkpoint files (``.pt``, ``.pth``, ``.ckpt``, ...) directly in ``folder`` (never opened)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in _PICKLE_SUFFIXES)
 
 
 def optimizer_to_files(optimizer: torch.optim.Optimizer) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
@@ -208,3 +221,45 @@ def load_checkpoint(folder: str | os.PathLike, *, model: torch.nn.Module, optimi
         tensors = load_weights(folder / "optimizer.safetensors", map_location=map_location, kind="optimizer")
         optimizer.load_state_dict(optimizer_from_files(tensors, atomic.read_json(folder / "optimizer.json")))
     return state
+
+
+def resume_checkpoint(run_dir: str | os.PathLike, *, model: torch.nn.Module, optimizer: torch.optim.Optimizer | None,
+                      map_location: str | torch.device = "cpu") -> dict[str, Any] | None:
+    """Load the newest *intact* checkpoint of a run into ``model`` and ``optimizer``; returns its ``state.json``
+    (None when the run has no checkpoint yet).
+
+    The pointer's folder (:func:`latest_checkpoint`) is tried first, then every other ``step-*`` folder, newest
+    first. A checkpoint that fails to load (a truncated or corrupt weights file, a broken JSON part: disk errors,
+    a copy cut short) is skipped with a ``RuntimeWarning`` naming it and the one used instead; it is replaced when
+    training reaches its step again. A broken ``latest.json`` is skipped the same way.
+
+    Raises:
+        ValueError: checkpoints exist but none of them loads (each one named, with its error).
+    """
+    ckpt_root = Path(run_dir) / "checkpoints"
+    if not ckpt_root.is_dir():
+        return None
+    candidates: list[Path] = []
+    broken: list[str] = []
+    try:
+        first = latest_checkpoint(run_dir)
+    except ValueError as err:
+        broken.append(str(err))
+        first = None
+    if first is not None:
+        candidates.append(first)
+    candidates += [p for p in reversed(_complete_folders(ckpt_root)) if p not in candidates]
+    for folder in candidates:
+        try:
+            state = load_checkpoint(folder, model=model, optimizer=optimizer, map_location=map_location)
+        except (ValueError, FileNotFoundError, RuntimeError, KeyError) as err:
+            broken.append(f"{folder} ({err})")
+            continue
+        if broken:
+            warnings.warn(f"{ckpt_root}: skipped broken checkpoint(s): {'; '.join(broken)}; resuming from the "
+                          f"newest intact one, {folder.name}", RuntimeWarning, stacklevel=2)
+        return state
+    if broken:
+        raise ValueError(f"{ckpt_root}: no checkpoint loads: {'; '.join(broken)}; delete {ckpt_root} to train "
+                         "the run again from step 0")
+    return None
