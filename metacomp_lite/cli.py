@@ -4,7 +4,7 @@
     metacomp prepare kitti-raw --raw DIR --out DIR            data_prep.kitti_raw.convert_kitti_raw
     metacomp train --method {lf,bml,dml} [--no-coarse] --data KIND:ROOT --profile P --out RUN_DIR
                                                               metacomp_lite.train.train
-    metacomp adapt --checkpoint RUN_DIR --data KIND:ROOT --mode {none,lf,bml,dml} --out DIR
+    metacomp adapt --checkpoint RUN_DIR --data KIND:ROOT [--target T] --mode {none,lf,bml,dml} --out DIR
                                                               metacomp_lite.online.evaluate
     metacomp reproduce --profile P --out DIR                  metacomp_lite.pipeline.reproduce
 
@@ -12,20 +12,41 @@
 dataset's layout (a real dataset or one written by ``metacomp prepare``). ``prepare`` is the only command that
 imports ``data_prep`` (the renderer and converter are not part of the model package).
 
+One resolver, one protocol: ``train`` resolves (profile, method, data, seed) to the arguments of ``train()`` with
+:func:`metacomp_lite.experiments.train_arguments` and reads the data as the grid does
+(:func:`~metacomp_lite.experiments.source_spec`: the kitti and void *train* splits, vkitti2 at ``--density``), so
+``metacomp train --method dml --profile quick`` is the notebooks' DML (warm-started from step 260 of an L_f run).
+``adapt --target`` reads the target videos as the tables do (:func:`~metacomp_lite.experiments.target_spec`).
+
 ``train`` and ``adapt`` also run under torchrun (docs/distributed.md), e.g.
 ``torchrun --nproc_per_node 4 -m metacomp_lite.cli train ...``: the ranks split every batch (train) or the
 videos (adapt), and only rank 0 prints and writes.
+
+Errors are printed as ``error: <message>`` (exit status 1; ``--debug`` adds the traceback); Ctrl-C during
+``train`` finishes and checkpoints the current step and says how to resume (exit status 130).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import re
 import sys
+import traceback
+import warnings
 from pathlib import Path
 from typing import Any
 
+from .profiles import profile_names
+
 KINDS = ("kitti", "vkitti2", "void")
+#: ``adapt --target``: the target protocols of the tables (experiments.target_spec) and the data kind each reads.
+TARGETS = {"kitti": "kitti", "kitti_real": "kitti", "vkitti2": "vkitti2"}
+
+
+class CLIError(Exception):
+    """A usage error found after parsing (printed as ``error: ...``)."""
 
 
 def _data_arg(text: str) -> tuple[str, str]:
@@ -35,19 +56,46 @@ def _data_arg(text: str) -> tuple[str, str]:
     return kind, root
 
 
-def _options(pairs: list[str]) -> dict[str, Any]:
-    """``--option key=value`` pairs; values parsed as JSON when they parse (numbers, lists), else strings."""
+def _options(pairs: list[str] | None) -> dict[str, Any]:
+    """``--option key=value`` pairs; values parsed as JSON when they parse (numbers, lists, true/false), else
+    strings; ``True``/``False`` are accepted too."""
     out: dict[str, Any] = {}
     for pair in pairs or []:
         key, sep, value = pair.partition("=")
-        if not sep:
-            raise SystemExit(f"--option expects key=value, got {pair!r}")
+        if not sep or not key:
+            raise CLIError(f"--option expects key=value, got {pair!r}")
+        if value in ("True", "False"):
+            out[key] = value == "True"
+            continue
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:
             out[key] = value
     return out
 
+
+# The library's messages speak Python (keyword arguments); the command line's hints speak flags.
+_OPTION_KEYS = ("on_bad_frame", "check_max_255", "split", "sparse_density", "resample_density", "crop", "downscale",
+                "max_frames", "conditions", "scenes", "sequences", "camera", "void_points", "sparse_seed")
+_OPTION_RE = re.compile(r"\b(" + "|".join(_OPTION_KEYS) + r")=(['\"]?)([\w.%\-]+)\2")
+
+
+def cli_spelling(message: str) -> str:
+    """Rewrite the hints of a library message in command-line spelling (``on_bad_frame="skip"`` ->
+    ``--option on_bad_frame=skip``, ``load_sequences('void', ...)`` -> ``--data void:ROOT``, ...)."""
+    def option(m: re.Match) -> str:
+        value = {"True": "true", "False": "false"}.get(m[3], m[3])
+        return f"--option {m[1]}={value}"
+
+    message = re.sub(r"load_sequences\((['\"])(\w+)\1, \.\.\.\)", r"--data \2:ROOT", message)
+    message = _OPTION_RE.sub(option, message)
+    for py, cli in (("another out_dir", "another --out"), ("overwrite=True", "--overwrite"),
+                    ("lf_run=its folder", "--lf-run DIR"), ("init_from", "--init-from")):
+        message = message.replace(py, cli)
+    return message
+
+
+# ------------------------------------------------------------------------------------------------ prepare
 
 def cmd_prepare(args: argparse.Namespace) -> int:
     if args.what == "synthetic":
@@ -57,14 +105,14 @@ def cmd_prepare(args: argparse.Namespace) -> int:
 
         spec = {k: v for k, v in get_profile(args.profile)["data"].items() if k in ("vkitti2", "kitti", "void")}
         if not spec:
-            raise SystemExit(f"profile {args.profile!r} has no synthetic worlds (it expects real dataset roots)")
+            raise CLIError(f"profile {args.profile!r} has no synthetic worlds (it expects real dataset roots)")
         manifest = generate_all(args.out, spec, seed=args.seed)
         print(json.dumps({k: v for k, v in manifest.items() if k != "sequences"}, indent=2, default=str))
         return 0
     from data_prep.kitti_raw import convert_kitti_raw
 
     if not args.raw:
-        raise SystemExit("prepare kitti-raw needs --raw DIR (a KITTI raw tree: <date>/<drive>_sync, calib files)")
+        raise CLIError("prepare kitti-raw needs --raw DIR (a KITTI raw tree: <date>/<drive>_sync, calib files)")
     convert_kitti_raw(args.raw, args.out)
     return 0
 
@@ -75,52 +123,141 @@ def _is_main() -> bool:
     return distributed.is_main()
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    from . import distributed
-    from .profiles import get_profile
-    from .train import train
+# ------------------------------------------------------------------------------------------------ train
 
-    distributed.init_from_env(args.device)
+def _context(profile: dict[str, Any], out: Path, roots: dict[str, str], device: str):
+    """An experiments.Context for the resolvers (no side effects: no thread setting, no folder)."""
+    from . import experiments as X
+
+    return X.Context(profile=profile, out=Path(out), roots={k: Path(v) for k, v in roots.items()}, device=device)
+
+
+def train_plan(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """The ``train()`` keyword sets that ``metacomp train`` runs, in order: the L_f warm start (when the profile
+    starts meta-training from an L_f run and neither ``--init-from`` nor ``--from-scratch`` is given), then the
+    asked run. The flags that override the profile (``--steps``, ``--lr``, ...) apply to the asked run only."""
+    from . import experiments as X
+    from .profiles import get_profile
 
     prof = get_profile(args.profile)
-    hp = dict(prof["train"][args.method])
     kind, root = args.data
-    options = _options(args.option)
-    if kind == "vkitti2":
-        options.setdefault("sparse_density", args.density)
-    run = train(method=args.method, data={"kind": kind, "root": root, "options": options}, out_dir=args.out,
-                model_config={**prof["model"], "use_coarse": not args.no_coarse},
-                steps=args.steps if args.steps is not None else (hp.get("steps") or None),
-                epochs=hp.get("epochs"), batch_size=args.batch_size or hp["batch_size"],
-                lr=args.lr if args.lr is not None else hp["lr"],
-                alpha=args.alpha if args.alpha is not None else hp.get("alpha", 0.0),
-                first_order=args.first_order or hp.get("first_order", False), seed=args.seed, device=args.device,
-                ckpt_every=hp.get("ckpt_every", 50), init_from=args.init_from,
-                progress=not args.quiet and _is_main(), amp=args.amp or False)
+    ctx = _context(prof, args.out, {kind: root}, args.device)
+    data = X.source_spec(ctx, kind, args.density)  # the grid's reading: train splits, vkitti2 at the density
+    data["options"].update(_options(args.option))
+    use_coarse = not args.no_coarse
+    warm = X.warm_start_step(prof, args.method) is not False and not args.init_from and not args.from_scratch
+    common = dict(data=data, use_coarse=use_coarse, seed=args.seed, device=args.device)
+    plan = []
+    lf_run = None
+    if warm:
+        lf_run = Path(args.lf_run) if args.lf_run else Path(args.out) / "lf_warm_start"
+        plan.append(X.train_arguments(prof, method="lf", out_dir=lf_run, **common))
+    kw = X.train_arguments(prof, method=args.method, out_dir=args.out, lf_run=lf_run, warm_start=warm, **common)
+    if args.init_from:
+        kw["init_from"] = str(args.init_from)
+    for flag, key in (("steps", "steps"), ("batch_size", "batch_size"), ("lr", "lr"), ("alpha", "alpha")):
+        if getattr(args, flag) is not None:
+            kw[key] = getattr(args, flag)
+    if args.first_order:
+        kw["first_order"] = True
+    if args.amp:
+        kw["amp"] = args.amp
+    plan.append(kw)
+    return plan
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from . import distributed
+    from .train import train
+
+    plan = train_plan(args)
+    if args.dry_run:
+        print(json.dumps({"runs": plan}, indent=2, default=str))
+        return 0
+    distributed.init_from_env(args.device)
+    show = not args.quiet and _is_main()
+    for i, kw in enumerate(plan):
+        if show and len(plan) > 1:
+            role = "L_f warm start" if i < len(plan) - 1 else f"{kw['method']} from {kw['init_from']}"
+            print(f"[{i + 1}/{len(plan)}] {role}: {kw['out_dir']}", file=sys.stderr, flush=True)
+        run = train(progress=show, **kw)
     if _is_main():
         print(run)
     return 0
 
 
+# ------------------------------------------------------------------------------------------------ adapt
+
+def adapt_plan(args: argparse.Namespace) -> dict[str, Any]:
+    """What ``metacomp adapt`` evaluates: {"data" (load_sequences spec), "preset", "lr", "steps_per_frame",
+    "max_frames", "target"}. With ``--target`` the videos are read exactly as the tables read them."""
+    from . import experiments as X
+    from .profiles import get_profile
+
+    prof = get_profile(args.profile)
+    kind, root = args.data
+    if args.target:
+        if TARGETS[args.target] != kind:
+            raise CLIError(f"--target {args.target} reads {TARGETS[args.target]} videos; got --data {kind}:...")
+        ctx = _context(prof, args.out, {args.target: root}, args.device)
+        data, preset = X.target_spec(ctx, args.target, test_density=args.test_density, condition=args.condition)
+    else:
+        if args.condition:
+            raise CLIError("--condition needs --target vkitti2 (or --option conditions=[...])")
+        opts: dict[str, Any] = {}
+        if args.test_density is not None:
+            opts["sparse_density" if kind == "vkitti2" else "resample_density"] = args.test_density
+        data, preset = {"kind": kind, "root": root, "options": opts}, kind
+    data["options"].update(_options(args.option))
+    online = prof["online"]
+    return {"data": data, "preset": args.preset or preset, "target": args.target,
+            "lr": args.lr if args.lr is not None else online["lr"],
+            "steps_per_frame": args.steps_per_frame or online.get("steps_per_frame", 1),
+            "max_frames": args.max_frames if args.max_frames is not None else online.get("max_frames")}
+
+
+def checkpoint_provenance(run_dir: str | Path) -> dict[str, Any]:
+    """The checkpoint an evaluation used: its resolved path, the hash of its config.json, method and CoarseNet."""
+    from . import atomic
+    from .utils import config_hash
+
+    run = Path(run_dir)
+    cfg = atomic.read_json(run / "config.json")
+    return {"path": str(run.resolve()), "config_hash": config_hash(cfg), "method": cfg.get("method"),
+            "use_coarse": cfg.get("model_config", {}).get("use_coarse"), "steps": cfg.get("steps"),
+            "init_from": cfg.get("init_from")}
+
+
 def cmd_adapt(args: argparse.Namespace) -> int:
     from . import distributed
     from .data import load_sequences
-    from .online import evaluate
-    from .profiles import get_profile
+    from .online import check_output_dir, evaluate, evaluation_identity
     from .train import load_trained
 
-    kind, root = args.data
-    prof = get_profile(args.profile)
+    plan = adapt_plan(args)
+    data = plan["data"]
     split = distributed.init_from_env(args.device)  # under torchrun: the videos are split over the ranks
     model = load_trained(args.checkpoint, device=args.device)
-    seqs = load_sequences(kind, root, **_options(args.option))
-    res = evaluate(model, seqs, mode=args.mode, lr=args.lr if args.lr is not None else prof["online"]["lr"],
-                   steps_per_frame=args.steps_per_frame, preset=args.preset or kind, out_dir=args.out,
-                   device=args.device, progress=not args.quiet and _is_main(), distributed=split)
+    provenance = {"checkpoint": checkpoint_provenance(args.checkpoint),
+                  "data": {"kind": data["kind"], "root": str(Path(data["root"]).resolve()),
+                           "options": data["options"]},
+                  "target": plan["target"], "profile": args.profile}
+    settings = {"mode": args.mode, "lr": plan["lr"], "steps_per_frame": plan["steps_per_frame"],
+                "preset": plan["preset"], "max_frames": plan["max_frames"], "device": args.device}
+    seqs = load_sequences(data["kind"], data["root"], **data["options"])
+    if _is_main():  # the folder is usable, and holds no evaluation of something else, before any work
+        check_output_dir(args.out, evaluation_identity(settings, provenance, [s.name for s in seqs]),
+                         overwrite=args.overwrite)
+    res = evaluate(model, seqs, mode=args.mode, lr=plan["lr"], steps_per_frame=plan["steps_per_frame"],
+                   preset=plan["preset"], max_frames=plan["max_frames"], out_dir=args.out, device=args.device,
+                   progress=not args.quiet and _is_main(), distributed=split, provenance=provenance,
+                   overwrite=args.overwrite)
     if _is_main():
         print(json.dumps({"overall": res["overall"], "skipped": res["skipped"], "out": str(args.out)}, indent=2))
     return 0
 
+
+# ------------------------------------------------------------------------------------------------ reproduce
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .pipeline import NotebookFailed, reproduce
@@ -134,55 +271,95 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------------------------------ parser
+
+def _profile_arg(p: argparse.ArgumentParser, what: str) -> None:
+    names = profile_names()
+    p.add_argument("--profile", default="quick", choices=names, metavar="PROFILE",
+                   help=f"{what}: one of {', '.join(names)} (default quick; metacomp_lite/profiles.py)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="metacomp", description=__doc__.split("\n\n")[0])
+    p = argparse.ArgumentParser(prog="metacomp", description=__doc__.split("\n\n")[0],
+                                epilog="After `make setup`: .venv/bin/metacomp ..., or `source .venv/bin/activate` "
+                                       "first. README.md, section 'The command line', maps every table onto commands.")
+    p.add_argument("--debug", action="store_true", help="print the full traceback of an error (anywhere on the line)")
     sub = p.add_subparsers(dest="command", required=True)
 
     pr = sub.add_parser("prepare", help="write the procedural worlds, or convert a KITTI raw tree")
     pr.add_argument("what", choices=["synthetic", "kitti-raw"])
-    pr.add_argument("--profile", default="quick", help="sizes of the worlds (synthetic)")
+    _profile_arg(pr, "sizes of the worlds (synthetic)")
     pr.add_argument("--out", required=True, type=Path, help="output root")
     pr.add_argument("--raw", type=Path, help="KITTI raw root (kitti-raw)")
     pr.add_argument("--seed", type=int, default=0)
     pr.set_defaults(func=cmd_prepare)
 
-    tr = sub.add_parser("train", help="train a model with L_f, BML or DML")
+    tr = sub.add_parser(
+        "train", help="train a model with L_f, BML or DML",
+        description="Train one model as the notebooks and the grid do (experiments.train_arguments). Under a "
+                    "profile whose meta-training starts from L_f (smoke, quick, full), --method bml/dml first trains "
+                    "(or reuses) the L_f run it starts from, in RUN_DIR/lf_warm_start or --lf-run.")
     tr.add_argument("--method", required=True, choices=["lf", "bml", "dml"])
-    tr.add_argument("--no-coarse", action="store_true", help="no CoarseNet: the (-) rows of Table I")
-    tr.add_argument("--data", required=True, type=_data_arg, help="KIND:ROOT of the training data")
-    tr.add_argument("--profile", default="quick", help="hyper-parameters and model size")
+    tr.add_argument("--no-coarse", action="store_true", help="no CoarseNet: the (-) rows of Tables I and IV")
+    tr.add_argument("--data", required=True, type=_data_arg, metavar="KIND:ROOT",
+                    help="the training data, read as the tables' sources are: kitti and void use their *train* "
+                         "split (--option split=... for another), vkitti2 every scene and condition with binomial "
+                         "sparse input at --density")
+    _profile_arg(tr, "hyper-parameters, schedule and model size")
     tr.add_argument("--out", required=True, type=Path, help="run folder (resumed if it holds the same run)")
-    tr.add_argument("--density", type=float, default=0.05, help="vkitti2 binomial training density")
-    tr.add_argument("--option", action="append", help="extra load_sequences option key=value (repeatable)")
-    tr.add_argument("--steps", type=int)
+    tr.add_argument("--density", type=float,
+                    help="training density: vkitti2 binomial keep-probability (default 0.05, Tables I, III, IV); "
+                         "kitti/void: resample the sparse input to this fraction (default: native)")
+    tr.add_argument("--option", action="append", metavar="KEY=VALUE",
+                    help="extra load_sequences option, e.g. on_bad_frame=skip, check_max_255=false (repeatable)")
+    tr.add_argument("--lf-run", type=Path,
+                    help="bml/dml: the L_f run to warm-start from (trained there if missing; default "
+                         "RUN_DIR/lf_warm_start); must be the L_f run of the same profile, data and seed")
+    tr.add_argument("--from-scratch", action="store_true", help="bml/dml: no warm start (as the paper profile)")
+    tr.add_argument("--init-from", help="a finished run folder (or checkpoints/step-N) to start from instead")
+    tr.add_argument("--steps", type=int, help="override the profile's number of steps")
     tr.add_argument("--batch-size", type=int)
     tr.add_argument("--lr", type=float)
     tr.add_argument("--alpha", type=float)
     tr.add_argument("--first-order", action="store_true")
-    tr.add_argument("--init-from", help="a finished run folder to start from")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--amp", choices=["auto", "bf16", "fp16"],
                     help="mixed precision for --method lf (auto: bf16, or fp16+GradScaler on GPUs without bf16)")
+    tr.add_argument("--dry-run", action="store_true", help="print the resolved train() arguments and stop")
     tr.add_argument("--quiet", action="store_true")
     tr.set_defaults(func=cmd_train)
 
-    ad = sub.add_parser("adapt", help="online adaptation / evaluation of a trained run on videos")
+    ad = sub.add_parser(
+        "adapt", help="online adaptation / evaluation of a trained run on videos",
+        description="Score-then-adapt every frame of every video (online.evaluate). --target reads the videos as "
+                    "the tables do: kitti = the kitti-like val videos (Tables I-IV), kitti_real = the real KITTI "
+                    "frames thinned to 5 % (Table I), vkitti2 = Scene01 under --condition at 5 % (Table V).")
     ad.add_argument("--checkpoint", required=True, type=Path, help="a finished run folder")
-    ad.add_argument("--data", required=True, type=_data_arg, help="KIND:ROOT of the target videos")
-    ad.add_argument("--mode", required=True, choices=["none", "lf", "bml", "dml"])
+    ad.add_argument("--data", required=True, type=_data_arg, metavar="KIND:ROOT", help="the target videos")
+    ad.add_argument("--target", choices=sorted(TARGETS),
+                    help="the table protocol of the videos (default: read KIND:ROOT as it is, kitti: val split)")
+    ad.add_argument("--test-density", type=float,
+                    help="sparse input density (Tables III, IV); with --target the table's default otherwise")
+    ad.add_argument("--condition", help="--target vkitti2: clone, fog, morning, overcast, rain or sunset")
+    ad.add_argument("--mode", required=True, choices=["none", "lf", "bml", "dml"],
+                    help="none: no adaptation (the rows without +OA); lf / bml / dml: the +OA rows")
     ad.add_argument("--out", required=True, type=Path)
-    ad.add_argument("--profile", default="quick", help="online learning rate default")
-    ad.add_argument("--lr", type=float)
-    ad.add_argument("--steps-per-frame", type=int, default=1)
+    _profile_arg(ad, "online learning rate and frame limit")
+    ad.add_argument("--lr", type=float, help="online rate gamma (default: the profile's)")
+    ad.add_argument("--steps-per-frame", type=int)
+    ad.add_argument("--max-frames", type=int, help="first N frames of each video (default: the profile's)")
     ad.add_argument("--preset", choices=["kitti", "vkitti2", "void"], help="evaluation range (default: KIND)")
-    ad.add_argument("--option", action="append", help="load_sequences option key=value (repeatable)")
+    ad.add_argument("--option", action="append", metavar="KEY=VALUE",
+                    help="load_sequences option, e.g. split=val, on_bad_frame=skip (repeatable)")
+    ad.add_argument("--overwrite", action="store_true",
+                    help="replace an evaluation of another checkpoint, data or setting in --out")
     ad.add_argument("--device", default="auto")
     ad.add_argument("--quiet", action="store_true")
     ad.set_defaults(func=cmd_adapt)
 
     rp = sub.add_parser("reproduce", help="all notebooks in order (the main job)")
-    rp.add_argument("--profile", default="quick")
+    _profile_arg(rp, "sizes, schedules and seeds of the whole grid")
     rp.add_argument("--out", help="results folder (default results/PROFILE)")
     rp.add_argument("--figures", default="paper_figures")
     rp.add_argument("--device", default="auto")
@@ -194,13 +371,45 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@contextlib.contextmanager
+def _cli_warnings():
+    """Warnings as ``warning: <message>`` lines, in command-line spelling."""
+    old = warnings.formatwarning
+    warnings.formatwarning = lambda message, category, *a, **k: f"warning: {cli_spelling(str(message))}\n"
+    try:
+        yield
+    finally:
+        warnings.formatwarning = old
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv  # accepted anywhere on the line, before or after the subcommand
+    args = build_parser().parse_args([a for a in argv if a != "--debug"])
     from . import distributed
 
     joined_before = distributed.is_initialized()
     try:
-        return int(args.func(args) or 0)
+        with _cli_warnings():
+            return int(args.func(args) or 0)
+    except KeyboardInterrupt as err:
+        step = getattr(err, "step", None)
+        if step is not None:
+            print(f"interrupted at step {step}; run the same command to resume ({err.run}: step {step} of "
+                  f"{err.total}, checkpoint step-{step:07d} written)", file=sys.stderr)
+        elif args.command == "train":
+            print("interrupted; run the same command to resume from the last checkpoint", file=sys.stderr)
+        else:
+            print(f"interrupted; nothing of this {args.command} was lost that a re-run would not redo: "
+                  "run the same command again", file=sys.stderr)
+        return 130
+    except Exception as err:  # noqa: BLE001 - the command line prints every error as one line
+        if debug:
+            traceback.print_exc()
+        print(f"error: {cli_spelling(str(err) or type(err).__name__)}", file=sys.stderr)
+        if not debug:
+            print("(run with --debug for the traceback)", file=sys.stderr)
+        return 1
     finally:
         if not joined_before:  # a process group this command joined (torchrun) is left again
             distributed.cleanup()
