@@ -845,3 +845,202 @@ def test_a_cut_off_loss_row_is_dropped_on_resume(tmp_path):
         fh.write("1")  # the first byte of a later row, then the writer died
     train_mod.train(out_dir=run, **kw)
     assert pd.read_csv(run / "losses.csv")["step"].tolist() == [1, 2, 3, 4]
+
+
+# ======================================================================= the command line's bad inputs (issue 15)
+def _lf_kwargs(root: Path, **extra) -> dict:
+    return {**dict(method="lf", data={"kind": "kitti", "root": str(root), "options": {"split": "train"}},
+                   model_config={**TINY_MODEL, "use_coarse": False}, steps=4, batch_size=2, lr=LR, seed=0,
+                   progress=False, ckpt_every=2, device="cpu"), **extra}
+
+
+def _kitti_train(root: Path) -> Path:
+    write_kitti_tree(root, drives={DRIVE: range(5, 11)}, split="train")
+    return root
+
+
+# (what is wrong with the data, how to make that root, the error)
+BAD_TRAINING_DATA = [
+    ("wrong kind", lambda p: write_vkitti2_tree(p, conditions=("clone",), frames=range(3)), r"not a 'kitti' root"),
+    ("missing root", lambda p: None, r"dataset root not found"),
+    ("empty folder", lambda p: p.mkdir(), r"empty folder"),
+    ("no train split", lambda p: write_kitti_tree(p, drives={DRIVE: range(5, 9)}, split="val"),
+     r"split 'train' not found"),
+]
+
+
+@pytest.mark.parametrize("what,make,pattern", BAD_TRAINING_DATA, ids=[b[0] for b in BAD_TRAINING_DATA])
+def test_a_train_that_fails_on_its_data_leaves_no_config_and_the_corrected_call_runs(tmp_path, what, make, pattern):
+    bad = tmp_path / "bad"
+    make(bad)
+    run = tmp_path / "run"
+    with pytest.raises((ValueError, FileNotFoundError), match=pattern):
+        train_mod.train(out_dir=run, **_lf_kwargs(bad))
+    assert not (run / "config.json").exists() and not run.exists()
+    train_mod.train(out_dir=run, **_lf_kwargs(_kitti_train(tmp_path / "good")))  # not "holds a different run"
+    assert (run / "final.json").exists()
+
+
+def test_the_same_root_spelled_otherwise_is_the_same_run_and_a_different_run_names_its_keys(tmp_path, monkeypatch):
+    root = _kitti_train(tmp_path / "data")
+    run = train_mod.train(out_dir=tmp_path / "run", stop_after=2, **_lf_kwargs(root))
+    monkeypatch.chdir(tmp_path)
+    for spelling in (f"{root}/", "data", "./data/", str(tmp_path / "x" / ".." / "data")):
+        with warnings_as_errors():
+            train_mod.train(out_dir=run, **{**_lf_kwargs(root), "data": {**_lf_kwargs(root)["data"],
+                                                                         "root": spelling}})
+        assert (run / "final.json").exists()
+    kw = _lf_kwargs(root)
+    kw = {**kw, "lr": 0.5, "data": {**kw["data"], "options": {"split": "train", "crop": (16, 32)}}}
+    with pytest.raises(ValueError, match="holds a different run") as err:
+        train_mod.train(out_dir=run, **kw)
+    msg = str(err.value)
+    assert "2 key(s)" in msg and "lr: 0.001 in config.json, 0.5 now" in msg
+    assert "data.options.crop: (absent) in config.json, [16, 32] now" in msg and "data.root" not in msg
+
+
+class warnings_as_errors:
+    def __enter__(self):
+        import warnings
+
+        self._ctx = warnings.catch_warnings()
+        self._ctx.__enter__()
+        warnings.simplefilter("error")
+
+    def __exit__(self, *exc):
+        return self._ctx.__exit__(*exc)
+
+
+def _truncate_weights(folder: Path) -> None:
+    truncate_file(folder / "model.safetensors", 0.3)
+
+
+def _garbage_state(folder: Path) -> None:
+    (folder / "state.json").write_text('{"step": ')
+
+
+def _pickled_weights(folder: Path) -> None:
+    (folder / "model.safetensors").unlink()
+    torch.save({"w": torch.zeros(1)}, folder / "model.pt")
+
+
+# (how the newest checkpoint is broken, a regex its warning must match)
+BROKEN_CHECKPOINTS = [
+    ("truncated weights", _truncate_weights, r"not a safetensors file"),
+    ("broken state.json", _garbage_state, r"state.json: not valid JSON"),
+    ("weights replaced by a pickle", _pickled_weights, r"pickle checkpoint was found .* refused"),
+]
+
+
+@pytest.mark.parametrize("what,breaker,pattern", BROKEN_CHECKPOINTS, ids=[b[0] for b in BROKEN_CHECKPOINTS])
+def test_a_broken_newest_checkpoint_falls_back_to_the_newest_intact_one_with_a_warning(tmp_path, what, breaker,
+                                                                                       pattern):
+    root = _kitti_train(tmp_path / "data")
+    kw = _lf_kwargs(root, steps=6)
+    whole = train_mod.train(out_dir=tmp_path / "whole", **kw)
+    run = train_mod.train(out_dir=tmp_path / "run", stop_after=4, **kw)  # checkpoints at steps 2 and 4
+    newest = run / "checkpoints" / "step-0000004"
+    assert checkpoint.latest_checkpoint(run) == newest
+    breaker(newest)
+    with pytest.warns(RuntimeWarning, match=rf"step-0000004 .*{pattern}.*resuming from the newest intact one, "
+                                            r"step-0000002") as rec:
+        train_mod.train(out_dir=run, **kw)
+    assert str(newest) in str(rec[0].message)
+    a, b = (checkpoint.load_weights(r / "model.safetensors") for r in (whole, run))
+    assert all(torch.equal(a[k], b[k]) for k in a)  # resumed from step 2: the same final weights
+    assert pd.read_csv(run / "losses.csv")["step"].tolist() == [1, 2, 3, 4, 5, 6]
+
+
+def test_when_no_checkpoint_loads_the_error_names_each_one(tmp_path):
+    root = _kitti_train(tmp_path / "data")
+    run = train_mod.train(out_dir=tmp_path / "run", stop_after=2, **_lf_kwargs(root))
+    _truncate_weights(run / "checkpoints" / "step-0000002")
+    with pytest.raises(ValueError, match=r"no checkpoint loads: .*step-0000002 .*not a safetensors file.*delete"):
+        train_mod.train(out_dir=run, **_lf_kwargs(root))
+
+
+def test_a_pickled_model_pt_in_a_run_folder_is_named_and_refused(tmp_path, capsys):
+    from metacomp_lite import cli
+
+    run = train_mod.train(out_dir=tmp_path / "run", **_lf_kwargs(_kitti_train(tmp_path / "data"), steps=1))
+    (run / "model.safetensors").unlink()
+    torch.save(build_model(**TINY_MODEL, use_coarse=False).state_dict(), run / "model.pt")
+    with pytest.raises(ValueError, match=r"model.pt: a pickle checkpoint was found where model.safetensors was "
+                                         r"expected, and is refused"):
+        train_mod.load_trained(run, device="cpu")
+    (run / "final.json").unlink()  # a folder holding only a pickle (another tool's run)
+    with pytest.raises(ValueError, match=r"model.pt: a pickle checkpoint was found in .* refused"):
+        train_mod.load_trained(run, device="cpu")
+    assert cli.main(["adapt", "--checkpoint", str(run), "--data", f"kitti:{tmp_path / 'data'}", "--mode", "none",
+                     "--out", str(tmp_path / "eval"), "--device", "cpu"]) == 1
+    err = capsys.readouterr().err
+    assert "error: " in err and "pickle checkpoint was found" in err and "Traceback" not in err
+
+
+@pytest.fixture()
+def eval_setup(tmp_path):
+    root = tmp_path / "data"
+    write_kitti_tree(root, drives={DRIVE: range(5, 9)}, split="val")
+    _kitti_train(root)
+    run = train_mod.train(out_dir=tmp_path / "run", **_lf_kwargs(root, steps=1))
+    argv = ["adapt", "--checkpoint", str(run), "--data", f"kitti:{root}", "--profile", "smoke", "--device", "cpu",
+            "--quiet"]
+    return run, root, argv
+
+
+def _no_evaluation(monkeypatch):
+    calls = []
+    monkeypatch.setattr(online, "adapt_online", lambda *a, **k: calls.append(1) or ([], {}))
+    return calls
+
+
+# (what is in the way of the output folder, a regex the error must match)
+UNWRITABLE_OUTPUTS = [
+    ("a file where the folder should be", lambda out, mp: out.write_text("x"), r"not writable"),
+    ("a file above it", lambda out, mp: out.parent.write_text("x"), r"not writable"),
+    ("a read-only folder", lambda out, mp: mp.setattr("tempfile.mkstemp", _denied), r"not writable.*ermission"),
+]
+
+
+def _denied(*a, **k):
+    raise PermissionError(13, "Permission denied")
+
+
+@pytest.mark.parametrize("what,block,pattern", UNWRITABLE_OUTPUTS, ids=[u[0] for u in UNWRITABLE_OUTPUTS])
+def test_adapt_into_a_folder_it_cannot_write_fails_before_evaluating(eval_setup, tmp_path, monkeypatch, capsys,
+                                                                     what, block, pattern):
+    from metacomp_lite import cli
+
+    _, _, argv = eval_setup
+    out = tmp_path / "eval"
+    if what == "a file above it":
+        out = tmp_path / "blocker" / "eval"
+    block(out, monkeypatch)
+    calls = _no_evaluation(monkeypatch)
+    assert cli.main([*argv, "--mode", "none", "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert re.search(rf"error: .*{pattern}", err) and "choose another --out" in err
+    assert calls == []  # nothing was evaluated
+
+
+def test_adapt_never_silently_overwrites_an_evaluation_of_something_else(eval_setup, tmp_path, capsys):
+    from metacomp_lite import cli
+
+    run, root, argv = eval_setup
+    out = str(tmp_path / "eval")
+    assert cli.main([*argv, "--mode", "none", "--out", out]) == 0
+    assert cli.main([*argv, "--mode", "none", "--out", out]) == 0  # the same evaluation again: redone, fine
+    first = (tmp_path / "eval" / "frames.csv").read_bytes()
+    for other, key in ((["--mode", "lf"], "settings.mode"), (["--mode", "none", "--lr", "0.5"], "settings.lr"),
+                       (["--mode", "none", "--option", "max_frames=2"], "data.options.max_frames")):
+        capsys.readouterr()
+        assert cli.main([*argv, *other, "--out", out]) == 1
+        err = capsys.readouterr().err
+        assert "holds the evaluation of another checkpoint, data or setting" in err and key in err, err
+        assert "--overwrite" in err
+        assert (tmp_path / "eval" / "frames.csv").read_bytes() == first
+    run2 = train_mod.train(out_dir=tmp_path / "run2", **_lf_kwargs(root, steps=2))
+    assert cli.main([*argv[:2], str(run2), *argv[3:], "--mode", "none", "--out", out]) == 1
+    assert "checkpoint.path" in capsys.readouterr().err
+    assert cli.main([*argv, "--mode", "lf", "--out", out, "--overwrite"]) == 0
+    assert atomic.read_json(tmp_path / "eval" / "summary.json")["settings"]["mode"] == "lf"
