@@ -172,3 +172,153 @@ def test_dml_mode_needs_coarse_net(videos):
     no_coarse = build_model(**TINY_MODEL, use_coarse=False)
     with pytest.raises(ValueError, match="CoarseNet"):
         adapt_online(no_coarse, videos[0], "dml", LR, device="cpu")
+
+
+# ------------------------------------------------------------------------------------------------------------------
+# Eq. (7) and the single steps of lf / bml pinned against a reference written here: the whole model run through
+# torch.func.functional_call on explicit parameter dicts, gradients by torch.autograd.grad, Adam by hand.
+# ------------------------------------------------------------------------------------------------------------------
+from torch.func import functional_call  # noqa: E402
+
+from metacomp_lite.losses import loss_c  # noqa: E402
+
+REF_LR = 1e-3
+REF_ATOL = 1e-10  # float64: the code and the reference agree to ~1e-15 (the comparisons' tolerance)
+# The paper's weights (Sec. IV-B) written out, and a photometric-only variant in which L_ph and the pose carry the
+# whole gradient (the tiny untrained model's L_f is otherwise almost all L_sd).
+WEIGHTS = {"paper": ({"w_sd": 1.0, "w_ph": 2.0, "w_sm": 0.1}, {"w_csd": 1.0, "w_cph": 2.0}, 0.1),
+           "photometric": ({"w_sd": 0.0, "w_ph": 2.0, "w_sm": 0.1}, {"w_csd": 0.0, "w_cph": 2.0}, 0.1)}
+
+
+def _as_double(seq, n):
+    return ListSequence(seq.name, [{k: (v.double() if torch.is_tensor(v) and v.is_floating_point() else v)
+                                    for k, v in seq[i].items()} for i in range(n)])
+
+
+def _adam(theta, grads, state, lr, b1=0.9, b2=0.999, eps=1e-8):
+    """torch.optim.Adam's update (defaults), by hand, on the parameters that received a gradient."""
+    new = dict(theta)
+    for name, g in grads.items():
+        if g is None:
+            continue
+        m, v, t = state.get(name, (torch.zeros_like(g), torch.zeros_like(g), 0))
+        m, v, t = b1 * m + (1 - b1) * g, b2 * v + (1 - b2) * g * g, t + 1
+        state[name] = (m, v, t)
+        new[name] = theta[name] - lr * (m / (1 - b1 ** t)) / ((v / (1 - b2 ** t)).sqrt() + eps)
+    return new
+
+
+def reference_online(model, seq, mode, weights, *, lr=REF_LR, prev_is_current=False, identity_pose=False,
+                     stale_coarse=False, lam_override=None):
+    """The online protocol by hand: for frames t >= 1, score (the depth of the current weights), then one step on
+    D_t = (I_{t-1}, I_t, S_t). Returns (parameters after the last frame, {t: depth scored at t}).
+
+    lf: Adam on L_f over all parameters. bml: Adam on L_f + lambda L_c over all parameters.
+    dml (Eq. 7): theta^c <- Adam on L_c(theta^c, theta^p) ; then theta^{d,p} <- Adam on
+    L_f(theta^c_new, theta^d, theta^p), the final depth computed through the *updated* CoarseNet.
+    The keywords make the mistakes the tests must see: the current image as the previous one, an identity pose,
+    DML's step 2 through the stale CoarseNet, another lambda."""
+    f_w, c_w, lam = weights
+    lam = lam if lam_override is None else lam_override
+    names = [n for n, _ in model.named_parameters()]
+    coarse = [n for n in names if n.startswith("coarse_net.")]
+    depth_pose = [n for n in names if n.startswith(("depth_net.", "pose_net."))]
+    theta = {n: p.detach().clone() for n, p in model.named_parameters()}
+    state: dict = {}
+    scored = {}
+    b = lambda t: t.unsqueeze(0)  # noqa: E731
+    for t in range(1, len(seq)):
+        prev, cur = seq[t - 1], seq[t]
+        D = {"image_prev": b(cur["image"] if prev_is_current else prev["image"]), "image": b(cur["image"]),
+             "sparse": b(cur["sparse"]), "K": b(cur["K"])}
+
+        def run(params):
+            out = dict(functional_call(model, params, (D,)))
+            if identity_pose:
+                out["T_t_to_s"] = torch.eye(4, dtype=out["T_t_to_s"].dtype).expand_as(out["T_t_to_s"])
+            return out
+
+        def grads(loss, params, wrt):
+            gs = torch.autograd.grad(loss, [params[n] for n in wrt], allow_unused=True)
+            return dict(zip(wrt, gs))
+
+        leaves = {n: v.clone().requires_grad_(True) for n, v in theta.items()}
+        out = run(leaves)
+        scored[t] = out["depth"].detach().squeeze(0)
+        if mode in ("lf", "bml"):
+            loss = loss_f(out, D, **f_w)
+            if mode == "bml":
+                loss = loss + lam * loss_c(out, D, **c_w)
+            theta = _adam(theta, grads(loss, leaves, names), state, lr)
+        else:
+            theta_c = _adam(theta, grads(loss_c(out, D, **c_w), leaves, coarse), state, lr)
+            at = theta if stale_coarse else theta_c
+            leaves2 = {n: v.clone().requires_grad_(n in depth_pose) for n, v in at.items()}
+            step2 = _adam(at, grads(loss_f(run(leaves2), D, **f_w), leaves2, depth_pose), state, lr)
+            theta = {**step2, **{n: theta_c[n] for n in coarse}}
+    return theta, scored
+
+
+def _max_diff(a, b):
+    return max(float((a[k] - b[k]).abs().max()) for k in a)
+
+
+def adapted(model, seq, mode, weights, monkeypatch):
+    """adapt_online on ``seq`` (every frame); returns (the adapted copy's parameters at the end, the kept depth)."""
+    grabbed = []
+    real_copy = copy.deepcopy
+
+    def grab(obj, *a, **k):
+        out = real_copy(obj, *a, **k)
+        if isinstance(obj, torch.nn.Module):
+            grabbed.append(out)
+        return out
+
+    monkeypatch.setattr(online.copy, "deepcopy", grab)
+    f_w, c_w, lam = weights
+    # the paper's weights are not passed: adapt_online's own defaults must be them
+    kw = None if weights is WEIGHTS["paper"] else {**f_w, **c_w, "lam": lam}
+    rows, kept = adapt_online(model, seq, mode, REF_LR, loss_kwargs=kw, explode_ratio=None,
+                              keep_frames=range(len(seq)), device="cpu")
+    monkeypatch.undo()
+    assert len(grabbed) == 1, "adapt_online is expected to adapt one deep copy of the model"
+    assert [r["skipped"] for r in rows] == [0] * len(seq)
+    return {k: v.detach() for k, v in grabbed[0].named_parameters()}, kept
+
+
+@pytest.fixture(scope="module")
+def double_model():
+    torch.manual_seed(0)
+    return build_model(**TINY_MODEL, use_coarse=True).double().eval()
+
+
+@pytest.fixture(scope="module")
+def double_video(videos):
+    return _as_double(videos[0], 4)  # frame 0 scored only, three adaptations (Adam's later steps see magnitudes)
+
+
+@pytest.mark.parametrize("weights", sorted(WEIGHTS))
+@pytest.mark.parametrize("mode", ["lf", "bml", "dml"])
+def test_online_step_matches_the_reference(double_model, double_video, monkeypatch, mode, weights):
+    got, kept = adapted(double_model, double_video, mode, WEIGHTS[weights], monkeypatch)
+    ref, scored = reference_online(double_model, double_video, mode, WEIGHTS[weights])
+    assert set(got) == set(ref)
+    assert _max_diff(got, ref) < REF_ATOL
+    for t, depth in scored.items():  # score first, then adapt: frame t is scored by the weights after t-1 steps
+        torch.testing.assert_close(kept[t], depth, rtol=1e-9, atol=1e-9)
+    if mode == "dml":  # Eq. 7 moved every group
+        moved = {double_model.group_of(k) for k, v in double_model.named_parameters() if not torch.equal(v, got[k])}
+        assert moved == {"coarse", "depth", "pose"}
+
+
+@pytest.mark.parametrize(("weights", "mode", "mistake"), [
+    ("photometric", "lf", {"prev_is_current": True}), ("photometric", "lf", {"identity_pose": True}),
+    ("photometric", "bml", {"prev_is_current": True}), ("photometric", "bml", {"identity_pose": True}),
+    ("photometric", "dml", {"prev_is_current": True}), ("photometric", "dml", {"identity_pose": True}),
+    ("photometric", "dml", {"stale_coarse": True}), ("paper", "dml", {"stale_coarse": True}),
+    ("paper", "dml", {"prev_is_current": True}), ("paper", "bml", {"lam_override": 1.0})])
+def test_the_online_fixture_sees_each_mistake(double_model, double_video, mode, mistake, weights):
+    """The reference comparison above is sensitive: each mistake moves the adapted weights far beyond its tolerance."""
+    ref, _ = reference_online(double_model, double_video, mode, WEIGHTS[weights])
+    bad, _ = reference_online(double_model, double_video, mode, WEIGHTS[weights], **mistake)
+    assert _max_diff(bad, ref) > 1e4 * REF_ATOL
