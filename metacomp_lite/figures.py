@@ -286,8 +286,8 @@ def figure_5(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *, 
         methods = {lab.replace("+OA", "") for lab in labs}
         ref_labels = ["nearest", "classical"] + [f"CoarseNet only ({m})" for m in ("L_f", "DML") if m in methods]
         if drawn:
-            _draw_references(ax, references, video, ref_labels)
-            ax.legend(fontsize=8)
+            n_refs = _draw_references(ax, references, video, ref_labels)
+            ax.legend(fontsize=7 if n_refs else 8)
         else:
             _no_data(ax)
         n_drawn += drawn
