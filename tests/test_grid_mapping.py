@@ -1,0 +1,115 @@
+"""The experiment layer maps each of the paper's table rows to the right training method and adaptation mode.
+
+"DML+OA" is a model trained with Algorithm 2 and adapted online with Eq. 7; "L_f(-)" is the baseline without
+CoarseNet, scored without adaptation; an "X+OA" row adapts the very model of row "X". Checked on the resolved
+cells and, end to end, on what evaluate_cells hands to train() and to the evaluation tool (both stubbed: nothing
+is trained here).
+"""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+import pytest
+import torch
+
+from metacomp_lite import experiments as X
+from metacomp_lite import paper_numbers as P
+from metacomp_lite.online import MODES
+
+#: row label -> (training method, CoarseNet, online adaptation mode)
+EXPECTED = {
+    "L_f(-)": ("lf", False, "none"), "L_f(-)+OA": ("lf", False, "lf"),
+    "BML(-)": ("bml", False, "none"), "BML(-)+OA": ("bml", False, "bml"),
+    "L_f": ("lf", True, "none"), "L_f+OA": ("lf", True, "lf"),
+    "BML": ("bml", True, "none"), "BML+OA": ("bml", True, "bml"),
+    "DML": ("dml", True, "none"), "DML+OA": ("dml", True, "dml"),
+}
+
+
+@pytest.fixture
+def ctx(tmp_path):
+    threads = torch.get_num_threads()  # context() applies the profile's thread count: keep the session's
+    try:
+        yield X.context("smoke", tmp_path / "out", progress=False)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _model_cells(cells):
+    return [c for c in cells if c.get("output", "depth") == "depth" and c["method"] in ("lf", "bml", "dml")]
+
+
+def test_table_1_rows_resolve_to_their_method_coarse_net_and_mode(ctx):
+    cells = _model_cells(X.cells_table_1(ctx, targets=("kitti",)))
+    specs = [X.cell_spec(ctx, **c) for c in cells]
+    assert [s["row"]["label"] for s in specs] == P.TABLE_1_ROWS  # the paper's rows (a)-(j), in order
+    runs = {}
+    for s in specs:
+        method, coarse, mode = EXPECTED[s["row"]["label"]]
+        kw = s["run"]["kwargs"]
+        assert (kw["method"], kw["model_config"]["use_coarse"], s["mode"]) == (method, coarse, mode), s["row"]["label"]
+        assert (s["row"]["method"], bool(s["row"]["use_coarse"]), bool(s["row"]["oa"])) == (method, coarse,
+                                                                                             mode != "none")
+        assert s["online"]["lr"] == ctx.profile["online"]["lr"]
+        runs.setdefault((method, coarse), set()).add(s["run"]["out_dir"])
+    # X and X+OA score the same pre-trained model; the five models are different runs
+    assert all(len(v) == 1 for v in runs.values()) and len({next(iter(v)) for v in runs.values()}) == 5
+
+
+def test_meta_runs_warm_start_from_the_lf_run_of_their_own_cell(ctx):
+    assert ctx.profile["train"]["dml"].get("init_from_lf")  # the CPU profiles warm-start (docs/decisions.md)
+    for coarse in (True, False):
+        lf = X.run_spec(ctx, method="lf", use_coarse=coarse)
+        for method in ("bml", "dml") if coarse else ("bml",):
+            spec = X.run_spec(ctx, method=method, use_coarse=coarse)
+            assert spec["init"]["out_dir"] == lf["out_dir"]
+            assert spec["kwargs"]["init_from"].startswith(lf["out_dir"])
+            assert spec["kwargs"]["alpha"] == ctx.profile["train"][method]["alpha"]
+
+
+def test_the_other_tables_rows(ctx):
+    def labels(cells):
+        return [X.cell_spec(ctx, **c)["row"]["label"] for c in _model_cells(cells)]
+
+    seeds = ctx.seeds
+    assert labels(X.cells_table_2(ctx)) == P.TABLE_2_ROWS * len(seeds)
+    assert set(P.TABLE_3_ROWS) <= set(labels(X.cells_table_3(ctx)))
+    assert set(labels(X.cells_table_4(ctx))) == set(P.TABLE_4_ROWS)  # no CoarseNet anywhere in Table IV
+    assert set(P.TABLE_5_ROWS) <= set(labels(X.cells_table_5(ctx)))
+    for c in _model_cells(X.cells_table_2(ctx)):
+        assert c["source"] == "void" and c["target"] == "kitti"
+    for c in _model_cells(X.cells_table_5(ctx)):
+        assert c["source"] == "kitti" and c["target"] == "vkitti2"
+
+
+def test_evaluate_cells_trains_and_adapts_each_row_as_named(ctx, monkeypatch):
+    """End to end through the scheduler: the method train() gets and the mode the evaluation tool gets, per row."""
+    trained: dict[str, tuple[str, bool]] = {}
+    evaluated: list[tuple[str, str]] = []
+
+    def fake_train(*, progress=False, **kw):
+        trained[kw["out_dir"]] = (kw["method"], kw["model_config"]["use_coarse"])
+        return kw["out_dir"]
+
+    def fake_evaluate(model, seqs, *, mode, lr, **kw):
+        evaluated.append((model, mode))
+        code = float(MODES.index(mode))  # the mode comes back as the cell's RMSE
+        frames = pd.DataFrame([{"video": "v", "frame": 0, "index": 0, "mae": 1.0, "rmse": code, "imae": 3.0,
+                                "irmse": 4.0, "loss": math.nan, "skipped": 0, "seconds": 0.0}])
+        return {"frames": frames, "videos": frames, "overall": {"mae": 1.0, "rmse": code, "imae": 3.0, "irmse": 4.0},
+                "skipped": 0, "predictions": {}}
+
+    monkeypatch.setattr(X, "train", fake_train)
+    monkeypatch.setattr(X, "load_trained", lambda out_dir, device="auto": str(out_dir))
+    monkeypatch.setattr(X, "load_sequences", lambda kind, root, **options: [])
+    monkeypatch.setattr(X, "evaluate", fake_evaluate)
+    rows = X.evaluate_cells(ctx, _model_cells(X.cells_table_1(ctx, targets=("kitti",), keep_frames=())))
+    assert list(rows["label"]) == P.TABLE_1_ROWS
+    assert len(evaluated) == len(P.TABLE_1_ROWS)
+    for _, row in rows.iterrows():
+        method, coarse, mode = EXPECTED[row["label"]]
+        assert trained[str(ctx.out / row["run_dir"])] == (method, coarse), row["label"]  # what train() was asked
+        assert MODES[int(row["rmse"])] == mode, row["label"]  # what the evaluation tool was asked
+    assert {run for run, _ in evaluated} == set(trained)  # every evaluation loaded a model this grid trained
