@@ -11,8 +11,6 @@ from torch.func import functional_call
 from metacomp_lite.model import DEFAULT_MODEL_CONFIG, MetaCompModel, build_model
 from metacomp_lite.nets import DepthNet, PoseNet
 
-torch.set_num_threads(2)
-
 TINY = {"width": 0.125, "pose_width": 0.125}
 KEYS = ("depth", "coarse", "confidence", "T_t_to_s", "pose_vec")
 

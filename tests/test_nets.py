@@ -15,8 +15,6 @@ from metacomp_lite.nets import CoarseNet, DepthNet, NConv2d, PoseNet
 from metacomp_lite.nets.nconv import inverse_softplus
 from metacomp_lite.nets.resnet import gn_groups
 
-torch.set_num_threads(2)
-
 
 def _n_params(module: torch.nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
@@ -372,19 +370,20 @@ def test_same_seed_same_weights_and_outputs():
 
 
 def test_coarse_net_channels_last_option_gives_the_same_result():
+    # float64: in float32, nconv7's raw-weight gradient is a cancellation of two large terms whose rounding depends
+    # on the thread count (48 % apart at one thread); in float64 the two layouts agree to ~1e-9
     torch.manual_seed(16)
-    a = CoarseNet()
-    b = CoarseNet(channels_last=True)
+    a = CoarseNet().double()
+    b = CoarseNet(channels_last=True).double()
     b.load_state_dict(a.state_dict())
-    sparse = (2 + 40 * torch.rand(2, 1, 37, 101)) * (torch.rand(2, 1, 37, 101) < 0.08)
+    sparse = ((2 + 40 * torch.rand(2, 1, 37, 101)) * (torch.rand(2, 1, 37, 101) < 0.08)).double()
     outs = []
     for net in (a, b):
         coarse, conf = net(sparse)
         (coarse.square().mean() + conf.mean()).backward()
         outs.append((coarse, conf, {n: p.grad for n, p in net.named_parameters()}))
     (ca, fa, ga), (cb, fb, gb) = outs
-    torch.testing.assert_close(cb, ca, rtol=1e-5, atol=1e-4)
-    torch.testing.assert_close(fb, fa, rtol=1e-5, atol=1e-6)
-    for n in ga:  # nconv7's raw-weight gradient is a cancellation of two large terms: looser
-        tol = 0.2 if n.startswith("nconv7.weight") else 1e-3
-        torch.testing.assert_close(gb[n], ga[n], rtol=tol, atol=tol * ga[n].abs().max().item())
+    torch.testing.assert_close(cb, ca, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(fb, fa, rtol=1e-10, atol=1e-12)
+    for n in ga:
+        torch.testing.assert_close(gb[n], ga[n], rtol=1e-6, atol=1e-6 * ga[n].abs().max().item())
