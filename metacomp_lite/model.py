@@ -38,6 +38,10 @@ DEFAULT_MODEL_CONFIG: dict[str, Any] = {
     "output_gain": 100.0,  # DepthNet output = gain * final conv (Ma: 100)
     "eval_clamp": None,  # None: same output in train and eval; 0.9 reproduces Ma's eval-only clamp
     "init": "kaiming",  # DepthNet init: kaiming | ma
+    "output": "linear",  # DepthNet output: linear (Ma: gain * y) | residual (coarse * exp(gain * y), y = 0 at init)
+    "residual_gain": 0.1,  # log-depth gain of output="residual"
+    "residual_floor": 0.5,  # metres; output="residual" corrects max(coarse, floor)
+    "depth_input": "dense",  # DepthNet depth input: dense (coarse map) | dense+sparse (coarse and sparse maps)
     "pose_layers": 18,  # PoseNet ResNet depth (monodepth2: 18)
     "pose_width": 1.0,  # PoseNet channel multiplier
     "pose_norm": None,  # PoseNet norm; None = same as "norm"
@@ -101,17 +105,19 @@ class MetaCompModel(nn.Module):
             raise ValueError("forward_coarse: this model has no CoarseNet (use_coarse=False)")
         return self.coarse_net(sparse)
 
-    def forward_depth(self, image: torch.Tensor, depth_in: torch.Tensor) -> torch.Tensor:
+    def forward_depth(self, image: torch.Tensor, depth_in: torch.Tensor,
+                      sparse: torch.Tensor | None = None) -> torch.Tensor:
         """DepthNet alone.
 
         Args:
             image: ``(B,3,H,W)`` RGB in [0, 1].
             depth_in: ``(B,1,H,W)`` metres: the coarse depth (or the sparse depth when ``use_coarse=False``).
+            sparse: ``(B,1,H,W)`` metres, the sparse input (used by ``depth_input="dense+sparse"`` only).
 
         Returns:
             ``(B,1,H,W)`` final depth ``P_t`` in metres.
         """
-        return self.depth_net(image, depth_in)
+        return self.depth_net(image, depth_in, sparse)
 
     def forward_pose(self, image_prev: torch.Tensor, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """PoseNet alone.
@@ -158,7 +164,7 @@ class MetaCompModel(nn.Module):
             out["coarse"], out["confidence"] = self.forward_coarse(D["sparse"])
         if "depth" in parts:
             depth_in = out["coarse"] if self.use_coarse else D["sparse"]
-            out["depth"] = self.forward_depth(D["image"], depth_in)
+            out["depth"] = self.forward_depth(D["image"], depth_in, D["sparse"])
         if "pose" in parts:
             out["T_t_to_s"], out["pose_vec"] = self.forward_pose(D["image_prev"], D["image"])
         return out
@@ -198,6 +204,10 @@ class MetaCompModel(nn.Module):
             output_gain=d.output_gain,
             eval_clamp=d.eval_clamp,
             init=d.init,
+            output=d.output,
+            residual_gain=d.residual_gain,
+            residual_floor=d.residual_floor,
+            depth_input=d.depth_input,
             pose_layers=p.layers,
             pose_width=p.width,
             pose_norm=p.norm,
@@ -252,6 +262,11 @@ def build_model(*, seed: int | None = None, **config: Any) -> MetaCompModel:
             output_gain=cfg["output_gain"],
             eval_clamp=cfg["eval_clamp"],
             init=cfg["init"],
+            # a model without CoarseNet has no dense map to correct or to pair with the sparse one: Ma's network
+            output=cfg["output"] if cfg["use_coarse"] else "linear",
+            residual_gain=cfg["residual_gain"],
+            residual_floor=cfg["residual_floor"],
+            depth_input=cfg["depth_input"] if cfg["use_coarse"] else "dense",
         )
         pose = PoseNet(layers=cfg["pose_layers"], width=cfg["pose_width"], norm=pose_norm, pose_scale=cfg["pose_scale"])
         return MetaCompModel(coarse, depth, pose, use_coarse=bool(cfg["use_coarse"]))

@@ -214,7 +214,7 @@ def _predict(net: torch.nn.Module, cur: dict[str, Any], output: str = "depth") -
     depth_in = cur["sparse"]
     if getattr(net, "coarse_net", None) is not None and getattr(net, "use_coarse", True):
         depth_in = net.forward_coarse(cur["sparse"])[0]
-    return net.forward_depth(cur["image"], depth_in)
+    return net.forward_depth(cur["image"], depth_in, cur["sparse"])
 
 
 def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool, output: str = "depth"):
@@ -226,13 +226,13 @@ def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool, 
         depth_before = coarse.detach()
     elif score:
         with torch.no_grad():
-            depth_before = net.forward_depth(D["image"], coarse.detach())
+            depth_before = net.forward_depth(D["image"], coarse.detach(), D["sparse"])
     out_c = {"coarse": coarse, "confidence": conf, "T_t_to_s": T, "pose_vec": vec, "depth": None}
     l_c = loss_c(out_c, D, **c_kw)
     refused = 0 if _step(optimizer, l_c, _group_params(net, "coarse"), guard_c, retain_graph=True) else 1
     with torch.no_grad():  # step 2 adapts DepthNet and PoseNet only: the adapted coarse map is an input
         coarse_new = net.forward_coarse(D["sparse"])[0]
-    out_f = {"depth": net.forward_depth(D["image"], coarse_new), "coarse": coarse_new, "T_t_to_s": T,
+    out_f = {"depth": net.forward_depth(D["image"], coarse_new, D["sparse"]), "coarse": coarse_new, "T_t_to_s": T,
              "pose_vec": vec}
     l_f = loss_f(out_f, D, **f_kw)
     refused += 0 if _step(optimizer, l_f, _group_params(net, "depth", "pose"), guard_f) else 1
@@ -241,7 +241,8 @@ def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool, 
 
 def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: float = DEF.ONLINE_LR,
              out_dir: str | os.PathLike | None = None, progress: bool = False,
-             distributed: bool | None = False, **kwargs: Any) -> dict[str, Any]:
+             distributed: bool | None = False, provenance: dict[str, Any] | None = None, overwrite: bool = False,
+             **kwargs: Any) -> dict[str, Any]:
     """The evaluation tool: :func:`adapt_online` on every video, then frames -> video -> overall means.
 
     Args:
@@ -250,7 +251,13 @@ def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: flo
         sequences: the videos (each starts again from ``model``).
         out_dir: when given, writes ``frames.csv`` (video, frame, index, mae, rmse, imae, irmse, loss, skipped,
             seconds), ``videos.csv`` (per-video means), ``curves.csv`` (video, step, rmse, running mean RMSE) and
-            ``summary.json`` (overall means, per-video means, skipped updates, settings), atomically.
+            ``summary.json`` (overall means, per-video means, skipped updates, settings, provenance), atomically.
+            The folder is checked first (:func:`check_output_dir`): it must be writable, and an evaluation of
+            another checkpoint, data or setting there is refused unless ``overwrite``.
+        provenance: what was evaluated, recorded in ``summary.json`` and compared with an evaluation already in
+            ``out_dir``: ``{"checkpoint": {"path", "config_hash", ...}, "data": {"kind", "root", "options"}, ...}``
+            (``metacomp adapt`` fills it); the commit and the package versions are added.
+        overwrite: replace an evaluation of something else in ``out_dir``.
         progress: a tqdm bar over the videos (rank 0's videos when distributed).
         distributed: split the videos over the ranks of the process group (joined from torchrun's environment
             when needed; :func:`metacomp_lite.distributed.assign_videos` balances their frames). Every rank
@@ -266,6 +273,10 @@ def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: flo
         distributed = dist_utils.is_active()
     if distributed:
         distributed = dist_utils.init_from_env(kwargs.get("device", "auto"))
+    settings = {"mode": mode, "lr": lr, **{k: v for k, v in kwargs.items() if k != "keep_frames"}}
+    if out_dir is not None and dist_utils.is_main():  # before the work: a folder we cannot use fails now
+        check_output_dir(out_dir, evaluation_identity(settings, provenance, [s.name for s in sequences]),
+                         overwrite=overwrite)
     mine = range(len(sequences))
     if distributed:
         n_max = kwargs.get("max_frames")
@@ -291,8 +302,8 @@ def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: flo
     result = {"frames": frames, "videos": videos, "overall": overall, "skipped": skipped,
               "predictions": predictions}
     if out_dir is not None and dist_utils.is_main():
-        write_evaluation(out_dir, result, settings={"mode": mode, "lr": lr, **{k: v for k, v in kwargs.items()
-                                                                              if k != "keep_frames"}})
+        write_evaluation(out_dir, result, settings=settings, provenance=provenance,
+                         videos=[s.name for s in sequences])
     if distributed:
         dist_utils.barrier()  # no rank returns before rank 0 wrote the tables
     return result
@@ -305,8 +316,95 @@ def rmse_curves(frames: pd.DataFrame) -> pd.DataFrame:
     return cur
 
 
-def write_evaluation(out_dir: str | os.PathLike, result: dict[str, Any], *, settings: dict[str, Any]) -> None:
-    """Write an evaluation's tables atomically (see :func:`evaluate`)."""
+#: Settings that do not change an evaluation's numbers (not part of its identity).
+_NOT_IDENTITY = ("device",)
+
+
+def evaluation_identity(settings: dict[str, Any], provenance: dict[str, Any] | None = None,
+                        videos: list[str] | None = None) -> dict[str, Any]:
+    """What makes two evaluations the same one: the checkpoint, the data, the videos, the mode, the rate and the
+    other settings (not the device). JSON-normalised (tuples as lists)."""
+    import json  # noqa: PLC0415
+
+    prov = provenance or {}
+    ident = {"checkpoint": prov.get("checkpoint"), "data": prov.get("data"), "videos": list(videos or []) or None,
+             "settings": {k: v for k, v in settings.items() if k not in _NOT_IDENTITY}}
+    return json.loads(json.dumps(ident, default=str))
+
+
+def check_output_dir(out_dir: str | os.PathLike, identity: dict[str, Any] | None = None, *,
+                     overwrite: bool = False) -> Path:
+    """Make sure ``out_dir`` can take an evaluation before it runs; returns it (created).
+
+    Raises:
+        PermissionError: the folder cannot be created or written (read-only, no permission, a file there).
+        ValueError: ``out_dir/summary.json`` holds an evaluation with another identity (another checkpoint, data,
+            mode or setting; :func:`evaluation_identity`) and ``overwrite`` is False; the message names the keys.
+    """
+    import tempfile  # noqa: PLC0415
+
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".summary.json.tmp-", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise PermissionError(f"{out}: the output folder is not writable ({err.strerror or err}); "
+                              "choose another out_dir") from None
+    summary = out / "summary.json"
+    if identity is None or overwrite or not summary.exists():
+        return out
+    try:
+        old = atomic.read_json(summary)
+    except ValueError:
+        old = {}
+    old_id = old.get("identity") if isinstance(old, dict) else None
+    if old_id is None:
+        raise ValueError(f"{summary}: holds an evaluation that does not record what it evaluated (another tool or "
+                         "an older version); choose another out_dir, or pass overwrite=True to replace it")
+    from .train import config_differences  # noqa: PLC0415
+
+    diffs = [d.replace(" in config.json,", " there,") for d in config_differences(old_id, identity)]
+    if diffs:
+        raise ValueError(f"{summary}: holds the evaluation of another checkpoint, data or setting ({len(diffs)} "
+                         f"key(s) differ: {'; '.join(diffs)}); choose another out_dir, or pass overwrite=True to "
+                         "replace it")
+    return out
+
+
+def software_versions() -> dict[str, Any]:
+    """The commit of this checkout (``+dirty`` with uncommitted changes; None outside git) and the versions of
+    Python and the packages that produce the numbers."""
+    import platform  # noqa: PLC0415
+    import subprocess  # noqa: PLC0415
+    from importlib import metadata  # noqa: PLC0415
+
+    repo = Path(__file__).resolve().parents[1]
+    commit = None
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True, timeout=10)
+        if head.returncode == 0 and head.stdout.strip():
+            commit = head.stdout.strip()
+            dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
+                                   capture_output=True, text=True, timeout=10)
+            if dirty.returncode == 0 and dirty.stdout.strip():
+                commit += "+dirty"
+    except (OSError, subprocess.SubprocessError):
+        commit = None
+    versions = {"python": platform.python_version()}
+    for pkg in ("metacomp-lite", "torch", "numpy", "pandas", "safetensors", "opencv-python-headless", "opencv-python"):
+        try:
+            versions[pkg] = metadata.version(pkg)
+        except metadata.PackageNotFoundError:
+            continue
+    return {"commit": commit, "versions": versions}
+
+
+def write_evaluation(out_dir: str | os.PathLike, result: dict[str, Any], *, settings: dict[str, Any],
+                     provenance: dict[str, Any] | None = None, videos: list[str] | None = None) -> None:
+    """Write an evaluation's tables atomically (see :func:`evaluate`); ``summary.json`` last, with the
+    evaluation's identity (:func:`evaluation_identity`) and its provenance (``provenance`` + commit + versions)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     atomic.write_text(out / "frames.csv", result["frames"].to_csv(index=False))
@@ -314,4 +412,6 @@ def write_evaluation(out_dir: str | os.PathLike, result: dict[str, Any], *, sett
     atomic.write_text(out / "curves.csv", rmse_curves(result["frames"]).to_csv(index=False))
     atomic.write_json(out / "summary.json", {"overall": result["overall"], "skipped": result["skipped"],
                                              "videos": result["videos"].to_dict(orient="records"),
-                                             "settings": settings})
+                                             "settings": settings,
+                                             "provenance": {**(provenance or {}), **software_versions()},
+                                             "identity": evaluation_identity(settings, provenance, videos)})

@@ -125,7 +125,7 @@ def amp_forward(model: torch.nn.Module, D: dict[str, Any], dtype: torch.dtype) -
         coarse, conf = model.forward_coarse(D["sparse"])
         depth_in = coarse
     with torch.autocast(device_type=dev_type, dtype=dtype):
-        depth = model.forward_depth(D["image"], depth_in)
+        depth = model.forward_depth(D["image"], depth_in, D["sparse"])
         _, vec = model.forward_pose(D["image_prev"], D["image"])
     vec = vec.float()
     return {"depth": depth.float(), "coarse": coarse, "confidence": conf, "T_t_to_s": pose_vec_to_mat(vec),
@@ -223,20 +223,19 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     if keep_steps:
         config["keep_steps"] = sorted(int(k) for k in keep_steps)
     if (out / "config.json").exists():
-        old = atomic.read_json(out / "config.json")
-        if _comparable(old) != _comparable(config):
-            raise ValueError(f"{out}: holds a different run (config.json differs); choose another out_dir")
+        check_same_run(out, config)
         if (out / "final.json").exists():
             return out
-    out.mkdir(parents=True, exist_ok=True)
-    if main:
-        atomic.write_json(out / "config.json", config)
 
     seed_everything(seed)
+    # the data is read before anything is written: a wrong kind, root or option leaves no run folder behind
     ds = load_training_data(data)
     per_epoch = len(ds) // batch_size
     if per_epoch == 0:
         raise ValueError(f"{data['root']}: {len(ds)} triplets cannot fill one batch of {batch_size}")
+    out.mkdir(parents=True, exist_ok=True)
+    if main:
+        atomic.write_json(out / "config.json", config)
     total = steps if steps is not None else (epochs or 1) * per_epoch
     model = build_model(**model_config).to(dev)
     if init_from:
@@ -248,9 +247,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     scaler = torch.amp.GradScaler(dev.type, init_scale=1.0) if amp_dtype == torch.float16 else None
 
     start = 0
-    ckpt = checkpoint.latest_checkpoint(out)
-    if ckpt is not None:
-        st = checkpoint.load_checkpoint(ckpt, model=model, optimizer=optimizer, map_location=dev)
+    st = checkpoint.resume_checkpoint(out, model=model, optimizer=optimizer, map_location=dev)
+    if st is not None:  # the newest intact checkpoint (a broken newer one is named in a warning)
         start = st["step"]
         if scaler is not None and "scaler" in st:
             scaler.load_state_dict(st["scaler"])
@@ -273,7 +271,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     kw = dict(loss_kwargs or {})
     bar = _progress(total, start, method, enabled=progress and main)
     t0 = time.perf_counter()
-    step = start
+    step = saved = start
+    stop = _StopOnInterrupt(enabled=not dist_on)  # Ctrl-C: finish the step, checkpoint it, then stop
     try:
         while step < total:
             epoch, pos = divmod(step, per_epoch)
@@ -299,10 +298,18 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
                 state = {"epoch": epoch, **({"scaler": scaler.state_dict()} if scaler is not None else {})}
                 checkpoint.save_checkpoint(out, step=step, model=model, optimizer=optimizer, state=state,
                                            keep_steps=tuple(keep_steps))
+                saved = step
+            if stop.requested and step < total:
+                if main and saved != step:
+                    state = {"epoch": epoch, **({"scaler": scaler.state_dict()} if scaler is not None else {})}
+                    checkpoint.save_checkpoint(out, step=step, model=model, optimizer=optimizer, state=state,
+                                               keep_steps=tuple(keep_steps))
+                raise TrainingInterrupted(out, step, total)
             if stop_after is not None and step - start >= stop_after and step < total:
                 distributed.barrier()  # every rank returns once rank 0's checkpoint is on disk
                 return out
     finally:
+        stop.restore()
         bar.close()
     if dist_on:
         distributed.check_replicas(model)
@@ -329,8 +336,107 @@ def _dml(model, optimizer, batch, *, alpha, first_order, kw, grad_reduce=None, g
                     loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 
-def _comparable(cfg: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in cfg.items() if k not in ("ckpt_every", "keep_steps")}
+#: Keys of config.json that do not change the result (never compared) and keys that hold paths (compared resolved).
+_NOT_COMPARED = ("ckpt_every", "keep_steps")
+_PATH_KEYS = ("data.root", "init_from")
+
+
+def _flat(obj: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(obj, dict) and obj:
+        out: dict[str, Any] = {}
+        for k, v in obj.items():
+            out.update(_flat(v, f"{prefix}{k}."))
+        return out
+    return {prefix[:-1]: obj}
+
+
+def _same_path(a: Any, b: Any) -> bool:
+    if not (isinstance(a, str) and isinstance(b, str)):
+        return False
+    return a == b or os.path.realpath(os.path.expanduser(a)) == os.path.realpath(os.path.expanduser(b))
+
+
+def config_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """The keys (dotted, e.g. ``data.options.split``) in which two run configurations differ, each with both values.
+
+    Keys that do not change the result (``ckpt_every``, ``keep_steps``) are ignored; roots and ``init_from`` are
+    compared resolved (a trailing slash, a relative or a symlinked spelling of the same folder is the same run);
+    tuples and lists are the same (the JSON round trip).
+    """
+    import json  # noqa: PLC0415
+
+    a = _flat({k: v for k, v in json.loads(json.dumps(old, default=str)).items() if k not in _NOT_COMPARED})
+    b = _flat({k: v for k, v in json.loads(json.dumps(new, default=str)).items() if k not in _NOT_COMPARED})
+    missing = object()
+    diffs = []
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key, missing), b.get(key, missing)
+        if x == y or (key in _PATH_KEYS and _same_path(x, y)):
+            continue
+        show = lambda v: "(absent)" if v is missing else repr(v)  # noqa: E731
+        diffs.append(f"{key}: {show(x)} in config.json, {show(y)} now")
+    return diffs
+
+
+def check_same_run(out: Path, config: dict[str, Any]) -> None:
+    """Raise ``ValueError`` naming the differing keys when ``out/config.json`` holds another run than ``config``."""
+    diffs = config_differences(atomic.read_json(out / "config.json"), config)
+    if diffs:
+        raise ValueError(f"{out}: holds a different run (config.json differs in {len(diffs)} key(s): "
+                         f"{'; '.join(diffs)}); choose another out_dir, or delete the folder to start it again")
+
+
+def _refuse_pickles(folder: Path) -> None:
+    found = checkpoint.pickle_files(folder)
+    if found:
+        raise ValueError(f"{found[0]}: a pickle checkpoint was found in {folder} and is refused (weights are read "
+                         "from safetensors files only: pickle checkpoints can run arbitrary code); convert it to "
+                         ".safetensors with a trusted tool, or choose another out_dir")
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`train`: the step in progress was finished and checkpointed; calling ``train`` again with
+    the same arguments resumes there (bit-identically on CPU). ``step``: the steps done; ``run``: the folder."""
+
+    def __init__(self, run: Path, step: int, total: int) -> None:
+        super().__init__(f"{run}: interrupted at step {step} of {total}; checkpoint step-{step:07d} is written; "
+                         "run the same command to resume")
+        self.run, self.step, self.total = run, step, total
+
+
+class _StopOnInterrupt:
+    """A SIGINT handler for the training loop: the first Ctrl-C asks the loop to stop after the current step (which
+    is then checkpointed), a second one interrupts at once. Only in the main thread of a single process (under
+    torchrun every rank would stop at another step)."""
+
+    def __init__(self, *, enabled: bool) -> None:
+        import signal  # noqa: PLC0415
+        import threading  # noqa: PLC0415
+
+        self.requested = False
+        self._old = None
+        if enabled and threading.current_thread() is threading.main_thread():
+            try:
+                self._old = signal.signal(signal.SIGINT, self._handle)
+            except (ValueError, OSError):  # not allowed here (e.g. an embedded interpreter)
+                self._old = None
+
+    def _handle(self, signum, frame) -> None:  # noqa: ARG002
+        if self.requested:  # the second Ctrl-C: stop now (the last checkpoint stays intact)
+            self.restore()
+            raise KeyboardInterrupt
+        self.requested = True
+        import sys  # noqa: PLC0415
+
+        print("\ninterrupt: finishing the current step and writing its checkpoint (Ctrl-C again: stop at once)",
+              file=sys.stderr, flush=True)
+
+    def restore(self) -> None:
+        if self._old is not None:
+            import signal  # noqa: PLC0415
+
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
 
 
 def _progress(total: int, start: int, method: str, *, enabled: bool):
@@ -356,7 +462,8 @@ def _truncate_losses(path: Path, step: int) -> None:
     """Drop loss rows beyond ``step`` (written after the checkpoint a resumed run restarts from)."""
     if not path.exists():
         return
-    rows = list(csv.DictReader(open(path, newline="")))
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
     if not rows:
         return
     keep = [r for r in rows if None not in r.values() and str(r["step"]).isdigit() and int(r["step"]) <= step]
@@ -371,6 +478,8 @@ def load_trained(run_dir: str | os.PathLike, *, device: str = "auto") -> torch.n
     """The final model of a finished run folder, in eval mode on ``device`` (``map_location`` honoured)."""
     run = Path(run_dir)
     if not (run / "final.json").exists():
+        if run.is_dir():
+            _refuse_pickles(run)
         raise FileNotFoundError(f"{run}: not a finished training run (no final.json); train it first")
     cfg = atomic.read_json(run / "config.json")
     dev = resolve_device(device)

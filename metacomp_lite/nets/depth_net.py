@@ -80,6 +80,14 @@ class DepthNet(nn.Module):
             (N(0, 1e-3) everywhere, zero biases, as Ma's ``init_weights``).
         pad_multiple: inputs are replicate-padded bottom/right to a multiple of this (16: four stride-2
             stages) and the output is cropped back.
+        output: ``"linear"`` (default; Ma's ``output_gain * y``, the paper's network) or ``"residual"``: a
+            multiplicative correction of the dense depth input, ``depth * exp(residual_gain * y)`` with the
+            final layer initialised to zero, so the untrained network returns its input map (CoarseNet's)
+            and the image pathway can only refine it (docs/decisions.md, "Competent pre-trained models").
+        residual_gain: the log-depth gain of ``"residual"`` (0.1: a unit of y is a 10 % change of depth).
+        residual_floor: metres; the reference map of ``"residual"`` is ``max(depth, residual_floor)``.
+        depth_input: ``"dense"`` (default: the one depth map given, CoarseNet's or the sparse map) or
+            ``"dense+sparse"``: the sparse map too, as a second depth channel (Ma feeds the sparse map).
     """
 
     def __init__(
@@ -93,6 +101,10 @@ class DepthNet(nn.Module):
         eval_clamp: float | None = None,
         init: str = "kaiming",
         pad_multiple: int = 16,
+        output: str = "linear",
+        residual_gain: float = 0.1,
+        residual_floor: float = 0.5,
+        depth_input: str = "dense",
     ) -> None:
         super().__init__()
         layers = check_layers(layers)
@@ -110,11 +122,20 @@ class DepthNet(nn.Module):
         self.depth_scale, self.output_gain = float(depth_scale), float(output_gain)
         self.eval_clamp = None if eval_clamp is None else float(eval_clamp)
         self.init, self.pad_multiple = init, int(pad_multiple)
+        if output not in ("linear", "residual"):
+            raise ValueError(f"DepthNet: output must be 'linear' or 'residual', got {output!r}")
+        if depth_input not in ("dense", "dense+sparse"):
+            raise ValueError(f"DepthNet: depth_input must be 'dense' or 'dense+sparse', got {depth_input!r}")
+        if not (residual_gain > 0 and math.isfinite(residual_gain)) or not residual_floor > 0:
+            raise ValueError(f"DepthNet: residual_gain and residual_floor must be > 0, got "
+                             f"{residual_gain!r}, {residual_floor!r}")
+        self.output, self.depth_input = output, depth_input
+        self.residual_gain, self.residual_floor = float(residual_gain), float(residual_floor)
 
         c_d, c_img = scaled(16, width), scaled(48, width)
         c1, c2, c3, c4 = (scaled(c, width) for c in (64, 128, 256, 512))
         d_norm = "batch" if norm == "batch" else "none"
-        self.conv1_d = _ConvNormAct(1, c_d, 3, norm=d_norm)
+        self.conv1_d = _ConvNormAct(2 if depth_input == "dense+sparse" else 1, c_d, 3, norm=d_norm)
         self.conv1_img = _ConvNormAct(3, c_img, 3, norm=norm)
         n1, n2, n3, n4 = BLOCKS_PER_STAGE[layers]
         self.layer1 = make_stage(c_d + c_img, c1, n1, stride=1, norm=norm)
@@ -147,14 +168,18 @@ class DepthNet(nn.Module):
             fan_in = self.convtf.in_channels
             nn.init.normal_(self.convtf.weight, 0.0, 1.0 / (self.output_gain * math.sqrt(fan_in)))
             nn.init.constant_(self.convtf.bias, self.depth_scale / self.output_gain)
+        if self.output == "residual":  # y = 0 at init: the network starts as the identity on its depth input
+            nn.init.zeros_(self.convtf.weight)
+            nn.init.zeros_(self.convtf.bias)
 
     # ------------------------------------------------------------------ forward
-    def forward(self, image: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+    def forward(self, image: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor | None = None) -> torch.Tensor:
         """Predict dense depth.
 
         Args:
             image: ``(B, 3, H, W)`` RGB in [0, 1].
             depth: ``(B, 1, H, W)`` metres (sparse with 0 = none, or CoarseNet's dense map).
+            sparse: ``(B, 1, H, W)`` metres, 0 = none; required by ``depth_input="dense+sparse"``, else ignored.
 
         Returns:
             ``(B, 1, H, W)`` depth in metres (linear output, may be <= 0 early in training unless
@@ -172,6 +197,11 @@ class DepthNet(nn.Module):
         ph, pw = (-h) % self.pad_multiple, (-w) % self.pad_multiple
         x_img = (image - IMAGE_MEAN) / IMAGE_STD
         x_d = depth / self.depth_scale
+        if self.depth_input == "dense+sparse":
+            if sparse is None or sparse.shape != depth.shape:
+                raise ValueError("DepthNet(depth_input='dense+sparse') needs sparse (B,1,H,W) of depth's shape, got "
+                                 f"{None if sparse is None else tuple(sparse.shape)}")
+            x_d = torch.cat((x_d, sparse / self.depth_scale), 1)
         if ph or pw:
             x_img = F.pad(x_img, (0, pw, 0, ph), mode="replicate")
             x_d = F.pad(x_d, (0, pw, 0, ph), mode="replicate")
@@ -187,6 +217,9 @@ class DepthNet(nn.Module):
         y = torch.cat((self.convt3(y), conv3), 1)
         y = torch.cat((self.convt2(y), conv2), 1)
         y = torch.cat((self.convt1(y), conv1), 1)
+        if self.output == "residual":
+            ref = depth.clamp_min(self.residual_floor)
+            return ref * torch.exp(self.residual_gain * self.convtf(y)[..., :h, :w])
         out = self.output_gain * self.convtf(y)
         if self.eval_clamp is not None and not self.training:
             out = F.relu(out - self.eval_clamp) + self.eval_clamp
