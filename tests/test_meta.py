@@ -357,3 +357,31 @@ def test_at_alpha_zero_the_outer_loss_is_lf_on_the_next_pair(outer, ref_batch):
     assert float(l_out.detach()) == pytest.approx(float(_lf(model, theta, D_t1).detach()), rel=1e-12)
     g = _grad(l_out, theta)
     assert _rel(g, _grad(_lf(model, theta, D_t1), theta)) < REF_RTOL
+
+
+OTHER_CONFIGS = [
+    pytest.param("bml", {"output": "residual"}, id="bml-residual"),
+    pytest.param("dml", {"output": "residual"}, id="dml-residual"),
+    pytest.param("bml", {"depth_input": "dense+sparse"}, id="bml-dense+sparse"),
+    pytest.param("dml", {"depth_input": "dense+sparse"}, id="dml-dense+sparse"),  # DepthNet gets the sparse map too
+]
+
+
+@pytest.mark.parametrize(("algorithm", "config"), OTHER_CONFIGS)
+def test_meta_steps_match_the_reference_for_other_depth_net_configs(algorithm, config, ref_batch):
+    """The algorithms do not depend on DepthNet's parameterisation: the reference runs the whole model."""
+    from metacomp_lite.model import DEFAULT_MODEL_CONFIG
+
+    if not set(config) <= set(DEFAULT_MODEL_CONFIG):
+        pytest.skip(f"no model config key {sorted(set(config) - set(DEFAULT_MODEL_CONFIG))}")
+    torch.manual_seed(0)
+    model = build_model(**TINY, **config).double()
+    theta = _leaves(model)
+    if algorithm == "dml":
+        l_ref, l_out = reference_dml(model, theta, ref_batch, ALPHA_REF)[0], dml_outer_loss(
+            model, theta, ref_batch, alpha=ALPHA_REF)[0]
+    else:
+        l_ref, l_out = reference_bml(model, theta, ref_batch, ALPHA_REF), bml_outer_loss(
+            model, theta, ref_batch, alpha=ALPHA_REF)[0]
+    assert float(l_out.detach()) == pytest.approx(float(l_ref.detach()), rel=1e-12)
+    assert _rel(_grad(l_out, theta), _grad(l_ref, theta)) < REF_RTOL
