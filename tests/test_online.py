@@ -322,3 +322,19 @@ def test_the_online_fixture_sees_each_mistake(double_model, double_video, mode, 
     ref, _ = reference_online(double_model, double_video, mode, WEIGHTS[weights])
     bad, _ = reference_online(double_model, double_video, mode, WEIGHTS[weights], **mistake)
     assert _max_diff(bad, ref) > 1e4 * REF_ATOL
+
+
+@pytest.mark.parametrize("config", [{"output": "residual"}, {"depth_input": "dense+sparse"}],
+                         ids=["residual", "dense+sparse"])
+@pytest.mark.parametrize("mode", ["bml", "dml"])
+def test_online_step_matches_the_reference_for_other_depth_net_configs(double_video, monkeypatch, mode, config):
+    """Eq. 7 and the bml step do not depend on DepthNet's parameterisation: the reference runs the whole model."""
+    from metacomp_lite.model import DEFAULT_MODEL_CONFIG
+
+    if not set(config) <= set(DEFAULT_MODEL_CONFIG):
+        pytest.skip(f"no model config key {sorted(set(config) - set(DEFAULT_MODEL_CONFIG))}")
+    torch.manual_seed(0)
+    model = build_model(**TINY_MODEL, **config, use_coarse=True).double().eval()
+    got, _ = adapted(model, double_video, mode, WEIGHTS["photometric"], monkeypatch)
+    ref, _ = reference_online(model, double_video, mode, WEIGHTS["photometric"])
+    assert _max_diff(got, ref) < REF_ATOL
