@@ -3,14 +3,21 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import jupytext
+import numpy as np
+import pandas as pd
 import pytest
 
+from metacomp_lite import paper_numbers as P
 from metacomp_lite.pipeline import NOTEBOOK_DIR, NOTEBOOKS, NotebookFailed, run_notebook
+from metacomp_lite.profiles import get_profile
 
 PARAMETERS = {"PROFILE": "smoke", "DEVICE": "cpu", "SEED": 0}
+MISSING = "—"  # what the tables print for a cell that is not in the store
+METRICS = ("mae", "rmse", "imae", "irmse")
 
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
@@ -59,6 +66,18 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
     if name == "01_data_preparation":
         manifest = json.loads((out / "data" / "manifest.json").read_text())
         assert {"vkitti2", "kitti", "void", "kitti_real"} <= set(manifest)
+        for domain in ("vkitti2", "kitti", "void", "kitti_real"):
+            seqs = manifest[domain].get("sequences", [])
+            assert seqs and all(q["frames"] > 0 and q["height"] > 0 and q["width"] > 0 for q in seqs), domain
+        stats = pd.read_csv(out / "outputs" / name / "frame_statistics.csv")
+        assert set(stats["domain"]) >= {"vkitti2", "kitti", "void"}
+        assert np.isfinite(stats.select_dtypes("number").drop(columns="index", errors="ignore").to_numpy()).all()
+    elif name in TRAINED:
+        _check_training(out, name)
+    elif name in TABLES:
+        _check_cells(out, name)
+        for table in TABLES[name]:
+            _check_table(pd.read_csv(out / "outputs" / name / f"{table}.csv", keep_default_na=False), table)
     elif name == "09_paper_tables_and_figures":
         figs = out / "paper_figures"
         for stem in ("table_1", "table_2", "table_3", "table_4", "table_5"):
@@ -66,9 +85,107 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
                 assert (figs / f"{stem}.{ext}").stat().st_size > 0, f"{stem}.{ext}"
         for stem in ("figure_4", "figure_5", "figure_6", "figure_network", "figure_dml", "figure_online"):
             assert (figs / f"{stem}.png").stat().st_size > 0 and (figs / f"{stem}.pdf").stat().st_size > 0
-        assert "table_1" in (figs / "README.md").read_text()
+        readme = (figs / "README.md").read_text()
+        assert "table_1" in readme
+        for table in ("table_1", "table_1_real", "table_2", "table_3", "table_4", "table_5"):
+            _check_table(pd.read_csv(figs / f"{table}.csv", keep_default_na=False), table)
+        _check_claims(pd.read_csv(figs / "claims.csv", keep_default_na=False))
     else:
         assert (out / "outputs" / name).is_dir()
+
+
+# ------------------------------------------------------------------------------------------------ value checks
+#: the models each training notebook trains (its results.json "final_losses" / "runs" keys)
+TRAINED = {"02_baseline_training": {"L_f", "L_f(-)"}, "03_bml_meta_training": {"BML", "BML(-)"},
+           "04_dml_meta_training": {"DML"}}
+#: the tables each evaluation notebook writes to OUT/outputs/<notebook>/
+TABLES = {"05_online_adaptation": ("table_1", "table_1_real"), "06_domain_gap_void": ("table_2",),
+          "07_sparsity": ("table_3", "table_4"), "08_appearance": ("table_5",)}
+#: the paper's rows each evaluation notebook must have scored (its cells.csv labels)
+PAPER_ROWS = {"05_online_adaptation": P.TABLE_1_ROWS, "06_domain_gap_void": P.TABLE_2_ROWS,
+              "07_sparsity": P.TABLE_3_ROWS + P.TABLE_4_ROWS, "08_appearance": P.TABLE_5_ROWS}
+
+
+def _finite(values) -> bool:
+    arr = np.asarray(values, dtype=float)
+    return arr.size > 0 and bool(np.isfinite(arr).all())
+
+
+def _check_training(out: Path, name: str) -> None:
+    res = json.loads((out / "outputs" / name / "results.json").read_text())
+    assert set(res["final_losses"]) == TRAINED[name] == set(res["runs"])
+    for label, loss in res["final_losses"].items():
+        assert math.isfinite(loss) and loss > 0, (label, loss)
+    for label, run in res["runs"].items():
+        run = Path(run)
+        assert (run / "final.json").exists() and (run / "model.safetensors").exists(), label
+        losses = pd.read_csv(run / "losses.csv")
+        assert len(losses) == json.loads((run / "final.json").read_text())["steps"], label
+        cols = [c for c in ("loss", "loss_in", "loss_in1", "loss_in2", "loss_out") if c in losses]
+        assert "loss" in cols and _finite(losses[cols]), (label, cols)
+
+
+def _check_cells(out: Path, name: str) -> None:
+    """Every cell the notebook evaluated (its cells.csv) has finite metrics over real frames, and its per-frame
+    table shows finite adaptation losses on the adapted frames (every frame after the first) of the +OA cells and
+    none (inference only) elsewhere."""
+    cells = pd.read_csv(out / "outputs" / name / "cells.csv")
+    assert len(cells) and set(PAPER_ROWS[name]) <= set(cells["label"])
+    assert _finite(cells[list(METRICS)]) and (cells[list(METRICS)] > 0).all().all()
+    assert (cells["n_frames"] > 0).all() and (cells["n_videos"] > 0).all()
+    store = pd.read_csv(out / "store" / "results.csv")
+    assert set(cells["key"]) <= set(store["key"])
+    if name == "05_online_adaptation":
+        for target in ("kitti", "kitti_real"):
+            assert set(P.TABLE_1_ROWS) <= set(cells.loc[cells["target"] == target, "label"]), target
+    for _, cell in cells.iterrows():
+        frames = pd.read_csv(out / cell["frames_csv"])
+        assert len(frames) == cell["n_frames"] and _finite(frames[list(METRICS)]), cell["label"]
+        oa = str(cell["oa"]) == "True"
+        adapted = frames["index"] > 0
+        if oa:
+            assert _finite(frames.loc[adapted, "loss"]), (cell["label"], list(frames["loss"]))
+        assert frames.loc[~adapted if oa else slice(None), "loss"].isna().all(), cell["label"]
+
+
+def _pct(d: float) -> str:
+    return f"{d * 100:g}%"
+
+
+def _required(table: str, row: pd.Series) -> bool:
+    """Whether the smoke profile fills this display cell: all of Tables I, II and V; Tables III and IV only on the
+    profile's grid of densities (the paper's other densities are not run at this profile)."""
+    grid = get_profile(PARAMETERS["PROFILE"])["grid"]
+    if table == "table_3":
+        return row["group"] in {_pct(d) for d in grid["train_densities"]} and \
+            row["column"] in {_pct(d) for d in grid["test_densities"]}
+    if table == "table_4":
+        return row["column"] in {_pct(d) for d in grid["train_densities"]}
+    return True
+
+
+def _check_table(df: pd.DataFrame, table: str) -> None:
+    rows = {"table_1": P.TABLE_1_ROWS, "table_1_real": P.TABLE_1_ROWS, "table_2": P.TABLE_2_ROWS,
+            "table_3": P.TABLE_3_ROWS, "table_4": P.TABLE_4_ROWS, "table_5": P.TABLE_5_ROWS}[table]
+    assert set(rows) <= set(df["row"]), table
+    need = df[df.apply(lambda r: _required(table, r), axis=1)]
+    assert len(need), table
+    empty = need[(need["ours"] == MISSING) | (need["ours"] == "")]
+    assert empty.empty, f"{table}: cells without a value: {empty[['group', 'row', 'column']].values.tolist()}"
+    assert _finite(pd.to_numeric(need["mean"])), table
+
+
+def _check_claims(claims: pd.DataFrame) -> None:
+    """A verdict per claim, on our numbers and on the paper's. Only claim 6 (every density of Table III) may lack
+    cells at the smoke profile, whose grid is smaller than the paper's."""
+    ids = list(claims["id"])
+    assert len(ids) == len(set(ids))
+    assert {"1", "2", "3", "4", "4b", "1r", "2r", "3r", "4r", "4br", "5", "5b", "6", "7", "7b"} <= set(ids)
+    for _, c in claims.iterrows():
+        allowed = {"holds", "fails"} | ({"n/a (not enough cells)"} if c["id"] == "6" else set())
+        assert c["ours"] in allowed, (c["id"], c["ours"], c["evidence"])
+        assert c["paper"] in {"holds", "fails"}, (c["id"], c["paper"])
+        assert c["evidence"], c["id"]
 
 
 def test_a_failing_notebook_names_itself_and_its_cell(tmp_path, monkeypatch):
