@@ -166,7 +166,7 @@ def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
     # of step 1, so its output (still a function of theta^p in the graph) is reused instead of recomputed.
     state = _state(model, after1, copy_buffers=True)
     coarse2, conf2 = functional_call(model.coarse_net, _sub(state, "coarse_net."), (D_t["sparse"],))
-    depth2 = functional_call(model.depth_net, _sub(state, "depth_net."), (D_t["image"], coarse2))
+    depth2 = functional_call(model.depth_net, _sub(state, "depth_net."), (D_t["image"], coarse2, D_t["sparse"]))
     out2 = {"depth": depth2, "coarse": coarse2, "confidence": conf2, "T_t_to_s": out1["T_t_to_s"],
             "pose_vec": out1["pose_vec"]}
     l_in2 = loss_f(out2, D_t, reduction=reduction, **_only_f(kw))
