@@ -9,7 +9,7 @@ different layouts, palettes and textures.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace, field
 
 import numpy as np
 
@@ -100,6 +100,19 @@ KITTI_STYLE = DrivingStyle(
     verge_palette=((0.25, 0.35, 0.14), (0.40, 0.36, 0.22)), centre_dashed=True, tile_size=0.35,
     focal_ratio=721.5377 / 1242.0, cy_ratio=0.43, sun_azimuth_range=(90.0, 200.0),
 )
+
+#: The layout and camera fields of a style (everything but palettes, textures and lighting). VKITTI is a virtual
+#: *clone* of KITTI's scenes, so ``cloned_geometry(VKITTI_STYLE, KITTI_STYLE)`` gives a source world whose only gap
+#: to the kitti-like target is appearance (and the sparse pattern), as in the paper (docs/decisions.md).
+GEOMETRY_FIELDS = ("lanes_per_side", "lane_width", "parking", "kerb", "pavement", "cam_height", "building_height",
+                   "building_length", "building_depth", "setback", "gap_prob", "gap_length", "parked_prob",
+                   "tree_spacing", "tree_height", "canopy_radius", "hedge_prob", "pole_spacing", "focal_ratio",
+                   "cy_ratio")
+
+
+def cloned_geometry(style: DrivingStyle, geometry_of: DrivingStyle) -> DrivingStyle:
+    """``style``'s appearance with the layout and camera (:data:`GEOMETRY_FIELDS`) of ``geometry_of``."""
+    return replace(style, **{f: getattr(geometry_of, f) for f in GEOMETRY_FIELDS})
 
 
 @dataclass(frozen=True)

@@ -54,12 +54,14 @@ class VkittiScene:
         n_frames: frames; height, width: image size.
         speed_range: camera speed range (m/frame).
         moving_cars: independently moving cars (VKITTI2 has some; default 0 keeps the scene static).
+        geometry: ``"vkitti"`` (the vkitti-like layout and camera) or ``"kitti"`` (the kitti-like layout and
+            camera with the vkitti-like appearance: a clone of the target's geometry, as VKITTI is of KITTI).
     """
 
     def __init__(self, seed: int, number: int, n_frames: int, height: int, width: int, *,
-                 speed_range=(0.3, 1.5), moving_cars: int = 0):
+                 speed_range=(0.3, 1.5), moving_cars: int = 0, geometry: str = "vkitti"):
         self.height, self.width, self.n_frames, self.number = height, width, n_frames, number
-        self.style = dv.VKITTI_STYLE
+        self.style = _style(geometry)
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), _DOMAIN, int(number)]))
         path_rng = np.random.default_rng(np.random.SeedSequence([int(seed), _DOMAIN, int(number), 1]))
         length = speed_range[1] * n_frames
@@ -94,9 +96,17 @@ def _as_list(value, n, name):
     return value
 
 
+def _style(geometry: str) -> dv.DrivingStyle:
+    if geometry == "vkitti":
+        return dv.VKITTI_STYLE
+    if geometry == "kitti":
+        return dv.cloned_geometry(dv.VKITTI_STYLE, dv.KITTI_STYLE)
+    raise ValueError(f"vkitti-like world: geometry must be 'vkitti' or 'kitti', got {geometry!r}")
+
+
 def generate_vkitti2(root, *, height: int, width: int, scenes, frames, seed: int = 0,
                      conditions=CONDITION_NAMES, jpeg_quality: int = 95, speed_range=(0.3, 1.5),
-                     moving_cars: int = 0) -> dict:
+                     moving_cars: int = 0, geometry: str = "vkitti") -> dict:
     """Render vkitti-like scenes into the Virtual KITTI 2 layout under ``root``.
 
     Args:
@@ -109,6 +119,7 @@ def generate_vkitti2(root, *, height: int, width: int, scenes, frames, seed: int
         jpeg_quality: JPEG quality of ``rgb_%05d.jpg``.
         speed_range: camera speed range (metres per frame).
         moving_cars: independently moving cars per scene (0: static scenes).
+        geometry: ``"vkitti"`` or ``"kitti"`` (:class:`VkittiScene`).
 
     Returns:
         Summary dict: ``sequences`` (scene, conditions, frames), ``K``, ``gt_density`` (non-sky
@@ -135,7 +146,8 @@ def generate_vkitti2(root, *, height: int, width: int, scenes, frames, seed: int
     t0 = time.perf_counter()
     nbytes, images, gt_d, seqs = 0, 0, [], []
     for number, n in zip(numbers, counts):
-        scene = VkittiScene(seed, number, n, height, width, speed_range=speed_range, moving_cars=moving_cars)
+        scene = VkittiScene(seed, number, n, height, width, speed_range=speed_range, moving_cars=moving_cars,
+                            geometry=geometry)
         sname = f"Scene{number:02d}"
         for cond in conditions:
             tdir = root / "vkitti_2.0.3_textgt" / sname / cond
@@ -153,7 +165,7 @@ def generate_vkitti2(root, *, height: int, width: int, scenes, frames, seed: int
                 nbytes += atomic_write_bytes(dep / f"depth_{k:05d}.png", depth_png)
                 images += 1
         seqs.append({"scene": sname, "conditions": list(conditions), "frames": n})
-    return {"sequences": seqs, "K": dv.intrinsics_for(dv.VKITTI_STYLE, height, width).tolist(),
+    return {"sequences": seqs, "K": dv.intrinsics_for(_style(geometry), height, width).tolist(),
             "height": height, "width": width, "gt_density": float(np.mean(gt_d)) if gt_d else 0.0,
             "sparse": "drawn at read time (binomial sampling of valid depth)",
             "bytes": nbytes, "frames": images, "seconds": time.perf_counter() - t0}
