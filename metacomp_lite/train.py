@@ -6,7 +6,8 @@ it directly and ``metacomp train`` maps its flags onto it. A run folder is self-
 curve, ``model.safetensors`` the final weights.
 
 Determinism and resume: the order of the training triplets is a permutation drawn from
-``(seed, epoch)`` alone, and no other randomness enters a step (no dropout, no augmentation), so a run
+``(seed, epoch)`` alone, and no other randomness enters a step (no dropout; the optional augmentation is drawn
+from ``(seed, step)``), so a run
 resumed from its last checkpoint after ``kill -9`` ends, on CPU, with weights bit-identical to an
 uninterrupted run.
 
@@ -33,6 +34,7 @@ from torch.utils.data import default_collate
 from . import atomic, checkpoint
 from . import defaults as DEF
 from . import distributed
+from .augment import augment_triplets
 from .data import TripletDataset, load_sequences, pair_t
 from .geometry import pose_vec_to_mat
 from .losses import loss_f
@@ -164,7 +166,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
           init_from: str | None = None,
           loss_kwargs: dict[str, Any] | None = None, progress: bool = True,
           stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None,
-          amp: bool | str = False) -> Path:
+          amp: bool | str = False, augment: dict[str, float] | None = None) -> Path:
     """Train one model and return its run folder.
 
     Args:
@@ -192,6 +194,9 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         amp: mixed precision for the baseline (``lf``) only: True/"auto" (bf16; fp16 + GradScaler on GPUs
             without bf16), "bf16" or "fp16" (:func:`resolve_amp`); BML/DML refuse it (their second-order
             meta-gradients stay fp32, docs/decisions.md). In ``config.json`` only when on.
+        augment: ``{"jitter": j, "flip": p}`` (:func:`metacomp_lite.augment.augment_triplets`; Ma's 0.1 / 0.5):
+            colour jitter and horizontal flip of each triplet, drawn from (seed, step) so resume stays exact;
+            every method sees the same augmentation of the same batch. None: off. In ``config.json`` only when on.
 
     Distributed: launched by torchrun with ``WORLD_SIZE > 1`` (or called inside an initialised process group),
     the ranks split each global batch of ``batch_size`` (which must be >= the world size) and produce the
@@ -220,6 +225,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
                          loss_kwargs=dict(loss_kwargs or {}))
     if amp_dtype is not None:  # only when on, so that the configs (and hashes) of fp32 runs are unchanged
         config["amp"] = amp
+    if augment:  # likewise only when on
+        config["augment"] = {k: float(v) for k, v in sorted(dict(augment).items())}
     if keep_steps:
         config["keep_steps"] = sorted(int(k) for k in keep_steps)
     if (out / "config.json").exists():
@@ -279,6 +286,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             order = epoch_order(len(ds), seed=seed, epoch=epoch)
             idx = order[pos * batch_size:(pos + 1) * batch_size][lo:hi]  # this rank's slice (all of it alone)
             batch = to_device(default_collate([ds[i] for i in idx]), dev)
+            if augment:  # drawn for the global batch; this rank applies the draws of its slice [lo, hi)
+                batch = augment_triplets(batch, seed=seed, step=step, first=lo, total=batch_size, **augment)
             info = step_fn(model, optimizer, batch, alpha=alpha, first_order=first_order, kw=kw, **dp)
             if dist_on:
                 info = distributed.sum_floats(info, device=dev)  # the ranks' shares -> the global batch's values

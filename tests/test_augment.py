@@ -1,0 +1,71 @@
+"""Training augmentation: one jitter and one flip per triplet, geometry kept consistent, draws from (seed, step)."""
+
+from __future__ import annotations
+
+import torch
+
+from metacomp_lite.augment import augment_triplets
+from metacomp_lite.geometry import warp
+
+
+def _batch(b=4, h=12, w=20, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    img = torch.rand(b, 3, h, w, generator=g)
+    K = torch.tensor([[15.0, 0.0, 8.5], [0.0, 15.0, 5.5], [0.0, 0.0, 1.0]]).repeat(b, 1, 1)
+    return {"image_prev": img.clone(), "image": img.clone(), "image_next": torch.rand(b, 3, h, w, generator=g),
+            "sparse": torch.rand(b, 1, h, w, generator=g) * 20, "sparse_next": torch.rand(b, 1, h, w, generator=g),
+            "gt": torch.rand(b, 1, h, w, generator=g) * 30, "gt_next": torch.rand(b, 1, h, w, generator=g),
+            "K": K, "video": ["v"] * b, "frame": torch.arange(b)}
+
+
+def test_the_three_frames_of_a_triplet_get_the_same_jitter_and_flip():
+    b = _batch()
+    out = augment_triplets(b, seed=0, step=5, jitter=0.3, flip=0.5)
+    # image_prev and image were equal: one jitter (and one flip) per triplet keeps them equal
+    torch.testing.assert_close(out["image_prev"], out["image"], rtol=0, atol=0)
+    assert not torch.equal(out["image"], b["image"])  # something happened
+    assert float(out["image"].min()) >= 0.0 and float(out["image"].max()) <= 1.0
+    assert torch.equal(b["image"], b["image_prev"])  # the input batch is untouched
+
+
+def test_a_flip_mirrors_every_map_and_the_principal_point_and_nothing_else():
+    b = _batch()
+    out = augment_triplets(b, seed=1, step=0, jitter=0.0, flip=1.0)
+    w = b["image"].shape[-1]
+    for key in ("image_prev", "image", "image_next", "sparse", "sparse_next", "gt", "gt_next"):
+        torch.testing.assert_close(out[key], b[key].flip(-1), rtol=0, atol=0)
+    torch.testing.assert_close(out["K"][:, 0, 2], (w - 1) - b["K"][:, 0, 2])
+    torch.testing.assert_close(out["K"][:, 1:], b["K"][:, 1:])
+    assert torch.equal(out["frame"], b["frame"])
+
+
+def test_the_flipped_principal_point_keeps_the_warp_consistent():
+    """Warping a flipped image with the flipped depth, the flipped K and the mirrored pose is the flip of the warp."""
+    b = _batch(b=1, h=16, w=24, seed=3)
+    src, depth = b["image_next"], 5.0 + b["gt"]
+    T = torch.eye(4)[None].clone()
+    T[0, :3, 3] = torch.tensor([0.2, 0.0, 0.3])
+    out = augment_triplets({**b, "image_prev": src, "gt": depth}, seed=0, step=0, jitter=0.0, flip=1.0)
+    M = torch.diag(torch.tensor([-1.0, 1.0, 1.0, 1.0]))
+    T_flip = M @ T[0] @ M  # the same motion seen in a mirrored world
+    a, va = warp(src, depth, T, b["K"], padding_mode="zeros")
+    f, vf = warp(out["image_prev"], out["gt"], T_flip[None], out["K"], padding_mode="zeros")
+    torch.testing.assert_close(f, a.flip(-1), rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(vf, va.flip(-1))
+
+
+def test_draws_depend_on_seed_and_step_only_and_a_slice_gets_its_part_of_the_global_draw():
+    b = _batch()
+    one = augment_triplets(b, seed=2, step=7)
+    again = augment_triplets(b, seed=2, step=7)
+    other = augment_triplets(b, seed=2, step=8)
+    assert torch.equal(one["image"], again["image"]) and not torch.equal(one["image"], other["image"])
+    part = augment_triplets({k: v[2:] for k, v in b.items()}, seed=2, step=7, first=2, total=4)
+    assert torch.equal(part["image"], one["image"][2:]) and torch.equal(part["K"], one["K"][2:])
+
+
+def test_zero_strength_is_the_identity():
+    b = _batch()
+    out = augment_triplets(b, seed=0, step=0, jitter=0.0, flip=0.0)
+    for key in ("image", "sparse", "K"):
+        assert torch.equal(out[key], b[key])
