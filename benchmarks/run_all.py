@@ -1,4 +1,4 @@
-"""Run the three benchmarks (data, training, online adaptation), write ``<out>/<name>.json``, print a table.
+"""Run the benchmarks (data, training, online, throughput), write ``<out>/<name>.json``, print a table.
 
 ``make bench`` runs ``python benchmarks/run_all.py --profile quick --out benchmarks/results``. A missed goal
 is printed (``NO`` in the table and a line below it), and so is a ratio whose two estimators disagree
@@ -6,7 +6,7 @@ is printed (``NO`` in the table and a line below it), and so is a ratio whose tw
 or unsure. A tiny smoke run (what tests/test_benchmarks.py does)::
 
     python benchmarks/run_all.py --profile smoke --repeats 1 --warmup 0 --height 16 --width 32 --batch 1 \\
-        --model-width 0.0625 --memory-steps 1 --online-frames 2 --threads 1 --out /tmp/bench
+        --model-width 0.0625 --memory-steps 1 --online-frames 2 --threads 1 --compile-timeout 1 --out /tmp/bench
 """
 
 from __future__ import annotations
@@ -20,10 +20,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_data  # noqa: E402
 import bench_online  # noqa: E402
+import bench_throughput  # noqa: E402
 import bench_train  # noqa: E402
 import common  # noqa: E402
 
-BENCHES = {"data": bench_data, "train": bench_train, "online": bench_online}
+BENCHES = {"data": bench_data, "train": bench_train, "online": bench_online, "throughput": bench_throughput}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = common.add_common_args(argparse.ArgumentParser(description=__doc__.splitlines()[0]))
     bench_train.add_args(parser)
     bench_online.add_args(parser)
+    bench_throughput.add_args(parser)
     parser.add_argument("--only", default=",".join(BENCHES),
                         help=f"comma-separated subset of {','.join(BENCHES)} (default: all)")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 when a goal is missed")
@@ -41,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--only: unknown benchmarks {unknown}; expected some of {list(BENCHES)}")
     shared = common.settings_from_args(args)
     extra = {"train": bench_train.options_from_args(args), "online": bench_online.options_from_args(args),
-             "data": {}}
+             "throughput": bench_throughput.options_from_args(args), "data": {}}
     results = []
     for name in only:
         t0 = time.perf_counter()

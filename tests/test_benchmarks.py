@@ -37,7 +37,8 @@ def test_run_all_smoke_writes_finite_ratios(tmp_path):
         H, W = 16, 32
         status = run_all.main(["--profile", "smoke", "--repeats", "1", "--warmup", "0", "--threads", "1",
                                "--height", str(H), "--width", str(W), "--batch", "1", "--model-width", "0.0625",
-                               "--memory-steps", "1", "--online-frames", "2", "--out", str(tmp_path)])
+                               "--memory-steps", "1", "--online-frames", "2", "--compile-timeout", "1",
+                               "--out", str(tmp_path)])
     finally:
         sys.path.remove(str(BENCH_DIR))
         torch.set_num_threads(session_threads)  # run_all sets 1 thread (fast on a loaded machine); restore
@@ -89,3 +90,26 @@ def test_run_all_smoke_writes_finite_ratios(tmp_path):
     assert cache["frames"] == vk["scenes"] * vk["frames"] * len(vk["conditions"])
     assert cache["bytes_per_frame"] >= (3 + 1 + 1) * vk["height"] * vk["width"] * 4
     assert math.isclose(train["ratios"]["dml_training_peak_gib"], peak["value"] + cache["value"], rel_tol=1e-9)
+
+
+    # throughput (no goals): every contender's step time and identity, speed-ups recomputed from the samples,
+    # and torch.compile's time-out recorded as a failure instead of raised
+    thr = json.loads((tmp_path / "bench_throughput.json").read_text())
+    assert thr["profile"] == "smoke" and thr["threads"] == 1 and thr["goals"] == {}
+    m = thr["measurements"]
+    # channels_last runs in a worker whose crash (torch 2.15 corrupted the heap at 64x224) is recorded instead
+    assert ("channels_last_1t" in m) != ("channels_last_1t_failure" in m)
+    for name in ("eager_1t", "no_range_check_1t", "no_nan_fill_1t", "workers_1x1", "passive_1t"):
+        assert m[name]["unit"] == "s/step" and m[name]["steps_per_second"] > 0, name
+        assert isinstance(m[name]["bit_identical"], bool), name
+    for name in ("eager_1t", "no_range_check_1t", "no_nan_fill_1t", "workers_1x1", "passive_1t"):
+        assert m[name]["bit_identical"] and m[name]["loss_identical"], name  # same numbers, other speed
+    assert m["workers_1x1"]["threads"] == [1] and m["passive_1t"]["omp_wait_policy"] == "PASSIVE"
+    for key, (num, den) in {"speedup_no_nan_fill": ("eager_1t", "no_nan_fill_1t"),
+                            "speedup_workers_1x1_over_1t": ("eager_1t", "workers_1x1"),
+                            "range_check_share": ("image_range_check", "eager_1t")}.items():
+        assert math.isclose(thr["ratios"][key], _paired(thr, num, den), rel_tol=1e-9), key
+    for value in {**thr["ratios"], **thr["ratios_min"]}.values():
+        assert math.isfinite(value) and value > 0
+    comp = m["compile"]
+    assert comp["ok"] is False and "within 1 s" in comp["error"] and "speedup_compile" not in thr["ratios"]
