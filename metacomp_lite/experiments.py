@@ -124,6 +124,20 @@ def source_spec(ctx: Context, source: str, train_density: float | None) -> dict[
     return {"kind": source, "root": str(ctx.roots[source]), "options": {**opts, **_common_options(ctx, source)}}
 
 
+def curve_sets(ctx: Context, *, max_frames: int | None = None) -> dict[str, tuple[list[Any], str]]:
+    """The evaluation sets of the learning curve (notebook 02): *training* data only, never the reported videos.
+
+    ``source``: the first vkitti-like scene under ``clone`` at the training density (5 %), a scene the models
+    train on; ``target (train videos)``: the kitti-like train split (its LiDAR input), which no table reports.
+    Returns ``{name: (sequences, preset)}`` for :func:`metacomp_lite.curves.learning_curve`.
+    """
+    src = source_spec(ctx, "vkitti2", 0.05)
+    src_seqs = load_sequences(src["kind"], src["root"], **{**src["options"], "conditions": ["clone"]})[:1]
+    tgt_opts = {**target_spec(ctx, "kitti")[0]["options"], "split": "train"}
+    tgt_seqs = load_sequences("kitti", ctx.roots["kitti"], **tgt_opts)
+    return {"source": (src_seqs, "vkitti2"), "target (train videos)": (tgt_seqs, "kitti")}
+
+
 def target_spec(ctx: Context, target: str, *, test_density: float | None = None,
                 condition: str | None = None) -> tuple[dict[str, Any], str]:
     """(data spec, evaluation preset) of a target: ``kitti``, ``kitti_real`` or ``vkitti2`` (Scene01, condition)."""
@@ -219,7 +233,8 @@ def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[st
                 model_config={**prof["model"], "use_coarse": use_coarse},
                 steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"], lr=hp["lr"],
                 alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed, device=device,
-                ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())), init_from=init_from)
+                ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())), init_from=init_from,
+                **({"augment": dict(hp["augment"])} if hp.get("augment") else {}))
 
 
 def _portable(ctx: Context, data: dict[str, Any]) -> dict[str, Any]:

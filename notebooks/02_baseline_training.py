@@ -62,11 +62,32 @@ runs
 fig_loss = viz.plot_loss_curves(runs)
 
 # %% [markdown]
+# ## Learning curve: error without adaptation against training step
+#
+# Every kept checkpoint of the L_f run (with CoarseNet) is scored by the evaluation tool without online
+# adaptation on *training* data only: a source scene and the target's train videos (never the reported val
+# videos, so nothing read off this curve is chosen on them). Beside the final depth: the run's own CoarseNet
+# map ("CoarseNet only") and the nearest sparse point (dashed), the references a learned completion must beat.
+
+# %%
+from metacomp_lite import curves
+
+curve_sets = X.curve_sets(ctx)
+curve = curves.learning_curve(runs["L_f"], curve_sets, max_frames=ctx.profile["curve"]["max_frames"])
+levels = curves.reference_levels(curve_sets, max_frames=ctx.profile["curve"]["max_frames"])
+fig_curve = curves.plot_learning_curve(curve, levels)
+curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)
+
+# %% [markdown]
 # ## A few predictions against the ground truth (source domain)
 
 # %%
 fig_pred = viz.show_predictions(ctx, runs, domain="vkitti2")
 
 # %%
-viz.save_outputs(ctx, "02_baseline_training", figures={"loss_curves": fig_loss, "predictions": fig_pred},
-                 data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": viz.final_losses(runs)})
+viz.save_outputs(ctx, "02_baseline_training",
+                 figures={"loss_curves": fig_loss, "predictions": fig_pred, "learning_curve": fig_curve},
+                 data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": viz.final_losses(runs),
+                       "learning_curve": curve.to_dict(orient="records"),
+                       "references": levels.to_dict(orient="records")})
+curves.save_figure(fig_curve, FIGURES_DIR, "figure_learning_curve", data=curve, references=levels)

@@ -1,0 +1,93 @@
+"""Learning curves and DepthNet's residual output: the properties issue 12's fix rests on."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from metacomp_lite import checkpoint
+from metacomp_lite.curves import kept_steps, learning_curve, plot_learning_curve, reference_levels
+from metacomp_lite.data import load_sequences
+from metacomp_lite.model import build_model
+from metacomp_lite.online import evaluate
+from metacomp_lite.references import evaluate_reference
+from metacomp_lite.train import train
+
+from conftest import TINY_MODEL
+
+
+def _pair(h=32, w=48, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    sparse = torch.zeros(1, 1, h, w)
+    m = torch.rand(1, 1, h, w, generator=g) < 0.1
+    sparse[m] = 2.0 + 20.0 * torch.rand(int(m.sum()), generator=g)
+    return torch.rand(1, 3, h, w, generator=g), sparse
+
+
+def test_residual_output_starts_as_the_coarse_map_and_corrects_it_multiplicatively():
+    model = build_model(**TINY_MODEL, output="residual", seed=0).eval()
+    image, sparse = _pair()
+    coarse = model.forward_coarse(sparse)[0]
+    out = model({"image": image, "image_prev": image, "sparse": sparse})
+    # untrained: exactly the (floored) coarse map, whatever the image
+    torch.testing.assert_close(out["depth"], coarse.clamp_min(model.depth_net.residual_floor), rtol=0, atol=0)
+    # a bias b on the final layer scales every pixel by exp(gain * b)
+    with torch.no_grad():
+        model.depth_net.convtf.bias.fill_(1.0)
+    out2 = model({"image": image, "image_prev": image, "sparse": sparse})
+    ratio = out2["depth"] / out["depth"]
+    torch.testing.assert_close(ratio, torch.full_like(ratio, math.exp(model.depth_net.residual_gain)))
+    # L_f on the final depth reaches CoarseNet through the reference map (and the image pathway through y)
+    model.zero_grad()
+    out2["depth"].mean().backward()
+    assert model.coarse_net.nconv1.bias.grad.abs().sum() > 0
+    assert model.depth_net.convtf.weight.grad.abs().sum() > 0
+
+
+def test_linear_output_is_the_paper_default_and_a_model_without_coarsenet_keeps_it():
+    assert build_model(**TINY_MODEL).depth_net.output == "linear"
+    nc = build_model(**TINY_MODEL, use_coarse=False, output="residual", depth_input="dense+sparse")
+    assert nc.depth_net.output == "linear" and nc.depth_net.depth_input == "dense"
+    with pytest.raises(ValueError, match="output"):
+        build_model(**TINY_MODEL, output="log")
+
+
+def test_dense_plus_sparse_input_needs_the_sparse_map():
+    model = build_model(**TINY_MODEL, depth_input="dense+sparse", seed=0)
+    image, sparse = _pair()
+    coarse = model.forward_coarse(sparse)[0]
+    with pytest.raises(ValueError, match="sparse"):
+        model.depth_net(image, coarse)
+    a = model.depth_net(image, coarse, sparse)
+    b = model.depth_net(image, coarse, torch.zeros_like(sparse))
+    assert (a - b).abs().max() > 0  # the second channel is used
+
+
+def test_learning_curve_scores_each_kept_checkpoint_as_the_evaluation_tool_does(smoke_worlds, tmp_path):
+    data = {"kind": "vkitti2", "root": str(smoke_worlds / "vkitti2"),
+            "options": {"sparse_density": 0.05, "conditions": ["clone"]}}
+    run = train(method="lf", data=data, out_dir=tmp_path / "run", model_config=TINY_MODEL, steps=4, batch_size=2,
+                lr=1e-3, seed=0, device="cpu", ckpt_every=4, keep_steps=(2, 4), progress=False)
+    assert kept_steps(run) == [2, 4]
+    seqs = load_sequences("kitti", smoke_worlds / "kitti", split="train")
+    sets = {"target train": (seqs, "kitti")}
+    curve = learning_curve(run, sets, max_frames=3)
+    assert sorted(set(curve["step"])) == [2, 4] and set(curve["row"]) == {"final", "CoarseNet only"}
+    # the step-2 row equals the evaluation tool on the step-2 weights, loaded independently
+    model = build_model(**TINY_MODEL)
+    model.load_state_dict(checkpoint.load_weights(run / "checkpoints" / "step-0000002" / "model.safetensors"))
+    direct = evaluate(model.eval(), seqs, mode="none", preset="kitti", max_frames=3)["overall"]
+    row = curve[(curve["step"] == 2) & (curve["row"] == "final")].iloc[0]
+    assert row["rmse"] == pytest.approx(direct["rmse"], rel=1e-9) and row["mae"] == pytest.approx(direct["mae"])
+    # the two checkpoints differ (the curve is not one model scored twice)
+    finals = curve[curve["row"] == "final"]["rmse"].tolist()
+    assert finals[0] != finals[1]
+    levels = reference_levels(sets, max_frames=3)
+    ref = evaluate_reference(seqs, "nearest", "kitti", max_frames=3)["overall"]
+    assert levels.iloc[0]["rmse"] == pytest.approx(ref["rmse"])
+    fig = plot_learning_curve(curve, levels)
+    assert len(fig.axes) == 2
+    with pytest.raises(FileNotFoundError, match="step 3"):
+        learning_curve(run, sets, steps=[3])
