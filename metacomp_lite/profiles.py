@@ -21,30 +21,44 @@ from . import defaults as D
 
 CONDITIONS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
 
+# Ma et al.'s training augmentation (colour jitter 0.1, horizontal flip), used by the CPU profiles: it lowered the
+# target error of the quick L_f model on the kitti-like train videos (docs/decisions.md).
+_AUGMENT = {"jitter": 0.1, "flip": 0.5}
+
 # ----------------------------------------------------------------------------------------------------------
 # Model sizes. ``width`` multiplies every channel count of Ma et al.'s DepthNet / monodepth2's PoseNet
 # (width 1 = the paper's networks, ResNet-18 encoder of 16.0 M parameters).
 # ----------------------------------------------------------------------------------------------------------
-_MODEL_CPU = {"layers": 18, "width": 0.125, "pose_layers": 18, "pose_width": 0.125, "norm": "group"}
+# output "residual": DepthNet corrects CoarseNet's map multiplicatively, starting from it (docs/decisions.md,
+# "Competent pre-trained models"); the paper profile keeps Ma's linear output.
+_MODEL_CPU = {"layers": 18, "width": 0.125, "pose_layers": 18, "pose_width": 0.125, "norm": "group",
+              "output": "residual"}
 _MODEL_PAPER = {"layers": 34, "width": 1.0, "pose_layers": 18, "pose_width": 1.0, "norm": "group"}
 
 
 def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: float, meta_lr: float,
            epochs_lf: int | None = None, epochs_meta: int | None = None, ckpt_every: int = 50,
-           warm_start: int | None = None) -> dict[str, Any]:
+           warm_start: int | None = None, curve_every: int | None = None,
+           augment: dict[str, float] | None = None) -> dict[str, Any]:
     """Training hyper-parameters of the three methods (baseline L_f, BML, DML).
 
     ``warm_start=N``: meta-training starts from step N of the L_f run of the same cell, and the L_f run lasts
     N + ``steps_meta`` steps, so that every method makes the same number of updates (docs/decisions.md).
-    None: everything from scratch (the paper profile).
+    None: everything from scratch (the paper profile). ``curve_every=K``: the L_f run also keeps its checkpoints
+    every K steps, for the learning curve of notebook 02. ``augment``: colour jitter and flip of every method's
+    training triplets (:func:`metacomp_lite.augment.augment_triplets`), the same for every method.
     """
-    lf = {"steps": steps_lf + (steps_meta if warm_start else 0), "epochs": epochs_lf, "batch_size": batch, "lr": lr,
-          "ckpt_every": ckpt_every}
-    if warm_start:
-        lf["keep_steps"] = [warm_start]
+    total_lf = steps_lf + (steps_meta if warm_start else 0)
+    lf = {"steps": total_lf, "epochs": epochs_lf, "batch_size": batch, "lr": lr, "ckpt_every": ckpt_every}
+    keep = set([warm_start] if warm_start else []) | set(range(curve_every, total_lf + 1, curve_every)
+                                                          if curve_every else [])
+    if keep:
+        lf["keep_steps"] = sorted(keep)
     meta = {"steps": steps_meta, "epochs": epochs_meta, "batch_size": batch, "lr": meta_lr, "alpha": alpha,
             "first_order": False, "ckpt_every": ckpt_every, "init_from_lf": bool(warm_start),
             "init_step": warm_start}
+    if augment:
+        lf["augment"] = meta["augment"] = dict(augment)
     return {"lf": lf, "bml": dict(meta), "dml": dict(meta)}
 
 
@@ -55,12 +69,15 @@ PROFILES: dict[str, dict[str, Any]] = {
         "threads": 1,  # torch threads per run (None: torch's default); tiny runs gain nothing from more
         "model": dict(_MODEL_CPU),
         "data": {
-            "vkitti2": {"height": 32, "width": 112, "scenes": 2, "frames": 6, "conditions": list(CONDITIONS)},
+            "vkitti2": {"height": 32, "width": 112, "scenes": 2, "frames": 6, "conditions": list(CONDITIONS),
+                        "geometry": "kitti"},
             "kitti": {"height": 32, "width": 112, "videos": {"train": [6], "val": [5, 8]}},
             "void": {"height": 48, "width": 64, "sequences": {"train": [6], "test": [5]}},
             "kitti_real_downscale": 2,  # the committed 64x224 real sample read at 32x112
         },
-        "train": _train(2, 2, 2, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, ckpt_every=2, warm_start=2),
+        "train": _train(2, 2, 2, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, ckpt_every=2, warm_start=2, curve_every=2,
+                        augment=_AUGMENT),
+        "curve": {"max_frames": 4},
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": 6},
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05]},
     },
@@ -70,7 +87,11 @@ PROFILES: dict[str, dict[str, Any]] = {
         "threads": 1,
         "model": dict(_MODEL_CPU),
         "data": {
-            "vkitti2": {"height": 64, "width": 224, "scenes": 3, "frames": 24, "conditions": list(CONDITIONS)},
+            # geometry "kitti": VKITTI is a virtual clone of KITTI's scenes, so the source shares the target's layout
+            # and camera and differs in appearance (docs/decisions.md, "Competent pre-trained models")
+            # 9 scenes: three times the source geometries of the first quick profile (measured in docs/decisions.md)
+            "vkitti2": {"height": 64, "width": 224, "scenes": 9, "frames": 24, "conditions": list(CONDITIONS),
+                        "geometry": "kitti"},
             "kitti": {"height": 64, "width": 224, "videos": {"train": [24, 24, 24], "val": [20, 50]}},
             "void": {"height": 96, "width": 128, "sequences": {"train": [40, 40], "test": [20]}},
             "kitti_real_downscale": 1,
@@ -78,7 +99,9 @@ PROFILES: dict[str, dict[str, Any]] = {
         # alpha: the paper's 1e-7 (measured: one inner step lowers L_{f+c} by 0.7-2.5 %, 1e-6 already doubles it);
         # lr = beta = 1e-3 (the paper's ratio beta = baseline lr, at the rate that trains in 300 steps).
         # 260 + 40: every method makes 300 updates, and the whole quick run fits its 30-minute budget.
-        "train": _train(260, 40, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, warm_start=260),
+        "train": _train(260, 40, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, warm_start=260, curve_every=50,
+                        augment=_AUGMENT),
+        "curve": {"max_frames": 24},  # notebook 02's learning curve: frames per video scored at each kept step
         # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md): RMSE 6378 mm
         # without OA; 6153 / 5741 / 4867 / 4000 / 3435 / 3635 / 5837 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 / 3e-3 / 1e-2.
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
@@ -90,12 +113,15 @@ PROFILES: dict[str, dict[str, Any]] = {
         "threads": 1,
         "model": {**_MODEL_CPU, "width": 0.25, "pose_width": 0.25},
         "data": {
-            "vkitti2": {"height": 64, "width": 224, "scenes": 5, "frames": 80, "conditions": list(CONDITIONS)},
+            "vkitti2": {"height": 64, "width": 224, "scenes": 15, "frames": 80, "conditions": list(CONDITIONS),
+                        "geometry": "kitti"},
             "kitti": {"height": 64, "width": 224, "videos": {"train": [80] * 5, "val": [66, 40, 120, 200]}},
             "void": {"height": 96, "width": 128, "sequences": {"train": [100] * 4, "test": [60, 60]}},
             "kitti_real_downscale": 1,
         },
-        "train": _train(3000, 500, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=3000),
+        "train": _train(3000, 500, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=3000,
+                        curve_every=500, augment=_AUGMENT),
+        "curve": {"max_frames": 40},
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
     },
@@ -108,6 +134,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "data": {"crop": [352, 1216], "kitti_real_downscale": 1},
         "train": _train(0, 0, 8, alpha=D.META_ALPHA, lr=D.BASELINE_LR, meta_lr=D.META_BETA,
                         epochs_lf=D.BASELINE_EPOCHS, epochs_meta=D.META_EPOCHS, ckpt_every=2000),
+        "curve": {"max_frames": 100},
         "online": {"lr": D.ONLINE_LR, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
     },

@@ -56,6 +56,10 @@ def seed_everything(seed: int, *, deterministic: bool = True) -> None:
     if deterministic:
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
         torch.use_deterministic_algorithms(True, warn_only=True)
+        # deterministic mode also fills every new tensor with NaN (~1800 fills per training step, ~10 % of a
+        # quick-profile step in benchmarks/bench_throughput.py); every tensor we allocate is written before it is
+        # read, so results are bit-identical without the fill
+        torch.utils.deterministic.fill_uninitialized_memory = False
         torch.backends.cudnn.benchmark = False
         torch.backends.cudnn.deterministic = True
 

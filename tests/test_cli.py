@@ -85,7 +85,7 @@ def test_cli_train_resolves_exactly_the_grids_run(tmp_path, profile, method, coa
     assert Path(meta["init_from"]).relative_to(lf["out_dir"]) == \
         Path(spec["kwargs"]["init_from"]).relative_to(spec["init"]["out_dir"])
     if profile == "quick":  # the case: 260 L_f steps, then 40 DML steps
-        assert lf["steps"] == 300 and lf["keep_steps"] == (260,) and meta["steps"] == 40
+        assert lf["steps"] == 300 and 260 in lf["keep_steps"] and meta["steps"] == 40
         assert meta["init_from"].endswith("checkpoints/step-0000260")
     # --from-scratch and --init-from opt out of the warm start
     (alone,) = _plan(*argv, "--from-scratch")
