@@ -102,8 +102,10 @@ PROFILES: dict[str, dict[str, Any]] = {
         "train": _train(260, 40, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, warm_start=260, curve_every=50,
                         augment=_AUGMENT),
         "curve": {"max_frames": 24},  # notebook 02's learning curve: frames per video scored at each kept step
-        # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md): RMSE 6378 mm
-        # without OA; 6153 / 5741 / 4867 / 4000 / 3435 / 3635 / 5837 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 / 3e-3 / 1e-2.
+        # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md). Re-measured with
+        # the competent model of issue 12: RMSE / MAE 2661 / 1062 mm without OA; 2661 / 1062, 2661 / 1061,
+        # 2661 / 1059, 2662 / 1056, 2648 / 1045 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 (OA now refines, -0.5 % RMSE,
+        # as the paper's L_f+OA: -0.6 %). The first model: 6378 without OA, 3435 at 1e-3 (OA repaired it).
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
     },
