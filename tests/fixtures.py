@@ -25,9 +25,24 @@ __all__ = [
     "write_vkitti2_tree",
     "write_void_tree",
     "truncate_file",
+    "ListSequence",
 ]
 
 DEFAULT_K = np.array([[30.0, 0.0, 19.5], [0.0, 31.0, 11.5], [0.0, 0.0, 1.0]])
+
+
+class ListSequence:
+    """An in-memory video (``name``, ``len``, items), as :func:`metacomp_lite.data.load_sequences` gives; items may
+    be edited (e.g. to inject a NaN)."""
+
+    def __init__(self, name, items):
+        self.name, self.items = name, items
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        return self.items[i]
 
 
 def write_png16(path: Path, raw: np.ndarray) -> Path:

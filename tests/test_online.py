@@ -16,23 +16,12 @@ from metacomp_lite.metrics import depth_metrics
 from metacomp_lite.model import build_model
 from metacomp_lite.online import EVAL_PRESETS, adapt_online, evaluate
 
+from fixtures import ListSequence
 from conftest import TINY_MODEL
 
 LR = 1e-3
 
 
-class ListSequence:
-    """An in-memory sequence (frames may be edited, e.g. to inject a NaN)."""
-
-    def __init__(self, name, items):
-        self.name = name
-        self.items = items
-
-    def __len__(self):
-        return len(self.items)
-
-    def __getitem__(self, i):
-        return self.items[i]
 
 
 @pytest.fixture(scope="module")

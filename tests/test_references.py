@@ -15,21 +15,10 @@ from metacomp_lite import references as REF
 from metacomp_lite import report as R
 from metacomp_lite.metrics import depth_metrics
 
+from fixtures import ListSequence
 from conftest import TINY_MODEL
 
 
-class ListSequence:
-    """An in-memory video: items with ``sparse`` and ``gt`` (1,H,W) metres (and image, K for the model)."""
-
-    def __init__(self, name, items):
-        self.name = name
-        self.items = items
-
-    def __len__(self):
-        return len(self.items)
-
-    def __getitem__(self, i):
-        return self.items[i]
 
 
 def _item(sparse, gt, frame, image=None):

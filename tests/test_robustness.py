@@ -51,6 +51,7 @@ from metacomp_lite.meta import bml_step, dml_step
 from metacomp_lite.model import build_model
 from metacomp_lite.online import adapt_online
 
+from fixtures import ListSequence
 from conftest import TINY_MODEL
 
 try:
@@ -228,17 +229,6 @@ def _video(n: int, *, h: int = 24, w: int = 40, seed: int = 0, sparse: bool = Tr
     return frames
 
 
-class ListSequence:
-    """An in-memory sequence (``name``, ``len``, items) for adapt_online."""
-
-    def __init__(self, name, items):
-        self.name, self.items = name, items
-
-    def __len__(self):
-        return len(self.items)
-
-    def __getitem__(self, i):
-        return self.items[i]
 
 
 @pytest.fixture(scope="module")
