@@ -160,6 +160,8 @@ def train_plan(args: argparse.Namespace) -> list[dict[str, Any]]:
             kw[key] = getattr(args, flag)
     if args.first_order:
         kw["first_order"] = True
+    if getattr(args, "inner_rule", None) and args.method != "lf":
+        kw["inner_rule"] = args.inner_rule
     if args.amp:
         kw["amp"] = args.amp
     plan.append(kw)
@@ -322,6 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--lr", type=float)
     tr.add_argument("--alpha", type=float)
     tr.add_argument("--first-order", action="store_true")
+    tr.add_argument("--inner-rule", choices=["paper", "matched"],
+                    help="bml/dml inner step: paper (SGD at alpha, the default) or matched (the displacement of "
+                         "Adam's first step at lr = alpha; give --alpha the online rate, e.g. 1e-3)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--amp", choices=["auto", "bf16", "fp16"],

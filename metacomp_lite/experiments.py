@@ -181,6 +181,8 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
     hp = dict(ctx.profile["train"][method])
     warm = hp.pop("init_from_lf", False) and method != "lf"
     init_step = hp.pop("init_step", None)
+    if hp.get("inner_rule", "paper") == "paper":  # the default stays out of the key: old run hashes unchanged
+        hp.pop("inner_rule", None)
     data = source_spec(ctx, source, train_density)
     model_config = {**ctx.profile["model"], "use_coarse": use_coarse}
     init = (run_spec(ctx, method="lf", use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
@@ -234,7 +236,8 @@ def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[st
                 steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"], lr=hp["lr"],
                 alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed, device=device,
                 ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())), init_from=init_from,
-                **({"augment": dict(hp["augment"])} if hp.get("augment") else {}))
+                **({"augment": dict(hp["augment"])} if hp.get("augment") else {}),
+                **({"inner_rule": hp["inner_rule"]} if hp.get("inner_rule", "paper") != "paper" else {}))
 
 
 def _portable(ctx: Context, data: dict[str, Any]) -> dict[str, Any]:

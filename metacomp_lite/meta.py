@@ -5,6 +5,11 @@ steps are ``theta' = theta - alpha * grad`` with ``torch.autograd.grad(create_gr
 gradient flows through the inner step (second-order MAML). ``first_order=True`` detaches the inner gradient
 (FOMAML): the outer gradient is then the gradient of L_out at the adapted parameters.
 
+``inner_rule`` (:data:`INNER_RULES`, all in :func:`sgd_update`): ``"paper"`` (default) is the SGD step above;
+``"matched"`` rescales the gradient of each parameter group (coarse / depth / pose) so that the step moves the
+group as far as the first Adam step of online adaptation at lr = ``alpha`` does (docs/decisions.md, "Inner update
+rule").
+
 No third-party meta-learning library is used (higher, learn2learn and torchopt are unmaintained); torch 2.15
 supports double backward through ``grid_sample``, which the photometric warp needs.
 
@@ -24,6 +29,7 @@ here is a sum over items, the distributed step equals the single-process one up 
 
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, Sequence
 
 import torch
@@ -67,23 +73,68 @@ def coarse_and_pose_with(model: torch.nn.Module, params: Params, D: dict[str, An
     return {"coarse": coarse, "confidence": conf, "T_t_to_s": T, "pose_vec": vec, "depth": None}
 
 
+#: Inner update rules (:func:`sgd_update`, docs/decisions.md "Inner update rule"):
+#: ``"paper"``: SGD, theta' = theta - alpha * g (Algorithms 1 and 2 literally);
+#: ``"matched"``: per parameter group (coarse / depth / pose), theta' = theta - alpha * sqrt(n) * g / ||g||
+#: with the scale sqrt(n) / ||g|| detached: the displacement norm of Adam's first step at lr = alpha, i.e. of
+#: the first online step that meta-training prepares for (set alpha to the online rate gamma).
+INNER_RULES = ("paper", "matched")
+#: torch.optim.Adam's default eps: the matched rule counts an element with |g| ~ eps as Adam's first step does.
+ADAM_EPS = 1e-8
+
+
+def _check_rule(rule: str) -> None:
+    if rule not in INNER_RULES:
+        raise ValueError(f"inner_rule must be one of {INNER_RULES}, got {rule!r}")
+
+
 def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: float,
-               first_order: bool, grad_reduce: GradReduce | None = None) -> Params:
-    """One differentiable SGD step on the parameters ``names``: theta' = theta - alpha * d loss / d theta.
+               first_order: bool, grad_reduce: GradReduce | None = None, rule: str = "paper",
+               group_of: Callable[[str], str] | None = None) -> Params:
+    """One differentiable inner step on the parameters ``names`` (the single place the inner step is taken).
+
+    ``rule="paper"``: SGD, theta' = theta - alpha * d loss / d theta.
+    ``rule="matched"``: for every parameter group G (``group_of(name)``; one group when None),
+    theta'_G = theta_G - s_G * g_G with s_G = alpha * sqrt(n_G) / ||g_G|| *detached*, where
+    n_G = sum_i (|g_i| / (|g_i| + eps))^2 (the number of elements with a non-zero gradient, eps = Adam's 1e-8), so
+    ||theta'_G - theta_G|| = alpha * sqrt(n_G) is exactly the norm of Adam's first step from fresh moments,
+    lr * g / (|g| + eps) ~ lr * sign(g) elementwise, at lr = alpha. The step stays linear in g (direction -g, not
+    -sign(g), whose derivative is 0), so the outer gradient keeps the second-order term s_G * H * v. Elements whose
+    gradient is exactly zero (e.g. layers behind a zero-initialised output layer) do not move, as under Adam.
 
     Parameters not in ``names`` are passed through unchanged (the same tensor objects). With
     ``first_order`` the gradient is detached, so d theta' / d theta = I. ``grad_reduce`` (data parallel)
-    replaces the gradients by their sum over the ranks before the step (differentiably unless first order).
+    replaces the gradients by their sum over the ranks before the step (differentiably unless first order);
+    the matched scale is computed from the summed gradient, so every rank takes the same step.
     """
+    _check_rule(rule)
     targets = [params[n] for n in names]
     grads = torch.autograd.grad(loss, targets, create_graph=not first_order, allow_unused=True)
     if grad_reduce is not None:
         grads = grad_reduce([g.detach() if (first_order and g is not None) else g for g in grads], targets)
+    grads = [None if g is None else (g.detach() if first_order else g) for g in grads]
+    scale: dict[str, Any] = {}
+    if rule == "matched":
+        sq: dict[str, torch.Tensor] = {}
+        count: dict[str, torch.Tensor] = {}
+        for n, g in zip(names, grads):
+            if g is None:
+                continue
+            key = group_of(n) if group_of is not None else "all"
+            a = g.detach().double().abs()
+            sq[key] = sq.get(key, 0.0) + a.pow(2).sum()
+            count[key] = count.get(key, 0.0) + (a / (a + ADAM_EPS)).pow(2).sum()
+        for key, s2 in sq.items():
+            norm = float(s2.sqrt())
+            scale[key] = alpha * math.sqrt(float(count[key])) / norm if norm > 0.0 and math.isfinite(norm) else 0.0
     new = dict(params)
     for n, p, g in zip(names, targets, grads):
         if g is None:  # a parameter the loss does not reach keeps its value
             continue
-        new[n] = p - alpha * (g.detach() if first_order else g)
+        if rule == "paper":
+            new[n] = p - alpha * g
+        else:
+            new[n] = p - scale[group_of(n) if group_of is not None else "all"] * g
     return new
 
 
@@ -98,11 +149,12 @@ def group_names(model: torch.nn.Module, params: Params, *groups: str) -> list[st
 def bml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, alpha: float,
               first_order: bool = False, lam: float = DEF.LAMBDA_C, reduction: str = "sum",
               loss_kwargs: dict[str, Any] | None = None,
-              grad_reduce: GradReduce | None = None) -> tuple[Params, torch.Tensor]:
+              grad_reduce: GradReduce | None = None, inner_rule: str = "paper") -> tuple[Params, torch.Tensor]:
     """Algorithm 1, inner loop: L_in = sum_i L_{f+c}(theta, D_t^i); theta_{t+1} = theta - alpha grad L_in.
 
     Without CoarseNet (the "(-)" models) L_c does not exist and the inner loss is L_f.
-    Returns (adapted parameters, L_in).
+    ``inner_rule``: the form of the step (:data:`INNER_RULES`, :func:`sgd_update`; ``"matched"`` normalises
+    each of the three groups separately). Returns (adapted parameters, L_in).
     """
     kw = dict(loss_kwargs or {})
     out = forward_with(model, params, D_t)
@@ -111,18 +163,20 @@ def bml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
     else:
         l_in = loss_f(out, D_t, reduction=reduction, **_only_f(kw))
     return sgd_update(params, l_in, list(params), alpha=alpha, first_order=first_order,
-                      grad_reduce=grad_reduce), l_in
+                      grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of), l_in
 
 
 def bml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,
                    first_order: bool = False, lam: float = DEF.LAMBDA_C, reduction: str = "sum",
                    loss_kwargs: dict[str, Any] | None = None,
-                   grad_reduce: GradReduce | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+                   grad_reduce: GradReduce | None = None,
+                   inner_rule: str = "paper") -> tuple[torch.Tensor, dict[str, float]]:
     """L_out(theta - alpha grad L_in(theta; D_t); D_{t+1}) as a differentiable function of ``params``.
 
     With ``grad_reduce`` the returned loss and the logged values are this rank's share (its items' sum)."""
     fast, l_in = bml_inner(model, params, pair_t(batch), alpha=alpha, first_order=first_order, lam=lam,
-                           reduction=reduction, loss_kwargs=loss_kwargs, grad_reduce=grad_reduce)
+                           reduction=reduction, loss_kwargs=loss_kwargs, grad_reduce=grad_reduce,
+                           inner_rule=inner_rule)
     D1 = pair_t1(batch)
     l_out = loss_f(forward_with(model, fast, D1, copy_buffers=False), D1, reduction=reduction,
                    **_only_f(loss_kwargs or {}))
@@ -132,7 +186,9 @@ def bml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any]
 def bml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, Any], *,
              alpha: float, first_order: bool = False, grad_reduce: GradReduce | None = None,
              **kw: Any) -> dict[str, float]:
-    """One BML optimisation (Algorithm 1 for one batch): inner SGD step, outer Adam step on theta.
+    """One BML optimisation (Algorithm 1 for one batch): inner step, outer Adam step on theta.
+
+    ``inner_rule`` (passed on in ``kw``; default ``"paper"``, SGD): see :func:`sgd_update`.
 
     ``grad_reduce`` (data parallel): the inner and the outer gradients are summed over the ranks; the returned
     values are this rank's share (sum them over the ranks for the batch's)."""
@@ -145,14 +201,17 @@ def bml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: di
 def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, alpha: float,
               first_order: bool = False, reduction: str = "sum",
               loss_kwargs: dict[str, Any] | None = None,
-              grad_reduce: GradReduce | None = None) -> tuple[Params, Params, dict[str, torch.Tensor]]:
+              grad_reduce: GradReduce | None = None,
+              inner_rule: str = "paper") -> tuple[Params, Params, dict[str, torch.Tensor]]:
     """Algorithm 2, inner loop, two steps.
 
     Step 1: L_in1 = sum_i L_c(theta^c, theta^p; D_t^i); theta^c_{t+1} = theta^c - alpha grad_{theta^c} L_in1.
     Step 2: L_in2 = sum_i L_f(theta^c_{t+1}, theta^d, theta^p; D_t^i);
             theta^{d,p}_{t+1} = theta^{d,p} - alpha grad_{theta^{d,p}} L_in2.
 
-    Returns (parameters after step 1, parameters after step 2, {"loss_in1", "loss_in2"}).
+    ``inner_rule``: the form of both steps (:func:`sgd_update`; ``"matched"``: step 1 moves CoarseNet by
+    alpha * sqrt(n_coarse), step 2 DepthNet and PoseNet each by alpha * sqrt(n) of its own group, as the two Adam
+    steps of Eq. 7 do on a fresh optimiser). Returns (parameters after step 1, parameters after step 2, {"loss_in1", "loss_in2"}).
     """
     if model.coarse_net is None:
         raise ValueError("DML needs CoarseNet: its first inner step adapts CoarseNet with L_c "
@@ -161,7 +220,7 @@ def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
     out1 = coarse_and_pose_with(model, params, D_t)
     l_in1 = loss_c(out1, D_t, reduction=reduction, **_only_c(kw))
     after1 = sgd_update(params, l_in1, group_names(model, params, "coarse"), alpha=alpha, first_order=first_order,
-                        grad_reduce=grad_reduce)
+                        grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of)
     # Step 2's forward: CoarseNet with its adapted weights, then DepthNet. PoseNet's weights and inputs are those
     # of step 1, so its output (still a function of theta^p in the graph) is reused instead of recomputed.
     state = _state(model, after1, copy_buffers=True)
@@ -171,17 +230,19 @@ def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
             "pose_vec": out1["pose_vec"]}
     l_in2 = loss_f(out2, D_t, reduction=reduction, **_only_f(kw))
     after2 = sgd_update(after1, l_in2, group_names(model, after1, "depth", "pose"), alpha=alpha,
-                        first_order=first_order, grad_reduce=grad_reduce)
+                        first_order=first_order, grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of)
     return after1, after2, {"loss_in1": l_in1, "loss_in2": l_in2}
 
 
 def dml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,
                    first_order: bool = False, reduction: str = "sum",
                    loss_kwargs: dict[str, Any] | None = None,
-                   grad_reduce: GradReduce | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+                   grad_reduce: GradReduce | None = None,
+                   inner_rule: str = "paper") -> tuple[torch.Tensor, dict[str, float]]:
     """L_out = sum_i L_f(theta_{t+1}; D_{t+1}^i) with theta_{t+1} from :func:`dml_inner`."""
     _, fast, inner = dml_inner(model, params, pair_t(batch), alpha=alpha, first_order=first_order,
-                               reduction=reduction, loss_kwargs=loss_kwargs, grad_reduce=grad_reduce)
+                               reduction=reduction, loss_kwargs=loss_kwargs, grad_reduce=grad_reduce,
+                               inner_rule=inner_rule)
     D1 = pair_t1(batch)
     l_out = loss_f(forward_with(model, fast, D1, copy_buffers=False), D1, reduction=reduction,
                    **_only_f(loss_kwargs or {}))
@@ -192,7 +253,9 @@ def dml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any]
 def dml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: dict[str, Any], *,
              alpha: float, first_order: bool = False, grad_reduce: GradReduce | None = None,
              **kw: Any) -> dict[str, float]:
-    """One DML optimisation (Algorithm 2 for one batch): two inner SGD steps, outer Adam step on theta.
+    """One DML optimisation (Algorithm 2 for one batch): two inner steps, outer Adam step on theta.
+
+    ``inner_rule`` (passed on in ``kw``; default ``"paper"``, SGD): see :func:`sgd_update`.
 
     ``grad_reduce``: as :func:`bml_step`."""
     return _outer_step(dml_outer_loss, model, optimizer, batch, alpha=alpha, first_order=first_order,

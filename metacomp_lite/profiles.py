@@ -39,7 +39,7 @@ _MODEL_PAPER = {"layers": 34, "width": 1.0, "pose_layers": 18, "pose_width": 1.0
 def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: float, meta_lr: float,
            epochs_lf: int | None = None, epochs_meta: int | None = None, ckpt_every: int = 50,
            warm_start: int | None = None, curve_every: int | None = None,
-           augment: dict[str, float] | None = None) -> dict[str, Any]:
+           augment: dict[str, float] | None = None, inner_rule: str = "paper") -> dict[str, Any]:
     """Training hyper-parameters of the three methods (baseline L_f, BML, DML).
 
     ``warm_start=N``: meta-training starts from step N of the L_f run of the same cell, and the L_f run lasts
@@ -47,6 +47,9 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
     None: everything from scratch (the paper profile). ``curve_every=K``: the L_f run also keeps its checkpoints
     every K steps, for the learning curve of notebook 02. ``augment``: colour jitter and flip of every method's
     training triplets (:func:`metacomp_lite.augment.augment_triplets`), the same for every method.
+    ``inner_rule``: BML/DML's inner step (:data:`metacomp_lite.meta.INNER_RULES`; "paper" = SGD at ``alpha``;
+    "matched" = Adam's first-step displacement at lr = ``alpha``, so give it the online rate as ``alpha``).
+    Every profile keeps "paper" for now (docs/decisions.md, "Inner update rule").
     """
     total_lf = steps_lf + (steps_meta if warm_start else 0)
     lf = {"steps": total_lf, "epochs": epochs_lf, "batch_size": batch, "lr": lr, "ckpt_every": ckpt_every}
@@ -56,7 +59,7 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
         lf["keep_steps"] = sorted(keep)
     meta = {"steps": steps_meta, "epochs": epochs_meta, "batch_size": batch, "lr": meta_lr, "alpha": alpha,
             "first_order": False, "ckpt_every": ckpt_every, "init_from_lf": bool(warm_start),
-            "init_step": warm_start}
+            "init_step": warm_start, "inner_rule": inner_rule}
     if augment:
         lf["augment"] = meta["augment"] = dict(augment)
     return {"lf": lf, "bml": dict(meta), "dml": dict(meta)}

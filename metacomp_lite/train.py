@@ -38,7 +38,7 @@ from .augment import augment_triplets
 from .data import TripletDataset, load_sequences, pair_t
 from .geometry import pose_vec_to_mat
 from .losses import loss_f
-from .meta import GradReduce, bml_step, dml_step, reduce_param_grads
+from .meta import INNER_RULES, GradReduce, bml_step, dml_step, reduce_param_grads
 from .model import build_model
 from .utils import resolve_device, seed_everything, to_device
 
@@ -166,7 +166,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
           init_from: str | None = None,
           loss_kwargs: dict[str, Any] | None = None, progress: bool = True,
           stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None,
-          amp: bool | str = False, augment: dict[str, float] | None = None) -> Path:
+          amp: bool | str = False, augment: dict[str, float] | None = None,
+          inner_rule: str = "paper") -> Path:
     """Train one model and return its run folder.
 
     Args:
@@ -180,6 +181,10 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         lr: Adam learning rate (baseline: the paper's 1e-4; meta: the outer rate beta).
         alpha: inner SGD rate of BML/DML (paper 1e-7; ignored by ``lf``).
         first_order: FOMAML instead of second-order MAML (BML/DML).
+        inner_rule: the form of BML/DML's inner step (:data:`metacomp_lite.meta.INNER_RULES`):
+            ``"paper"`` (SGD at ``alpha``, Algorithms 1 and 2) or ``"matched"`` (per group, the displacement
+            norm of Adam's first step at lr = ``alpha``: set ``alpha`` to the online rate; docs/decisions.md,
+            "Inner update rule"). In ``config.json`` only when not ``"paper"``.
         seed: seeds the initial weights and the data order.
         device: ``"auto"`` (CUDA when present), ``"cpu"`` or ``"cuda[:i]"``.
         ckpt_every: write a checkpoint every this many steps (and at the end).
@@ -207,6 +212,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if inner_rule not in INNER_RULES:
+        raise ValueError(f"inner_rule must be one of {INNER_RULES}, got {inner_rule!r}")
     if method == "dml" and not model_config.get("use_coarse", True):
         raise ValueError("DML adapts CoarseNet in its first inner step; it needs use_coarse=True")
     out = Path(out_dir)
@@ -225,6 +232,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
                          loss_kwargs=dict(loss_kwargs or {}))
     if amp_dtype is not None:  # only when on, so that the configs (and hashes) of fp32 runs are unchanged
         config["amp"] = amp
+    if inner_rule != "paper":  # likewise only when not the default (old run hashes unchanged)
+        config["inner_rule"] = inner_rule
     if augment:  # likewise only when on
         config["augment"] = {k: float(v) for k, v in sorted(dict(augment).items())}
     if keep_steps:
@@ -288,7 +297,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             batch = to_device(default_collate([ds[i] for i in idx]), dev)
             if augment:  # drawn for the global batch; this rank applies the draws of its slice [lo, hi)
                 batch = augment_triplets(batch, seed=seed, step=step, first=lo, total=batch_size, **augment)
-            info = step_fn(model, optimizer, batch, alpha=alpha, first_order=first_order, kw=kw, **dp)
+            info = step_fn(model, optimizer, batch, alpha=alpha, first_order=first_order, kw=kw,
+                           inner_rule=inner_rule, **dp)
             if dist_on:
                 info = distributed.sum_floats(info, device=dev)  # the ranks' shares -> the global batch's values
                 if has_bn:
@@ -330,18 +340,22 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     return out
 
 
-def _lf(model, optimizer, batch, *, alpha, first_order, kw, **dp):  # noqa: ARG001 - uniform step signature
+def _lf(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", **dp):  # noqa: ARG001 - uniform
     return baseline_step(model, optimizer, batch, **dp,
                          **{k: v for k, v in kw.items() if k in ("w_sd", "w_ph", "w_sm")})
 
 
-def _bml(model, optimizer, batch, *, alpha, first_order, kw, grad_reduce=None, global_batch=None):  # noqa: ARG001
+def _bml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", grad_reduce=None,
+         global_batch=None):  # noqa: ARG001
     return bml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
+                    inner_rule=inner_rule,
                     lam=kw.get("lam", DEF.LAMBDA_C), loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 
-def _dml(model, optimizer, batch, *, alpha, first_order, kw, grad_reduce=None, global_batch=None):  # noqa: ARG001
+def _dml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", grad_reduce=None,
+         global_batch=None):  # noqa: ARG001
     return dml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
+                    inner_rule=inner_rule,
                     loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 
