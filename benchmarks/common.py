@@ -389,7 +389,10 @@ def table_rows(res: dict[str, Any]) -> list[tuple[str, str, str, str, str]]:
         unit = goal["unit"] if goal else "ratio"
 
         def show(v: float | None) -> str:
-            return "-" if v is None else f"{v:.3f}" + (" GiB" if unit == "GiB" else "x")
+            if v is None:
+                return "-"
+            text = f"{v:.3f}" if v == 0 or abs(v) >= 0.01 else f"{v:.2e}"  # small diagnostics stay readable
+            return text + (" GiB" if unit == "GiB" else "x")
 
         unsure = key in res.get("unreliable", [])
         rows.append((f"{res['name']}: {key}", show(value), show(res.get("ratios_min", {}).get(key)),

@@ -1,4 +1,4 @@
-"""Run the benchmarks (data, training, online, throughput), write ``<out>/<name>.json``, print a table.
+"""Run the benchmarks (data, training, online, throughput, inner step), write ``<out>/<name>.json``, print a table.
 
 ``make bench`` runs ``python benchmarks/run_all.py --profile quick --out benchmarks/results``. A missed goal
 is printed (``NO`` in the table and a line below it), and so is a ratio whose two estimators disagree
@@ -19,12 +19,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_data  # noqa: E402
+import bench_inner_step  # noqa: E402
 import bench_online  # noqa: E402
 import bench_throughput  # noqa: E402
 import bench_train  # noqa: E402
 import common  # noqa: E402
 
-BENCHES = {"data": bench_data, "train": bench_train, "online": bench_online, "throughput": bench_throughput}
+BENCHES = {"data": bench_data, "train": bench_train, "online": bench_online, "throughput": bench_throughput,
+           "inner": bench_inner_step}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,6 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     bench_train.add_args(parser)
     bench_online.add_args(parser)
     bench_throughput.add_args(parser)
+    bench_inner_step.add_args(parser)
     parser.add_argument("--only", default=",".join(BENCHES),
                         help=f"comma-separated subset of {','.join(BENCHES)} (default: all)")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 when a goal is missed")
@@ -43,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--only: unknown benchmarks {unknown}; expected some of {list(BENCHES)}")
     shared = common.settings_from_args(args)
     extra = {"train": bench_train.options_from_args(args), "online": bench_online.options_from_args(args),
-             "throughput": bench_throughput.options_from_args(args), "data": {}}
+             "throughput": bench_throughput.options_from_args(args), "data": {},
+             "inner": bench_inner_step.options_from_args(args)}
     results = []
     for name in only:
         t0 = time.perf_counter()

@@ -78,7 +78,9 @@ def coarse_and_pose_with(model: torch.nn.Module, params: Params, D: dict[str, An
 #: ``"matched"``: per parameter group (coarse / depth / pose), theta' = theta - alpha * sqrt(n) * g / ||g||
 #: with the scale sqrt(n) / ||g|| detached: the displacement norm of Adam's first step at lr = alpha, i.e. of
 #: the first online step that meta-training prepares for (set alpha to the online rate gamma).
-INNER_RULES = ("paper", "matched")
+#: ``"adam"``: elementwise, theta' = theta - alpha * g / (|g| + eps) with |g| + eps detached: Adam's first step
+#: itself (value exact), differentiable with the second moment held constant.
+INNER_RULES = ("paper", "matched", "adam")
 #: torch.optim.Adam's default eps: the matched rule counts an element with |g| ~ eps as Adam's first step does.
 ADAM_EPS = 1e-8
 
@@ -101,6 +103,10 @@ def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: f
     lr * g / (|g| + eps) ~ lr * sign(g) elementwise, at lr = alpha. The step stays linear in g (direction -g, not
     -sign(g), whose derivative is 0), so the outer gradient keeps the second-order term s_G * H * v. Elements whose
     gradient is exactly zero (e.g. layers behind a zero-initialised output layer) do not move, as under Adam.
+
+    ``rule="adam"``: theta' = theta - alpha * g / (|g| + eps), the denominator detached: the value of Adam's first
+    step from fresh moments elementwise (not only its norm), so no single weight moves by more than alpha; the outer
+    gradient keeps alpha * diag(1 / (|g| + eps)) * H * v (the second moment treated as a constant).
 
     Parameters not in ``names`` are passed through unchanged (the same tensor objects). With
     ``first_order`` the gradient is detached, so d theta' / d theta = I. ``grad_reduce`` (data parallel)
@@ -133,6 +139,8 @@ def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: f
             continue
         if rule == "paper":
             new[n] = p - alpha * g
+        elif rule == "adam":
+            new[n] = p - alpha * g / (g.detach().abs() + ADAM_EPS)
         else:
             new[n] = p - scale[group_of(n) if group_of is not None else "all"] * g
     return new

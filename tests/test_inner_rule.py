@@ -60,9 +60,9 @@ def _group_stats(model, before: dict, after: dict) -> dict[str, tuple[float, flo
 
 def test_rules_are_declared_and_checked(setup):
     model, params, batch = setup
-    assert INNER_RULES == ("paper", "matched")
+    assert INNER_RULES == ("paper", "matched", "adam")
     with pytest.raises(ValueError, match="inner_rule"):
-        bml_inner(model, params, pair_t(batch), alpha=GAMMA, inner_rule="adam")
+        bml_inner(model, params, pair_t(batch), alpha=GAMMA, inner_rule="sgd")
 
 
 def test_paper_rule_is_unchanged_sgd(setup):
@@ -218,3 +218,46 @@ def test_profiles_keep_the_paper_rule_and_old_run_keys():
     kw = X.train_arguments(prof, method="bml", data={"kind": "vkitti2", "root": "/x"}, out_dir="/y",
                            use_coarse=True, seed=0, device="cpu", lf_run="/z")
     assert kw["inner_rule"] == "matched"
+
+
+def test_bench_inner_step_reports_every_group_rule_and_target(tmp_path):
+    """benchmarks/bench_inner_step.py at a tiny size: the keys of its JSON (no numeric targets asserted here)."""
+    import sys  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    bench = Path(__file__).resolve().parents[1] / "benchmarks"
+    sys.path.insert(0, str(bench))
+    try:
+        import bench_inner_step  # noqa: PLC0415
+        import common  # noqa: PLC0415
+
+        threads = torch.get_num_threads()
+        res = bench_inner_step.run(profile="smoke", threads=1, height=16, width=32, batch=2, model_width=0.0625,
+                                   warm_steps=1)
+        torch.set_num_threads(threads)
+        path = common.write_result(tmp_path, res)
+    finally:
+        sys.path.remove(str(bench))
+    assert path.name == "inner_step.json"
+    for rule in INNER_RULES:
+        assert set(res["targets"][rule]) == {"displacement_within_3x", "metagrad_diff_at_least_1pct"}
+        assert math.isfinite(res["ratios"][f"metagrad_{rule}_bml_vs_dml"])
+        for m in ("bml", "dml"):
+            for g in GROUPS:
+                assert res["ratios"][f"{m}_{rule}_{g}_inner_over_online"] >= 0.0
+    assert res["targets"]["matched"]["displacement_within_3x"] and res["targets"]["adam"]["displacement_within_3x"]
+
+
+def test_adam_rule_is_adams_first_step_elementwise(setup):
+    model, params, batch = setup
+    from metacomp_lite.losses import loss_fc  # noqa: PLC0415
+    D = pair_t(batch)
+    net = build_model(use_coarse=True, **TINY_MODEL)
+    net.load_state_dict({k: v.detach() for k, v in params.items()}, strict=False)
+    opt = torch.optim.Adam(net.parameters(), lr=GAMMA)
+    loss_fc(net(D), D, reduction="sum").backward()
+    opt.step()
+    fast, _ = bml_inner(model, params, D, alpha=GAMMA, inner_rule="adam")
+    for k, p in net.named_parameters():
+        assert float((fast[k].detach() - p.detach()).abs().max()) <= 2e-2 * GAMMA, k  # Adam: sqrt(v) + eps, float32
+    assert all(float((fast[k] - params[k]).abs().max()) <= GAMMA * (1 + 1e-3) for k in params)  # float32 ulps
