@@ -324,9 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--lr", type=float)
     tr.add_argument("--alpha", type=float)
     tr.add_argument("--first-order", action="store_true")
-    tr.add_argument("--inner-rule", choices=["paper", "matched"],
-                    help="bml/dml inner step: paper (SGD at alpha, the default) or matched (the displacement of "
-                         "Adam's first step at lr = alpha; give --alpha the online rate, e.g. 1e-3)")
+    tr.add_argument("--inner-rule", choices=["paper", "matched", "adam"],
+                    help="bml/dml inner step: paper (SGD at alpha, the default), matched (the norm of Adam's first "
+                         "step at lr = alpha) or adam (Adam's first step itself); give --alpha the online rate, e.g. 1e-3")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--amp", choices=["auto", "bf16", "fp16"],
