@@ -513,7 +513,8 @@ def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
         store: the result store DataFrame.
         results_dir: the results folder the store's ``frames_csv`` paths are relative to.
         labels: row labels wanted; a label not in the store is left out of the result.
-        source, train_density, target, test_density, condition: the cell (defaults: Table I's).
+        source, train_density, target, test_density, condition: the cell (defaults: Table I's;
+            ``train_density=report._ANY`` matches any, as the source-free reference fills need).
         seed: which seed; None = the smallest seed of each cell.
     Returns:
         ``{label: DataFrame}`` with columns video, frame, index, mae, rmse, imae, irmse, loss, skipped, seconds.
@@ -553,37 +554,18 @@ def reference_frames_from_store(store: pd.DataFrame, results_dir: str | os.PathL
     Returns:
         ``{label: DataFrame}`` (columns as :func:`frames_from_store`).
     """
-    from .report import FILL_REFERENCE_ROWS, REFERENCE_SOURCE
+    from .report import _ANY, FILL_REFERENCE_ROWS, REFERENCE_SOURCE
 
     out: dict[str, pd.DataFrame] = {}
     fills = [lab for lab in labels if lab in FILL_REFERENCE_ROWS]
     others = [lab for lab in labels if lab not in FILL_REFERENCE_ROWS]
     if fills:
-        out.update(_frames_any_density(store, results_dir, fills, source=REFERENCE_SOURCE, target=target,
-                                       test_density=test_density, condition=condition))
+        out.update(frames_from_store(store, results_dir, labels=fills, source=REFERENCE_SOURCE, train_density=_ANY,
+                                     target=target, test_density=test_density, condition=condition))
     if others:
         out.update(frames_from_store(store, results_dir, labels=others, source=source, train_density=train_density,
                                      target=target, test_density=test_density, condition=condition, seed=seed))
     return {lab: out[lab] for lab in labels if lab in out}
-
-
-def _frames_any_density(store: pd.DataFrame, results_dir: str | os.PathLike, labels: Sequence[str], *, source: str,
-                        target: str, test_density: float | None, condition: str) -> dict[str, pd.DataFrame]:
-    from .report import _ANY, _index, _pick
-
-    df = _index(store)
-    out: dict[str, pd.DataFrame] = {}
-    for lab in labels:
-        rows = _pick(df, lab, source=source, target=target, train_density=_ANY, test_density=test_density,
-                     condition=condition)
-        if rows.empty:
-            continue
-        row = rows.sort_values("seed").iloc[0]
-        path = Path(results_dir) / str(row["frames_csv"])
-        if not path.exists():
-            raise FileNotFoundError(f"{path}: per-frame table of store row {lab!r} is missing")
-        out[lab] = pd.read_csv(path)
-    return out
 
 
 def _provenance_line(provenance: Mapping[str, Any] | str | None) -> str:
