@@ -21,15 +21,24 @@ __all__ = ["METRIC_NAMES", "depth_metrics", "video_means", "overall_means"]
 METRIC_NAMES = ("mae", "rmse", "imae", "irmse")
 
 
-def _as_image(x, name: str) -> np.ndarray:
+def as_depth_map(x, what: str, *, dtype=np.float64) -> np.ndarray:
+    """One ``(H,W)`` numpy copy of a depth map given as ``(H,W)``, ``(1,H,W)`` or ``(1,1,H,W)``, torch or numpy.
+
+    Args:
+        x: the map (any unit; the values are only cast).
+        what: names the map in the error, e.g. ``"depth_metrics: pred"``.
+        dtype: the numpy dtype of the copy.
+    Raises:
+        ValueError: for any other shape.
+    """
     if torch.is_tensor(x):
-        x = x.detach().to("cpu", torch.float64).numpy()
-    arr = np.asarray(x, dtype=np.float64)
+        x = x.detach().to("cpu", torch.float64).numpy()  # via float64: bf16 / fp16 tensors have no numpy twin
+    arr = np.array(x, dtype=dtype)  # a copy: the caller's map is never modified
     shape = arr.shape
     while arr.ndim > 2 and arr.shape[0] == 1:
         arr = arr[0]
     if arr.ndim != 2:
-        raise ValueError(f"depth_metrics: {name} must be one image of shape (H,W), (1,H,W) or (1,1,H,W), got {shape}")
+        raise ValueError(f"{what}: expected one depth map of shape (H,W), (1,H,W) or (1,1,H,W), got {shape}")
     return arr
 
 
@@ -54,8 +63,8 @@ def depth_metrics(pred, gt, min_depth: float = 0.0, max_depth: float | None = No
     Returns:
         ``{"mae", "rmse", "imae", "irmse"}`` as Python floats; all NaN when no pixel is valid.
     """
-    p = _as_image(pred, "pred")
-    g = _as_image(gt, "gt")
+    p = as_depth_map(pred, "depth_metrics: pred")
+    g = as_depth_map(gt, "depth_metrics: gt")
     if p.shape != g.shape:
         raise ValueError(f"depth_metrics: pred {p.shape} and gt {g.shape} must have the same shape")
     if not min_pred > 0:

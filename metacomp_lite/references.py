@@ -30,7 +30,7 @@ import pandas as pd
 import torch
 from scipy import ndimage
 
-from .metrics import overall_means, video_means
+from .metrics import as_depth_map, overall_means, video_means
 
 __all__ = ["REFERENCE_METHODS", "DIAMOND_KERNEL_5", "nearest_fill", "classical_fill", "fill",
            "evaluate_reference"]
@@ -50,15 +50,7 @@ _EMPTY = 0.1  # IP-Basic's threshold in the inverted map: a value below it (metr
 
 def _as_map(sparse: Any, fn: str) -> np.ndarray:
     """A float32 (H,W) copy of a depth map given as (H,W), (1,H,W) or (1,1,H,W), torch or numpy."""
-    if torch.is_tensor(sparse):
-        sparse = sparse.detach().to("cpu", torch.float32).numpy()
-    arr = np.array(sparse, dtype=np.float32)  # a copy: the caller's map is never modified
-    shape = arr.shape
-    while arr.ndim > 2 and arr.shape[0] == 1:
-        arr = arr[0]
-    if arr.ndim != 2:
-        raise ValueError(f"{fn}: expected one depth map of shape (H,W), (1,H,W) or (1,1,H,W), got {shape}")
-    return arr
+    return as_depth_map(sparse, fn, dtype=np.float32)
 
 
 def _valid(d: np.ndarray) -> np.ndarray:
