@@ -33,7 +33,7 @@ from .utils import config_hash
 REPO_ROOT = Path(__file__).resolve().parents[1]
 REAL_KITTI_SAMPLE = REPO_ROOT / "data" / "kitti_snippet"
 
-STORE_COLUMNS = ["key", "label", "method", "use_coarse", "oa", "source", "train_density", "target",
+STORE_COLUMNS = ["key", "profile", "label", "method", "use_coarse", "oa", "source", "train_density", "target",
                  "test_density", "condition", "seed", "mae", "rmse", "imae", "irmse", "n_videos", "n_frames",
                  "skipped", "frames_csv", "run_dir", "seconds"]
 
@@ -72,13 +72,15 @@ class Context:
             self.seeds = list(self.profile["seeds"])
 
 
-def context(profile: str | dict[str, Any], out_dir: str | os.PathLike, *, device: str = "auto",
+def context(profile: str | dict[str, Any], out_dir: str | os.PathLike | None = None, *, device: str = "auto",
             roots: dict[str, str | None] | None = None, progress: bool = True, seed: int | None = None) -> Context:
     """Build the shared context of a profile run.
 
     Args:
         profile: a profile name (``smoke``, ``quick``, ``full``, ``paper``) or a resolved profile dict.
         out_dir: the results folder (data in ``out_dir/data``, runs in ``out_dir/runs``, store in ``out_dir/store``).
+            None: ``results/<profile name>`` (relative to the working directory), so that each profile keeps its
+            own store (the notebooks' ``OUT_DIR = None``).
         device: ``auto`` / ``cpu`` / ``cuda``.
         roots: dataset roots overriding the stand-ins: keys ``vkitti2``, ``kitti``, ``void``, ``kitti_real``
             (a value of None keeps the default).
@@ -86,6 +88,11 @@ def context(profile: str | dict[str, Any], out_dir: str | os.PathLike, *, device
             ``[0, 1, 2]`` with ``seed=5`` gives ``[5, 6, 7]``). None: the profile's seeds.
     """
     prof = get_profile(profile) if isinstance(profile, str) else profile
+    if out_dir is None:
+        if not prof.get("name"):
+            raise ValueError("context: out_dir=None means results/<profile name>, but the profile has no 'name'; "
+                             "pass out_dir")
+        out_dir = Path("results") / str(prof["name"])
     out = Path(out_dir)
     default = {"vkitti2": out / "data" / "vkitti2", "kitti": out / "data" / "kitti", "void": out / "data" / "void",
                "kitti_real": REAL_KITTI_SAMPLE}
@@ -132,6 +139,7 @@ def curve_sets(ctx: Context, *, max_frames: int | None = None) -> dict[str, tupl
     Returns ``{name: (sequences, preset)}`` for :func:`metacomp_lite.curves.learning_curve`.
     """
     src = source_spec(ctx, "vkitti2", 0.05)
+    require_data(ctx, [src["root"], ctx.roots["kitti"]])
     src_seqs = load_sequences(src["kind"], src["root"], **{**src["options"], "conditions": ["clone"]})[:1]
     tgt_opts = {**target_spec(ctx, "kitti")[0]["options"], "split": "train"}
     tgt_seqs = load_sequences("kitti", ctx.roots["kitti"], **tgt_opts)
@@ -327,6 +335,17 @@ def _schedule(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | No
     total = len(train_jobs) + len(eval_jobs)
     if total == 0:
         return {}
+    try:
+        return _run_jobs(ctx, train_jobs, eval_jobs, threads, total)
+    except FileNotFoundError as err:  # a generated world that is not there yet: say how to make it
+        require_data(ctx, [kw["data"]["root"] for kw, _ in train_jobs.values() if isinstance(kw.get("data"), dict)]
+                     + [cell["data"]["root"] for cell, _ in eval_jobs.values()], cause=err)
+        raise
+
+
+def _run_jobs(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | None]],
+              eval_jobs: dict[str, tuple[dict[str, Any], str]], threads: int | None, total: int
+              ) -> dict[str, dict[str, Any]]:
     from tqdm.auto import tqdm  # noqa: PLC0415
 
     bar = tqdm(total=total, desc=f"{len(train_jobs)} training run(s), {len(eval_jobs)} evaluation(s)",
@@ -379,15 +398,46 @@ def _schedule(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | No
 
 # ------------------------------------------------------------------------------------------- store
 
+def profile_name(ctx: Context) -> str:
+    """The name of the context's profile (``""`` for a resolved profile dict without one)."""
+    return str(ctx.profile.get("name") or "")
+
+
 def read_store(ctx_or_path: Context | str | os.PathLike) -> pd.DataFrame:
-    """The result store as a DataFrame (empty, with the store's columns, when nothing ran yet)."""
+    """The result store as a DataFrame (empty, with the store's columns, when nothing ran yet).
+
+    Every row carries the ``profile`` it was evaluated under. A store written before that column existed (or a row
+    with it empty) is read as belonging to the reading context's profile (``ctx.profile["name"]``) when a
+    :class:`Context` is given, and with ``profile`` ``""`` (unknown, compatible with any profile) when only a path
+    is given.
+    """
     path = ctx_or_path.store_path if isinstance(ctx_or_path, Context) else Path(ctx_or_path)
     if not path.exists():
         return pd.DataFrame(columns=STORE_COLUMNS)
-    return pd.read_csv(path, keep_default_na=True)
+    df = pd.read_csv(path, keep_default_na=True)
+    fill = profile_name(ctx_or_path) if isinstance(ctx_or_path, Context) else ""
+    if "profile" not in df.columns:
+        df.insert(1 if "key" in df.columns else 0, "profile", fill)
+    else:
+        prof = df["profile"].astype(object)
+        df["profile"] = prof.where(prof.notna() & (prof.astype(str).str.strip() != ""), fill).astype(str)
+    return df
+
+
+def _check_store_profile(ctx: Context, df: pd.DataFrame) -> None:
+    """Refuse to put rows of the context's profile into a store that holds rows of another profile."""
+    mine = profile_name(ctx)
+    if "profile" not in df.columns or not mine:
+        return
+    others = sorted({str(p) for p in df["profile"].dropna() if str(p).strip() and str(p) != mine})
+    if others:
+        raise ValueError(f"result store {ctx.store_path} holds rows of profile(s) {others}; refusing to write rows "
+                         f"of profile {mine!r} into it (a store belongs to one profile: use out_dir=None, i.e. "
+                         f"results/{mine}, or another out_dir)")
 
 
 def _write_store(ctx: Context, df: pd.DataFrame) -> None:
+    _check_store_profile(ctx, df)
     ctx.store_path.parent.mkdir(parents=True, exist_ok=True)
     atomic.write_text(ctx.store_path, df[STORE_COLUMNS].to_csv(index=False))
 
@@ -497,10 +547,12 @@ def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
     """
     specs = [cell_spec(ctx, **c) for c in cells]
     store = read_store(ctx)
+    _check_store_profile(ctx, store)  # before any training: a store of another profile is refused at once
     todo = {s["key"]: s for s in specs if _cached(ctx, store, s) is None}
     rows = _schedule(ctx, _train_jobs([s["run"] for s in specs if s["run"] is not None]),
                      {key: (s, s["run"]["out_dir"] if s["run"] else None) for key, s in todo.items()})
     if rows:
+        rows = {key: {**row, "profile": profile_name(ctx)} for key, row in rows.items()}
         store = read_store(ctx)
         store = pd.concat([store[~store["key"].isin(rows)], pd.DataFrame(list(rows.values()))], ignore_index=True)
         _write_store(ctx, store)
@@ -538,6 +590,30 @@ def frames_of(ctx: Context, row: dict[str, Any] | pd.Series) -> pd.DataFrame:
 
 
 # ------------------------------------------------------------------------------------------- data
+
+def require_data(ctx: Context, roots: list[str | os.PathLike], *, cause: BaseException | None = None) -> None:
+    """Raise a ``FileNotFoundError`` that says how to make the data when one of ``roots`` is a generated world of
+    this context (``OUT/data/<domain>``, not replaced by a real root) that does not exist yet.
+
+    The worlds are written by notebook 01 (``01_data_preparation``, same ``PROFILE`` and ``OUT_DIR``), by
+    :func:`prepare_data`, by ``metacomp prepare synthetic --profile P --out OUT/data`` or by ``make reproduce``;
+    a notebook 02-09 run alone on a fresh clone meets this error instead of a bare "dataset root not found".
+    ``cause``: the error this one replaces (chained).
+    """
+    data_dir = ctx.out / "data"
+    generated = {Path(ctx.roots[k]).resolve(): k for k in ("vkitti2", "kitti", "void")
+                 if Path(ctx.roots[k]) == data_dir / k}
+    for root in roots:
+        domain = generated.get(Path(root).resolve())
+        if domain is not None and not Path(root).exists():
+            name = profile_name(ctx) or "<profile>"
+            raise FileNotFoundError(
+                f"{root}: dataset root not found: the generated {domain} world of profile {name!r} is not there yet. "
+                f"Make the data first: run notebook 01_data_preparation (PROFILE={name!r}, OUT_DIR={str(ctx.out)!r}), "
+                f"or `metacomp prepare synthetic --profile {name} --out {data_dir}`, or `make reproduce "
+                f"PROFILE={name} OUT={ctx.out}` (all notebooks in order); or pass a real dataset root "
+                f"(roots={{{domain!r}: ...}}).") from cause
+
 
 def prepare_data(ctx: Context, *, seed: int = 0) -> dict[str, Any]:
     """Generate the procedural worlds that no real root replaces, and check every root reads.

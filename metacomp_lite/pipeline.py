@@ -120,21 +120,21 @@ def run_notebook(name: str, *, out_dir: str | os.PathLike, parameters: dict[str,
     return dest
 
 
-def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike = "results/quick",
+def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = None,
               figures_dir: str | os.PathLike = "paper_figures", device: str = "auto", seed: int | None = None,
               notebooks: list[str] | None = None, roots: dict[str, str | None] | None = None) -> dict[str, Any]:
     """All notebooks in order at ``profile``; a progress line per notebook; timings in ``OUT/reproduce.json``.
 
     Args:
         profile: ``smoke``, ``quick`` (default main job), ``full`` or ``paper``.
-        out_dir: results folder (data, runs, store, executed notebooks).
+        out_dir: results folder (data, runs, store, executed notebooks). None: ``results/<profile>``.
         figures_dir: where notebook 09 writes the tables and figures (the committed ``paper_figures/``).
         device: ``auto`` / ``cpu`` / ``cuda``.
         seed: first seed (the profile lists the seeds of the multi-seed tables).
         notebooks: a subset of :data:`NOTEBOOKS` (default all, in order).
         roots: real dataset roots replacing the stand-ins (``vkitti2``, ``kitti``, ``void``, ``kitti_real``).
     """
-    out = Path(out_dir).resolve()
+    out = Path(out_dir if out_dir is not None else Path("results") / profile).resolve()
     out.mkdir(parents=True, exist_ok=True)
     names = notebooks or NOTEBOOKS
     params: dict[str, Any] = {"PROFILE": profile, "DEVICE": device, "FIGURES_DIR": str(Path(figures_dir).resolve())}

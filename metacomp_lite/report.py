@@ -155,7 +155,8 @@ def normalise_store(store: pd.DataFrame) -> pd.DataFrame:
     Returns:
         A new DataFrame (the input is not modified).
     Raises:
-        ValueError: a required column is missing or a value cannot be read.
+        ValueError: a required column is missing or a value cannot be read, or the ``profile`` column (optional:
+            older stores lack it) holds more than one profile (every table builder refuses such a store).
     """
     if not isinstance(store, pd.DataFrame):
         raise ValueError(f"result store must be a pandas DataFrame, got {type(store).__name__}")
@@ -163,6 +164,11 @@ def normalise_store(store: pd.DataFrame) -> pd.DataFrame:
     if missing:
         raise ValueError(f"result store lacks the columns {missing}; expected metacomp_lite.experiments."
                          f"STORE_COLUMNS (got {list(store.columns)})")
+    if "profile" in store.columns:  # a store written before the column existed has none: one profile assumed
+        profiles = sorted({str(p).strip() for p in store["profile"].dropna()} - {"", "nan"})
+        if len(profiles) > 1:
+            raise ValueError(f"result store mixes profiles {profiles}: a table is built from the rows of one profile "
+                             f"(select them, e.g. store[store['profile'] == {profiles[0]!r}])")
     df = store.copy()
     cond = df["condition"].astype(object)
     df["condition"] = cond.where(cond.notna(), "").astype(str).str.strip()

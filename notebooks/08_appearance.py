@@ -22,7 +22,7 @@
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper
-OUT_DIR = "results/quick"  # data, runs, result store, executed notebooks
+OUT_DIR = None  # None: results/<PROFILE>; data, runs, result store, executed notebooks
 SEED = 0  # first seed; the profile lists the seeds of the multi-seed tables
 DEVICE = "auto"  # "auto": CUDA when present, else CPU
 FIGURES_DIR = "paper_figures"
