@@ -21,8 +21,10 @@
 # step (second order, `torch.func.functional_call` + `autograd.grad(create_graph=True)`).
 # Without CoarseNet ("BML(-)") there is no $\mathcal{L}_c$ and the inner loss is $\mathcal{L}_f$.
 #
-# The CPU profiles warm-start meta-training from the $\mathcal{L}_f$ model of notebook 02 and use a larger
-# $\alpha$ than the paper's 1e-7 (see `docs/decisions.md` for the measurement behind the choice).
+# The CPU profiles warm-start meta-training from step 260 of the $\mathcal{L}_f$ run of notebook 02 and use the
+# paper's $\alpha$ = 1e-7 with the paper's SGD inner step (`inner_rule="paper"`); at that rate the inner step
+# hardly moves the model, which `benchmarks/bench_inner_step.py` measures (`docs/decisions.md`, "Inner update
+# rule", for the alternatives).
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper
