@@ -64,7 +64,8 @@ def augment_triplets(batch: dict[str, Any], *, seed: int, step: int, jitter: flo
             if key not in batch:
                 continue
             x = batch[key] * bri
-            x = (x - _gray(x).mean(dim=(2, 3), keepdim=True)) * con + _gray(x).mean(dim=(2, 3), keepdim=True)
+            mean = _gray(x).mean(dim=(2, 3), keepdim=True)
+            x = (x - mean) * con + mean
             g = _gray(x)
             out[key] = (g + (x - g) * sat).clamp(0.0, 1.0)
     if flip > 0:

@@ -110,16 +110,13 @@ def plot_learning_curve(curve: pd.DataFrame, levels: pd.DataFrame | None = None,
 
 def save_figure(fig: Figure, figures_dir: str | os.PathLike, name: str, *, data: pd.DataFrame | None = None,
                 references: pd.DataFrame | None = None) -> list[Path]:
-    """Write ``fig`` as ``name.png`` and ``name.pdf`` (and the curve as ``name.csv``) into ``figures_dir``."""
+    """Write ``fig`` as ``name.png`` and ``name.pdf`` (:func:`metacomp_lite.figures.save_figure`, atomic) and the
+    curve with its reference levels as ``name.csv`` into ``figures_dir``."""
+    from .figures import save_figure as save_png_pdf  # noqa: PLC0415
+
     out = Path(figures_dir)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for ext in ("png", "pdf"):
-        path = out / f"{name}.{ext}"
-        tmp = out / f".{name}.tmp.{ext}"
-        fig.savefig(tmp, dpi=130)
-        os.replace(tmp, path)  # never a half-written figure under its final name
-        paths.append(path)
+    paths = save_png_pdf(fig, out / name, dpi=130)
     if data is not None:
         table = data if references is None else pd.concat([data, references.assign(step=None)], ignore_index=True)
         path = out / f"{name}.csv"

@@ -182,9 +182,10 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         alpha: inner SGD rate of BML/DML (paper 1e-7; ignored by ``lf``).
         first_order: FOMAML instead of second-order MAML (BML/DML).
         inner_rule: the form of BML/DML's inner step (:data:`metacomp_lite.meta.INNER_RULES`):
-            ``"paper"`` (SGD at ``alpha``, Algorithms 1 and 2) or ``"matched"`` (per group, the displacement
-            norm of Adam's first step at lr = ``alpha``: set ``alpha`` to the online rate; docs/decisions.md,
-            "Inner update rule"). In ``config.json`` only when not ``"paper"``.
+            ``"paper"`` (SGD at ``alpha``, Algorithms 1 and 2), ``"matched"`` (per group, the displacement
+            norm of Adam's first step at lr = ``alpha``) or ``"adam"`` (Adam's first step elementwise); for the
+            last two set ``alpha`` to the online rate (docs/decisions.md, "Inner update rule"). In
+            ``config.json`` only when not ``"paper"``.
         seed: seeds the initial weights and the data order.
         device: ``"auto"`` (CUDA when present), ``"cpu"`` or ``"cuda[:i]"``.
         ckpt_every: write a checkpoint every this many steps (and at the end).
@@ -287,7 +288,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     kw = dict(loss_kwargs or {})
     bar = _progress(total, start, method, enabled=progress and main)
     t0 = time.perf_counter()
-    step = saved = start
+    step = start
     stop = _StopOnInterrupt(enabled=not dist_on)  # Ctrl-C: finish the step, checkpoint it, then stop
     try:
         while step < total:
@@ -313,16 +314,12 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
                 on_step(step, info)
             bar.update(1)
             bar.set_postfix(loss=f"{info['loss']:.4g}")
-            if main and (step % ckpt_every == 0 or step == total or step in keep_steps):
+            interrupted = stop.requested and step < total
+            if main and (step % ckpt_every == 0 or step == total or step in keep_steps or interrupted):
                 state = {"epoch": epoch, **({"scaler": scaler.state_dict()} if scaler is not None else {})}
                 checkpoint.save_checkpoint(out, step=step, model=model, optimizer=optimizer, state=state,
                                            keep_steps=tuple(keep_steps))
-                saved = step
-            if stop.requested and step < total:
-                if main and saved != step:
-                    state = {"epoch": epoch, **({"scaler": scaler.state_dict()} if scaler is not None else {})}
-                    checkpoint.save_checkpoint(out, step=step, model=model, optimizer=optimizer, state=state,
-                                               keep_steps=tuple(keep_steps))
+            if interrupted:
                 raise TrainingInterrupted(out, step, total)
             if stop_after is not None and step - start >= stop_after and step < total:
                 distributed.barrier()  # every rank returns once rank 0's checkpoint is on disk
