@@ -1,30 +1,19 @@
 """Diagnostic "Inner step" (issue 13 item 2): how far one inner step of BML / DML moves each parameter group, beside
 one online step, and how much the BML and DML meta-gradients differ, under each inner update rule.
 
-On one synthetic triplet batch at the profile's sizes (quick: 64x224, batch 4, width 0.125, with CoarseNet) and the
-profile's model, first trained for ``--warm-steps`` L_f Adam steps on that batch (a model past its initialisation;
-0 keeps the initial weights), this measures per group (coarse / depth / pose) the relative displacement
-||theta' - theta|| / ||theta||
+The measurement is :func:`metacomp_lite.diagnostics.inner_step_diagnostic` (notebook 04 shows it on the trained
+models); this script runs it on one synthetic triplet batch at the profile's sizes (quick: 64x224, batch 4, width
+0.125, with CoarseNet) and the profile's model, first trained for ``--warm-steps`` L_f Adam steps on that batch (0
+keeps the initial weights; ``--weights`` starts from a checkpoint instead), for each rule of ``--rules``: ``paper``
+(SGD at the paper's 1e-7, the profile's variant "paper"), ``matched`` and ``adam`` (the profiles' rule, at the
+profile's inner rate = its online rate gamma), and writes the JSON. Targets (issue 13): inner / online displacement
+within 3x per group; BML and DML meta-gradients differing by >= 1 %. Nothing is timed.
 
-- of one inner step: BML (Algorithm 1, L_{f+c}, all groups) and DML (Algorithm 2, both steps; step 1 moves CoarseNet
-  only), for each rule of ``--rules``: ``paper`` (SGD at the profile's alpha) and ``matched`` (Adam's first-step
-  displacement at the profile's online rate gamma, :func:`metacomp_lite.meta.sgd_update`);
-- of one online step on item 0 of the batch (batch 1, eval mode, a fresh Adam at the profile's online lr), as
-  :mod:`metacomp_lite.online` takes it: ``lf`` (L_f), ``bml`` (L_{f+c}) and ``dml`` (Eq. 7: the two steps of
-  ``online._dml_frame``);
-
-and the relative difference ||g_BML - g_DML|| / ||g_BML|| of the meta-gradients (d L_out / d theta, second order)
-per rule. Targets (issue 13): inner / online displacement within 3x per group (BML inner vs online ``bml``, DML inner
-vs online ``dml``); BML and DML meta-gradients differing by >= 1 %. Nothing is timed.
-
-Run: ``python benchmarks/bench_inner_step.py --profile quick`` (about a minute on one core).
-"""
+Run: ``python benchmarks/bench_inner_step.py --profile quick`` (about a minute on one core)."""
 
 from __future__ import annotations
 
 import argparse
-import copy
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -34,69 +23,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch  # noqa: E402
 
 import common  # noqa: E402
-from metacomp_lite import online  # noqa: E402
-from metacomp_lite.data import pair_t, pair_t1  # noqa: E402
-from metacomp_lite.losses import loss_f, loss_fc  # noqa: E402
-from metacomp_lite.meta import INNER_RULES, bml_inner, bml_outer_loss, dml_inner, dml_outer_loss, parameters_of  # noqa: E402
+from metacomp_lite import diagnostics as D  # noqa: E402
+from metacomp_lite.meta import INNER_RULES, parameters_of  # noqa: E402
 from metacomp_lite.train import baseline_step  # noqa: E402
 
 NAME = "inner_step"
-GROUPS = ("coarse", "depth", "pose")
-TARGET_RATIO = 3.0  # inner / online displacement within [1/3, 3]
-TARGET_METAGRAD = 0.01  # ||g_BML - g_DML|| / ||g_BML|| >= 1 %
-
-
-def _norms(model: torch.nn.Module, params: dict[str, torch.Tensor]) -> dict[str, float]:
-    return {g: math.sqrt(sum(float(v.detach().double().pow(2).sum()) for k, v in params.items()
-                             if model.group_of(k) == g)) for g in GROUPS}
-
-
-def relative_displacement(model: torch.nn.Module, before: dict[str, torch.Tensor],
-                          after: dict[str, torch.Tensor]) -> dict[str, float]:
-    """group -> ||after - before|| / ||before|| over the group's parameters."""
-    base = _norms(model, before)
-    out = {}
-    for g in GROUPS:
-        d = math.sqrt(sum(float((after[k].detach() - before[k].detach()).double().pow(2).sum())
-                          for k in before if model.group_of(k) == g))
-        out[g] = d / base[g] if base[g] > 0 else float("nan")
-    return out
-
-
-def online_displacement(model: torch.nn.Module, D: dict[str, Any], mode: str, lr: float,
-                        D_next: dict[str, Any] | None = None) -> dict[str, float]:
-    """One online step (fresh Adam at ``lr``, eval mode, as :func:`metacomp_lite.online.adapt_online`): the relative
-    displacement per group and, with ``D_next``, ``"loss_next"``: L_f(theta'; D_next) / L_f(theta; D_next)."""
-    net = copy.deepcopy(model).eval()
-    params = list(net.parameters())
-    for p in params:
-        p.requires_grad_(True)
-    before = {k: v.detach().clone() for k, v in net.named_parameters()}
-    opt = torch.optim.Adam(params, lr=lr, foreach=True)
-    guard, guard_c = online._Guard(None), online._Guard(None)
-    if mode == "dml":
-        online._dml_frame(net, opt, D, guard_c, guard, {}, {}, score=False)
-    else:
-        out = net(D)
-        loss = loss_fc(out, D) if mode == "bml" else loss_f(out, D)
-        assert online._step(opt, loss, params, guard)
-    out = relative_displacement(model, before, dict(net.named_parameters()))
-    if D_next is not None:
-        with torch.no_grad():
-            out["loss_next"] = float(loss_f(net(D_next), D_next)) / float(loss_f(model.eval()(D_next), D_next))
-        model.train()
-    return out
-
-
-def _metagrad(outer, model, params, batch, **kw) -> tuple[list[torch.Tensor], dict[str, float]]:
-    l_out, info = outer(model, params, batch, **kw)
-    return [g.detach() for g in torch.autograd.grad(l_out, list(params.values()), allow_unused=False)], info
-
-
-def _rel_diff(a: list[torch.Tensor], b: list[torch.Tensor]) -> float:
-    num = math.sqrt(sum(float((x - y).double().pow(2).sum()) for x, y in zip(a, b)))
-    den = math.sqrt(sum(float(x.double().pow(2).sum()) for x in a))
-    return num / den
+GROUPS = D.GROUPS
+TARGET_RATIO = D.TARGET_RATIO
+TARGET_METAGRAD = D.TARGET_METAGRAD
 
 
 def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: int = 2, device: str = "cpu",
@@ -122,8 +56,8 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     prof = common.load_profile(profile)
     sz = common.sizes(prof, height=height, width=width, batch=batch)
     gamma = float(prof["online"]["lr"])
-    alpha_paper = float(prof["train"]["bml"]["alpha"])
-    rate = {"paper": alpha_paper, "matched": gamma, "adam": gamma}
+    alpha_paper = float(prof["train"].get("variants", {}).get("paper", {}).get("alpha", 1e-7))
+    rate = {"paper": alpha_paper, "matched": gamma, "adam": float(prof["train"]["bml"]["alpha"])}
     model = common.bench_model(prof, seed=seed, model_width=model_width, device=dev)
     if weights:
         from metacomp_lite import checkpoint  # noqa: PLC0415
@@ -139,55 +73,35 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
                 "warm_steps": int(warm_steps), "weights": str(weights) if weights else None, "warm_lf_first_last": warm_losses[:1] + warm_losses[-1:],
                 "reduction": "sum (Algorithms 1 and 2)"}
 
-    params = {k: v.detach().clone().requires_grad_(True) for k, v in parameters_of(model).items()}
-    sizes_of = {g: sum(v.numel() for k, v in params.items() if model.group_of(k) == g) for g in GROUPS}
-    D_t = pair_t(data)
-    item0 = {k: v[:1] for k, v in D_t.items()}
+    sizes_of = {g: sum(v.numel() for k, v in parameters_of(model).items() if model.group_of(k) == g) for g in GROUPS}
+    floor = float(prof["train"]["bml"].get("inner_floor", D.INNER_FLOOR))
+    diag = D.inner_step_diagnostic(model, data, rates={r: rate[r] for r in rules}, online_lr=gamma, inner_floor=floor)
+    settings["inner_floor"] = floor
     measurements: dict[str, dict[str, Any]] = {}
     ratios: dict[str, float] = {}
-    next0 = {k: v[:1] for k, v in pair_t1(data).items()}
-    onl = {m: online_displacement(model, item0, m, gamma, next0) for m in ("lf", "bml", "dml")}
-    for m, disp in onl.items():
-        measurements[f"online_{m}_loss_next_over_no_step"] = common.quantity(
-            disp.pop("loss_next"), "ratio", what="L_f(theta'; next pair of item 0) / L_f(theta; same)")
+    for m, disp in diag["online"].items():
         for g in GROUPS:
             measurements[f"online_{m}_{g}"] = common.quantity(disp[g], "relative", what=f"one online {m} step")
-    D1 = pair_t1(data)
-    with torch.no_grad():
-        l_out0 = float(loss_f(model(D1), D1, reduction="sum"))
     table = []
     for rule in rules:
-        a = rate[rule]
-        fast, _ = bml_inner(model, params, D_t, alpha=a, inner_rule=rule)
-        after1, after2, _ = dml_inner(model, params, D_t, alpha=a, inner_rule=rule)
-        inner = {"bml": relative_displacement(model, params, fast),
-                 "dml": relative_displacement(model, params, after2),
-                 "dml_step1": relative_displacement(model, params, after1)}
-        for key, disp in inner.items():
+        rows = {r["method"].lower(): r for r in diag["rows"] if r["rule"] == rule}
+        for m, r in rows.items():
             for g in GROUPS:
-                measurements[f"inner_{rule}_{key}_{g}"] = common.quantity(disp[g], "relative",
-                                                                          what=f"one {key} inner step, {rule}")
-        for m in ("bml", "dml"):
-            for g in GROUPS:
-                ratios[f"{m}_{rule}_{g}_inner_over_online"] = inner[m][g] / onl[m][g]
-        gb, info_b = _metagrad(bml_outer_loss, model, params, data, alpha=a, inner_rule=rule)
-        gd, info_d = _metagrad(dml_outer_loss, model, params, data, alpha=a, inner_rule=rule)
-        ratios[f"metagrad_{rule}_bml_vs_dml"] = _rel_diff(gb, gd)
-        # L_out after the inner step over L_f(theta; D_{t+1}) without it: < 1 when the inner step helps the next pair
-        l_out = {"bml": info_b["loss_out"] / l_out0, "dml": info_d["loss_out"] / l_out0}
-        for m, v in l_out.items():
+                measurements[f"inner_{rule}_{m}_{g}"] = common.quantity(r[f"{g} inner"], "relative",
+                                                                        what=f"one {m} inner step, {rule}")
+                ratios[f"{m}_{rule}_{g}_inner_over_online"] = r[f"{g} inner/online"]
             measurements[f"loss_out_{rule}_{m}_over_no_step"] = common.quantity(
-                v, "ratio", what="L_out(theta') / L_f(theta; D_{t+1}), losses summed over the batch")
-        table.append({"rule": rule, "rate": a, "inner": inner, "online": {m: onl[m] for m in ("bml", "dml")},
-                      "online_loss_next_over_no_step": {m: measurements[f"online_{m}_loss_next_over_no_step"]["value"]
-                                                        for m in ("bml", "dml")},
-                      "metagrad_rel_diff": ratios[f"metagrad_{rule}_bml_vs_dml"], "loss_out_over_no_step": l_out})
-    targets = {}
-    for rule in rules:
-        ok_disp = all(1 / TARGET_RATIO <= ratios[f"{m}_{rule}_{g}_inner_over_online"] <= TARGET_RATIO
-                      for m in ("bml", "dml") for g in GROUPS)
-        targets[rule] = {"displacement_within_3x": bool(ok_disp),
-                         "metagrad_diff_at_least_1pct": bool(ratios[f"metagrad_{rule}_bml_vs_dml"] >= TARGET_METAGRAD)}
+                r["L_out / no step"], "ratio", what="L_out(theta') / L_f(theta; D_{t+1}), losses summed over the batch")
+            measurements[f"online_{m}_loss_next_over_no_step"] = common.quantity(
+                r["online L_f next / no step"], "ratio", what="L_f(theta'; next pair of item 0) / L_f(theta; same)")
+        ratios[f"metagrad_{rule}_bml_vs_dml"] = rows["bml"]["meta-grad BML vs DML"]
+        table.append({"rule": rule, "rate": rate[rule],
+                      "inner": {m: {g: rows[m][f"{g} inner"] for g in GROUPS} for m in rows},
+                      "online": {m: {g: rows[m][f"{g} online"] for g in GROUPS} for m in rows},
+                      "online_loss_next_over_no_step": {m: rows[m]["online L_f next / no step"] for m in rows},
+                      "metagrad_rel_diff": ratios[f"metagrad_{rule}_bml_vs_dml"],
+                      "loss_out_over_no_step": {m: rows[m]["L_out / no step"] for m in rows}})
+    targets = diag["targets"]
     notes = [f"group sizes {sizes_of}; targets: inner/online displacement in [1/{TARGET_RATIO:g}, {TARGET_RATIO:g}] "
              f"per group, BML vs DML meta-gradients >= {TARGET_METAGRAD:g}; met: {targets}"]
     res = common.result(NAME, env=env, profile=profile, settings=settings, measurements=measurements,

@@ -153,8 +153,9 @@ def train_plan(args: argparse.Namespace) -> list[dict[str, Any]]:
         lf_run = Path(args.lf_run) if args.lf_run else Path(args.out) / "lf_warm_start"
         plan.append(X.train_arguments(prof, method="lf", out_dir=lf_run, **common))
     kw = X.train_arguments(prof, method=args.method, out_dir=args.out, lf_run=lf_run, warm_start=warm, **common)
-    if args.init_from:
+    if args.init_from:  # the given weights only: a run folder's final weights carry no optimiser state to continue
         kw["init_from"] = str(args.init_from)
+        kw.pop("init_continue", None)
     for flag, key in (("steps", "steps"), ("batch_size", "batch_size"), ("lr", "lr"), ("alpha", "alpha")):
         if getattr(args, flag) is not None:
             kw[key] = getattr(args, flag)
@@ -325,8 +326,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--alpha", type=float)
     tr.add_argument("--first-order", action="store_true")
     tr.add_argument("--inner-rule", choices=["paper", "matched", "adam"],
-                    help="bml/dml inner step: paper (SGD at alpha, the default), matched (the norm of Adam's first "
-                         "step at lr = alpha) or adam (Adam's first step itself); give --alpha the online rate, e.g. 1e-3")
+                    help="bml/dml inner step (default: the profile's, adam): adam (Adam's first step at lr = alpha, "
+                         "linear below the median |g| of each group; alpha = the online rate), paper (SGD at alpha, "
+                         "Algorithms 1-2 literally: give --alpha 1e-7) or matched (the norm of Adam's first step)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--device", default="auto")
     tr.add_argument("--amp", choices=["auto", "bf16", "fp16"],

@@ -23,3 +23,8 @@ ONLINE_LR = 1e-6  # gamma: Adam step per frame during online adaptation
 
 # Training density of the source domain (VKITTI: binomial sampling of 5 % of the valid pixels).
 TRAIN_DENSITY = 0.05
+
+# BML / DML inner step (docs/decisions.md, "Inner update rule"): the paper's literal rule is SGD at META_ALPHA ("paper");
+# the profiles use "adam", Adam's first step at the online rate, linear below the INNER_FLOOR quantile of |g| per group.
+INNER_RULE = "adam"
+INNER_FLOOR = 0.5

@@ -14,6 +14,7 @@ real KITTI frames (``kitti_real``), VOID -> the void-like world (``void``). Pass
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -35,13 +36,21 @@ REAL_KITTI_SAMPLE = REPO_ROOT / "data" / "kitti_snippet"
 
 STORE_COLUMNS = ["key", "profile", "label", "method", "use_coarse", "oa", "source", "train_density", "target",
                  "test_density", "condition", "seed", "mae", "rmse", "imae", "irmse", "n_videos", "n_frames",
-                 "skipped", "frames_csv", "run_dir", "seconds"]
+                 "skipped", "per_video", "frames_csv", "run_dir", "seconds"]
+#: ``per_video``: JSON {video: {mae, rmse, imae, irmse}} of the cell (the units of the claims' paired bootstrap,
+#: :mod:`metacomp_lite.claims`).
 
 
-def row_label(method: str, use_coarse: bool, oa: bool) -> str:
-    """The paper's row name: ``L_f``, ``BML``, ``DML``, with ``(-)`` without CoarseNet and ``+OA``."""
+#: Row-name suffixes of the supplementary variants (profile ``train.variants``): ``BML-FO``, ``DML-SGD+OA`` ...
+VARIANT_TAGS = {"fo": "FO", "paper": "SGD"}
+
+
+def row_label(method: str, use_coarse: bool, oa: bool, variant: str = "") -> str:
+    """The paper's row name: ``L_f``, ``BML``, ``DML``, with ``(-)`` without CoarseNet and ``+OA``; a supplementary
+    variant adds its tag (``DML-FO+OA``: first order; ``-SGD``: the paper's inner rule)."""
     name = {"lf": "L_f", "bml": "BML", "dml": "DML"}[method]
-    return name + ("" if use_coarse else "(-)") + ("+OA" if oa else "")
+    tag = f"-{VARIANT_TAGS.get(variant, variant)}" if variant else ""
+    return name + tag + ("" if use_coarse else "(-)") + ("+OA" if oa else "")
 
 
 #: Reference rows that need no model (metacomp_lite.references): their store rows have source ``"none"``.
@@ -63,13 +72,16 @@ class Context:
     roots: dict[str, Path]
     device: str = "auto"
     progress: bool = True
-    seeds: list[int] | None = None  # the seeds of the multi-seed tables; None: the profile's
+    seeds: list[int] | None = None  # the seeds of Table I and the supplementary table; None: the profile's
+    grid_seeds: list[int] | None = None  # the seeds of Tables II-V; None: the profile's grid.seeds (or seeds)
     store_path: Path = field(init=False)
 
     def __post_init__(self) -> None:
         self.store_path = self.out / "store" / "results.csv"
         if self.seeds is None:
             self.seeds = list(self.profile["seeds"])
+        if self.grid_seeds is None:
+            self.grid_seeds = list(self.profile.get("grid", {}).get("seeds", self.profile["seeds"]))
 
 
 def context(profile: str | dict[str, Any], out_dir: str | os.PathLike | None = None, *, device: str = "auto",
@@ -85,7 +97,8 @@ def context(profile: str | dict[str, Any], out_dir: str | os.PathLike | None = N
         roots: dataset roots overriding the stand-ins: keys ``vkitti2``, ``kitti``, ``void``, ``kitti_real``
             (a value of None keeps the default).
         seed: the first seed: the profile's seeds shifted so that they start there (``ctx.seeds``; the profile's
-            ``[0, 1, 2]`` with ``seed=5`` gives ``[5, 6, 7]``). None: the profile's seeds.
+            ``[0, 1, 2]`` with ``seed=5`` gives ``[5, 6, 7]``; ``ctx.grid_seeds``, the seeds of Tables II-V, are
+            shifted alike). None: the profile's seeds.
     """
     prof = get_profile(profile) if isinstance(profile, str) else profile
     if out_dir is None:
@@ -105,8 +118,10 @@ def context(profile: str | dict[str, Any], out_dir: str | os.PathLike | None = N
         import torch  # noqa: PLC0415
 
         torch.set_num_threads(int(prof["threads"]))
-    seeds = [int(seed) + s - prof["seeds"][0] for s in prof["seeds"]] if seed is not None else None
-    return Context(profile=prof, out=out, roots=default, device=device, progress=progress, seeds=seeds)
+    grid = list(prof.get("grid", {}).get("seeds", prof["seeds"]))
+    shift = (lambda xs: [int(seed) + s - prof["seeds"][0] for s in xs]) if seed is not None else (lambda xs: None)
+    return Context(profile=prof, out=out, roots=default, device=device, progress=progress, seeds=shift(prof["seeds"]),
+                   grid_seeds=shift(grid))
 
 
 # ------------------------------------------------------------------------------------------- data specs
@@ -177,16 +192,18 @@ def target_spec(ctx: Context, target: str, *, test_density: float | None = None,
 # ------------------------------------------------------------------------------------------- training
 
 def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str = "vkitti2",
-             train_density: float | None = 0.05, seed: int = 0) -> dict[str, Any]:
+             train_density: float | None = 0.05, seed: int = 0, variant: str = "") -> dict[str, Any]:
     """The resolved training run of one grid model: ``{"out_dir", "kwargs" (of train), "init": spec or None}``.
 
     Meta-training (BML/DML) starts from the L_f model of the same cell when the profile says ``init_from_lf``
     (the CPU profiles; see docs/decisions.md), else from scratch (``paper``). The folder name carries a hash of
-    the whole configuration, so a changed profile never reuses a stale run.
+    the whole configuration, so a changed profile never reuses a stale run. ``variant`` (BML/DML only): a name of
+    the profile's ``train.variants`` (``fo``: first order, ``paper``: the paper's inner rule), whose overrides apply
+    to the method's hyper-parameters (the supplementary table); the warm start is the same L_f run.
     """
     if source != "vkitti2":
         train_density = None
-    hp = dict(ctx.profile["train"][method])
+    hp = {**ctx.profile["train"][method], **variant_overrides(ctx.profile, method, variant)}
     warm = hp.pop("init_from_lf", False) and method != "lf"
     init_step = hp.pop("init_step", None)
     if hp.get("inner_rule", "paper") == "paper":  # the default stays out of the key: old run hashes unchanged
@@ -203,11 +220,23 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
                        "seed": seed, "init_from": Path(init_from).name if init_from else None,
                        "init_run": Path(init["out_dir"]).name if init else None})
     dens = "native" if train_density is None else f"{train_density:g}"
-    out_dir = str(ctx.out / "runs" / f"{method}{'' if use_coarse else '-nc'}_{source}_d{dens}_s{seed}-{key}")
+    tag = f"{method}{'-' + variant if variant else ''}{'' if use_coarse else '-nc'}"
+    out_dir = str(ctx.out / "runs" / f"{tag}_{source}_d{dens}_s{seed}-{key}")
     kwargs = train_arguments(ctx.profile, method=method, data=data, out_dir=out_dir, use_coarse=use_coarse, seed=seed,
-                             device=ctx.device, lf_run=init["out_dir"] if init else None)
+                             device=ctx.device, lf_run=init["out_dir"] if init else None, variant=variant)
     assert kwargs["init_from"] == init_from and kwargs["model_config"] == model_config
     return {"out_dir": out_dir, "kwargs": kwargs, "init": init}
+
+
+def variant_overrides(profile: dict[str, Any], method: str, variant: str) -> dict[str, Any]:
+    """The hyper-parameter overrides of supplementary variant ``variant`` ("" = none) of BML/DML."""
+    if not variant:
+        return {}
+    variants = profile["train"].get("variants", {})
+    if method == "lf" or variant not in variants:
+        raise ValueError(f"variant {variant!r} of {method!r}: the profile's train.variants are {sorted(variants)} "
+                         "(for bml / dml)")
+    return dict(variants[variant])
 
 
 def warm_start_step(profile: dict[str, Any], method: str) -> int | None | bool:
@@ -221,17 +250,19 @@ def warm_start_step(profile: dict[str, Any], method: str) -> int | None | bool:
 
 def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[str, Any], out_dir: str | os.PathLike,
                     use_coarse: bool = True, seed: int = 0, device: str = "auto",
-                    lf_run: str | os.PathLike | None = None, warm_start: bool = True) -> dict[str, Any]:
+                    lf_run: str | os.PathLike | None = None, warm_start: bool = True,
+                    variant: str = "") -> dict[str, Any]:
     """The keywords of :func:`metacomp_lite.train.train` for one run: the one resolver from (profile, method, data,
     seed) to a training run, shared by the grid (:func:`run_spec`, hence the notebooks) and ``metacomp train``.
 
     ``lf_run``: the L_f run (same profile, data, CoarseNet and seed) that meta-training warm-starts from when the
     profile says ``init_from_lf`` (:func:`warm_start_step`; its ``checkpoints/step-N`` is kept by its
-    ``keep_steps``); required then, ignored otherwise. ``warm_start=False``: meta-training from scratch whatever the
-    profile says (``metacomp train --from-scratch``).
+    ``keep_steps``; with ``init_continue`` the run continues that checkpoint's optimiser state and step count);
+    required then, ignored otherwise. ``warm_start=False``: meta-training from scratch whatever the
+    profile says (``metacomp train --from-scratch``). ``variant``: :func:`variant_overrides`.
     """
     prof = get_profile(profile) if isinstance(profile, str) else profile
-    hp = dict(prof["train"][method])
+    hp = {**prof["train"][method], **variant_overrides(prof, method, variant)}
     warm = warm_start_step(prof, method) if warm_start else False
     init_from = None
     if warm is not False:
@@ -245,7 +276,10 @@ def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[st
                 alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed, device=device,
                 ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())), init_from=init_from,
                 **({"augment": dict(hp["augment"])} if hp.get("augment") else {}),
-                **({"inner_rule": hp["inner_rule"]} if hp.get("inner_rule", "paper") != "paper" else {}))
+                **({"inner_rule": hp["inner_rule"]} if hp.get("inner_rule", "paper") != "paper" else {}),
+                **({"inner_floor": float(hp["inner_floor"])} if hp.get("inner_rule") == "adam" and "inner_floor" in hp
+                   else {}),
+                **({"init_continue": True} if (warm not in (False, None) and hp.get("init_continue")) else {}))
 
 
 def _portable(ctx: Context, data: dict[str, Any]) -> dict[str, Any]:
@@ -415,6 +449,8 @@ def read_store(ctx_or_path: Context | str | os.PathLike) -> pd.DataFrame:
     if not path.exists():
         return pd.DataFrame(columns=STORE_COLUMNS)
     df = pd.read_csv(path, keep_default_na=True)
+    if "per_video" not in df.columns:  # a store written before the column existed: no per-video units
+        df["per_video"] = ""
     fill = profile_name(ctx_or_path) if isinstance(ctx_or_path, Context) else ""
     if "profile" not in df.columns:
         df.insert(1 if "key" in df.columns else 0, "profile", fill)
@@ -445,7 +481,7 @@ def _write_store(ctx: Context, df: pd.DataFrame) -> None:
 def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, source: str = "vkitti2",
               train_density: float | None = 0.05, target: str = "kitti", test_density: float | None = None,
               condition: str | None = None, seed: int = 0, keep_frames: tuple[int, ...] = (),
-              output: str = "depth") -> dict[str, Any]:
+              output: str = "depth", variant: str = "") -> dict[str, Any]:
     """The resolved evaluation of one table cell: its training run, target data, mode and store key.
 
     ``output="coarse"`` scores the CoarseNet map of the same run instead of the final depth (the ``CoarseNet only``
@@ -461,7 +497,8 @@ def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, s
         raise ValueError("output 'coarse' scores CoarseNet's map: the cell needs use_coarse=True")
     if source != "vkitti2":
         train_density = None
-    run = run_spec(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
+    run = run_spec(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density, seed=seed,
+                   variant=variant)
     data, preset = target_spec(ctx, target, test_density=test_density, condition=condition)
     online = dict(ctx.profile["online"])
     mode = method if oa else "none"
@@ -470,7 +507,7 @@ def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, s
     if output != "depth":  # the final-depth cells keep the keys they always had
         what["output"] = output
     key = config_hash(what)
-    label = reference_label(method, oa) if output == "coarse" else row_label(method, use_coarse, oa)
+    label = reference_label(method, oa) if output == "coarse" else row_label(method, use_coarse, oa, variant)
     meta = {"key": key, "label": label, "method": method, "use_coarse": use_coarse,
             "oa": oa, "source": source, "train_density": _nan(train_density), "target": target,
             "test_density": _nan(test_density), "condition": condition or "", "seed": seed}
@@ -523,8 +560,11 @@ def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) 
     atomic.write_text(frames_csv, res["frames"].to_csv(index=False))
     if cell["keep_frames"]:
         _save_predictions(out_dir, cell["key"], res["predictions"])
+    per_video = {str(r["video"]): {m: _nan(r[m]) for m in ("mae", "rmse", "imae", "irmse")}
+                 for r in res["videos"].to_dict("records")}
     return {**cell["row"], **{m: res["overall"][m] for m in ("mae", "rmse", "imae", "irmse")},
             "n_videos": len(seqs), "n_frames": int(len(res["frames"])), "skipped": res["skipped"],
+            "per_video": json.dumps(per_video, sort_keys=True, allow_nan=True),
             "frames_csv": os.path.relpath(frames_csv, out_dir),
             "run_dir": os.path.relpath(cell["run"]["out_dir"], out_dir) if cell["run"] else "",
             "seconds": round(time.perf_counter() - t0, 3)}
@@ -670,7 +710,13 @@ FIG4_LABELS = ("L_f", "L_f+OA", "BML+OA", "DML+OA")
 
 
 def _seeds(ctx: Context, seeds: list[int] | None) -> list[int]:
+    """The seeds of Table I and the supplementary table: the profile's ``seeds`` unless given."""
     return list(seeds if seeds is not None else ctx.seeds)
+
+
+def _grid_seeds(ctx: Context, seeds: list[int] | None) -> list[int]:
+    """The seeds of Tables II-V: the profile's ``grid.seeds`` (default: its ``seeds``) unless given."""
+    return list(seeds if seeds is not None else ctx.grid_seeds)
 
 
 def reference_cells(*, seeds: list[int], targets: tuple[str, ...] = ("kitti",), source: str = "vkitti2",
@@ -718,9 +764,9 @@ def cells_table_2(ctx: Context, *, seeds: list[int] | None = None, references: b
     """Table II: models pre-trained on the void-like world, adapted on the kitti-like videos (and, with
     ``references``, the reference rows of :func:`reference_cells`)."""
     cells = [dict(method=m, use_coarse=c, oa=oa, source="void", train_density=None, target="kitti", seed=seed)
-             for seed in _seeds(ctx, seeds) for m, c, oa in METHOD_ROWS]
+             for seed in _grid_seeds(ctx, seeds) for m, c, oa in METHOD_ROWS]
     if references:
-        cells += reference_cells(seeds=_seeds(ctx, seeds), source="void", train_density=None)
+        cells += reference_cells(seeds=_grid_seeds(ctx, seeds), source="void", train_density=None)
     return cells
 
 
@@ -729,7 +775,7 @@ def cells_table_3(ctx: Context, *, seeds: list[int] | None = None) -> list[dict[
     g = ctx.profile["grid"]
     return [dict(method=m, use_coarse=True, oa=oa, source="vkitti2", train_density=tr, target="kitti",
                  test_density=te, seed=seed)
-            for seed in _seeds(ctx, seeds) for tr in g["train_densities"] for te in g["test_densities"]
+            for seed in _grid_seeds(ctx, seeds) for tr in g["train_densities"] for te in g["test_densities"]
             for m, _, oa in METHOD_ROWS]
 
 
@@ -738,7 +784,7 @@ def cells_table_4(ctx: Context, *, seeds: list[int] | None = None) -> list[dict[
     g = ctx.profile["grid"]
     return [dict(method=m, use_coarse=False, oa=oa, source="vkitti2", train_density=tr, target="kitti",
                  test_density=0.05, seed=seed)
-            for seed in _seeds(ctx, seeds) for tr in g["train_densities"]
+            for seed in _grid_seeds(ctx, seeds) for tr in g["train_densities"]
             for m, oa in (("lf", False), ("lf", True), ("bml", False), ("bml", True))]
 
 
@@ -749,11 +795,27 @@ def cells_table_5(ctx: Context, *, seeds: list[int] | None = None,
     with ``references``, the reference rows of :func:`reference_cells` per condition)."""
     cells = [dict(method=m, use_coarse=True, oa=oa, source="kitti", train_density=None, target="vkitti2",
                   test_density=0.05, condition=cond, seed=seed)
-             for seed in _seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS]
+             for seed in _grid_seeds(ctx, seeds) for cond in conditions for m, _, oa in METHOD_ROWS]
     if references:
-        cells += reference_cells(seeds=_seeds(ctx, seeds), targets=("vkitti2",), source="kitti", train_density=None,
+        cells += reference_cells(seeds=_grid_seeds(ctx, seeds), targets=("vkitti2",), source="kitti", train_density=None,
                                  test_density=0.05, conditions=tuple(conditions))
     return cells
+
+
+def cells_supplementary(ctx: Context, *, seeds: list[int] | None = None,
+                        variants: list[str] | None = None) -> list[dict[str, Any]]:
+    """The supplementary table (issue 13 item 3): the profile's ``supplementary`` variants of BML and DML (``fo``:
+    first order; ``paper``: the paper's SGD inner step at 1e-7), with and without OA, in Table I's setting (source
+    vkitti2 at 5 %, the kitti-like videos), every seed of Table I; the L_f, BML and DML rows are Table I's cells."""
+    names = list(variants if variants is not None else ctx.profile.get("supplementary", []))
+    return [dict(method=m, use_coarse=True, oa=oa, source="vkitti2", train_density=0.05, target="kitti", seed=seed,
+                 variant=v)
+            for seed in _seeds(ctx, seeds) for v in names for m in ("bml", "dml") for oa in (False, True)]
+
+
+def run_supplementary(ctx: Context, **kw: Any) -> pd.DataFrame:
+    """Evaluate every cell of the supplementary table; see :func:`cells_supplementary`."""
+    return evaluate_cells(ctx, cells_supplementary(ctx, **kw))
 
 
 def run_table_1(ctx: Context, **kw: Any) -> pd.DataFrame:

@@ -607,15 +607,20 @@ def write_readme(out_dir: str | os.PathLike, tables: Mapping[str, Any], claims: 
     lines = [f"# {title}", "", _provenance_line(provenance), ""]
     if claims:
         n = len(claims)
-        ours = sum(c.get("holds") is True for c in claims)
-        fails = sum(c.get("holds") is False for c in claims)
+        verdicts = [c.get("verdict") or _verdict(c.get("holds")) for c in claims]
+        count = {v: verdicts.count(v) for v in ("holds", "fails", "tie", "n/a")}
         paper = sum(c.get("paper_holds") is True for c in claims)
+        lacking = f", {count['n/a']} lack cells" if count["n/a"] else ""
         lines += ["## Claims of Sec. IV", "",
-                  f"On our numbers {ours} of {n} claims hold, {fails} fail and {n - ours - fails} lack cells; "
-                  f"on the paper's own numbers {paper} of {n} hold.", "",
-                  "| id | claim | table | ours | evidence (ours) | paper |", "|---|---|---|---|---|---|"]
-        for c in claims:
-            cells = [str(c.get("id", "")), str(c.get("claim", "")), str(c.get("table", "")), _verdict(c.get("holds")),
+                  f"On our numbers **{count['holds']} of {n} claims hold, {count['fails']} fail and {count['tie']} "
+                  f"tie**{lacking}: each claim is decided by "
+                  "paired differences with a 95 % bootstrap CI over (video, seed) (holds: below 0; fails: above 0; "
+                  "tie: the CI contains 0; a rank is decided the same way). On the paper's own numbers (strict "
+                  f"comparisons, no CI) {paper} of {n} hold.", "",
+                  "| id | claim | table | ours | evidence (ours: difference [95 % CI]) | paper |",
+                  "|---|---|---|---|---|---|"]
+        for c, v in zip(claims, verdicts):
+            cells = [str(c.get("id", "")), str(c.get("claim", "")), str(c.get("table", "")), v,
                      str(c.get("evidence", "")), _verdict(c.get("paper_holds"))]
             lines.append("| " + " | ".join(x.replace("|", "/") for x in cells) + " |")
         lines.append("")

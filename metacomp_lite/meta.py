@@ -78,11 +78,14 @@ def coarse_and_pose_with(model: torch.nn.Module, params: Params, D: dict[str, An
 #: ``"matched"``: per parameter group (coarse / depth / pose), theta' = theta - alpha * sqrt(n) * g / ||g||
 #: with the scale sqrt(n) / ||g|| detached: the displacement norm of Adam's first step at lr = alpha, i.e. of
 #: the first online step that meta-training prepares for (set alpha to the online rate gamma).
-#: ``"adam"``: elementwise, theta' = theta - alpha * g / (|g| + eps) with |g| + eps detached: Adam's first step
-#: itself (value exact), differentiable with the second moment held constant.
+#: ``"adam"`` (the CPU and paper profiles' default): elementwise, theta' = theta - alpha * g / max(|g|, m_G), m_G the
+#: median of |g| over the group (detached): Adam's first step from fresh moments, alpha * sign(g), for every weight
+#: whose gradient is above its group's median, and linear (a smaller step) below it; differentiated exactly.
 INNER_RULES = ("paper", "matched", "adam")
 #: torch.optim.Adam's default eps: the matched rule counts an element with |g| ~ eps as Adam's first step does.
 ADAM_EPS = 1e-8
+#: ``inner_floor`` of the ``"adam"`` rule: the quantile of |g| per group below which the step is linear (0.5: median).
+INNER_FLOOR = DEF.INNER_FLOOR
 
 
 def _check_rule(rule: str) -> None:
@@ -92,7 +95,7 @@ def _check_rule(rule: str) -> None:
 
 def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: float,
                first_order: bool, grad_reduce: GradReduce | None = None, rule: str = "paper",
-               group_of: Callable[[str], str] | None = None) -> Params:
+               group_of: Callable[[str], str] | None = None, floor: float = INNER_FLOOR) -> Params:
     """One differentiable inner step on the parameters ``names`` (the single place the inner step is taken).
 
     ``rule="paper"``: SGD, theta' = theta - alpha * d loss / d theta.
@@ -104,9 +107,15 @@ def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: f
     -sign(g), whose derivative is 0), so the outer gradient keeps the second-order term s_G * H * v. Elements whose
     gradient is exactly zero (e.g. layers behind a zero-initialised output layer) do not move, as under Adam.
 
-    ``rule="adam"``: theta' = theta - alpha * g / (|g| + eps), the denominator detached: the value of Adam's first
-    step from fresh moments elementwise (not only its norm), so no single weight moves by more than alpha; the outer
-    gradient keeps alpha * diag(1 / (|g| + eps)) * H * v (the second moment treated as a constant).
+    ``rule="adam"``: theta'_i = theta_i - alpha * g_i / max(|g_i|, m_G) with m_G the ``floor``-quantile (0.5: the
+    median) of |g| over the group of i, detached (plus eps = 1e-8). A weight whose gradient is above its group's
+    median moves by alpha * sign(g_i): the value of Adam's first step from fresh moments, which is what online
+    adaptation does on a video's first adapted frame (no weight moves by more than alpha); one below it moves by
+    alpha * |g_i| / m_G < alpha. The step is differentiated exactly: its Jacobian is I - alpha * diag(1[|g| < m_G] /
+    m_G) * H, bounded by alpha / m_G. Why the floor (docs/decisions.md, "Inner update rule"): Adam's first step
+    itself, alpha * g / (|g| + eps), has the Jacobian I - alpha * eps / (|g| + eps)^2 * H, which explodes (1 / eps)
+    for gradients near zero, and holding its denominator constant instead gives a second-order term
+    alpha * H / (|g| + eps) that reverses the meta-gradient (measured: cosine -0.99 with the first-order one).
 
     Parameters not in ``names`` are passed through unchanged (the same tensor objects). With
     ``first_order`` the gradient is detached, so d theta' / d theta = I. ``grad_reduce`` (data parallel)
@@ -120,6 +129,8 @@ def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: f
         grads = grad_reduce([g.detach() if (first_order and g is not None) else g for g in grads], targets)
     grads = [None if g is None else (g.detach() if first_order else g) for g in grads]
     scale: dict[str, Any] = {}
+    if rule == "adam":
+        scale = _group_quantiles(names, grads, group_of, floor)
     if rule == "matched":
         sq: dict[str, torch.Tensor] = {}
         count: dict[str, torch.Tensor] = {}
@@ -140,10 +151,30 @@ def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: f
         if rule == "paper":
             new[n] = p - alpha * g
         elif rule == "adam":
-            new[n] = p - alpha * g / (g.detach().abs() + ADAM_EPS)
+            m = scale[group_of(n) if group_of is not None else "all"]
+            new[n] = p - alpha * g / torch.clamp(g.abs(), min=m)
         else:
             new[n] = p - scale[group_of(n) if group_of is not None else "all"] * g
     return new
+
+
+def _group_quantiles(names: list[str], grads: Sequence[torch.Tensor | None],
+                     group_of: Callable[[str], str] | None, q: float) -> dict[str, float]:
+    """group -> the ``q``-quantile of |g| over the group's elements (detached; + ADAM_EPS, so never 0).
+
+    ``torch.kthvalue`` (no size limit, unlike ``torch.quantile``) on the lower order statistic: deterministic."""
+    if not 0.0 <= q <= 1.0:
+        raise ValueError(f"inner_floor must be a quantile in [0, 1], got {q}")
+    parts: dict[str, list[torch.Tensor]] = {}
+    for n, g in zip(names, grads):
+        if g is not None:
+            parts.setdefault(group_of(n) if group_of is not None else "all", []).append(g.detach().abs().flatten())
+    out = {}
+    for key, chunks in parts.items():
+        flat = torch.cat(chunks)
+        k = min(flat.numel(), max(1, int(math.floor(q * (flat.numel() - 1))) + 1))
+        out[key] = float(flat.kthvalue(k).values) + ADAM_EPS
+    return out
 
 
 def group_names(model: torch.nn.Module, params: Params, *groups: str) -> list[str]:
@@ -157,7 +188,8 @@ def group_names(model: torch.nn.Module, params: Params, *groups: str) -> list[st
 def bml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, alpha: float,
               first_order: bool = False, lam: float = DEF.LAMBDA_C, reduction: str = "sum",
               loss_kwargs: dict[str, Any] | None = None,
-              grad_reduce: GradReduce | None = None, inner_rule: str = "paper") -> tuple[Params, torch.Tensor]:
+              grad_reduce: GradReduce | None = None, inner_rule: str = "paper",
+              inner_floor: float = INNER_FLOOR) -> tuple[Params, torch.Tensor]:
     """Algorithm 1, inner loop: L_in = sum_i L_{f+c}(theta, D_t^i); theta_{t+1} = theta - alpha grad L_in.
 
     Without CoarseNet (the "(-)" models) L_c does not exist and the inner loss is L_f.
@@ -171,20 +203,20 @@ def bml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
     else:
         l_in = loss_f(out, D_t, reduction=reduction, **_only_f(kw))
     return sgd_update(params, l_in, list(params), alpha=alpha, first_order=first_order,
-                      grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of), l_in
+                      grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of, floor=inner_floor), l_in
 
 
 def bml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,
                    first_order: bool = False, lam: float = DEF.LAMBDA_C, reduction: str = "sum",
                    loss_kwargs: dict[str, Any] | None = None,
-                   grad_reduce: GradReduce | None = None,
-                   inner_rule: str = "paper") -> tuple[torch.Tensor, dict[str, float]]:
+                   grad_reduce: GradReduce | None = None, inner_rule: str = "paper",
+                   inner_floor: float = INNER_FLOOR) -> tuple[torch.Tensor, dict[str, float]]:
     """L_out(theta - alpha grad L_in(theta; D_t); D_{t+1}) as a differentiable function of ``params``.
 
     With ``grad_reduce`` the returned loss and the logged values are this rank's share (its items' sum)."""
     fast, l_in = bml_inner(model, params, pair_t(batch), alpha=alpha, first_order=first_order, lam=lam,
                            reduction=reduction, loss_kwargs=loss_kwargs, grad_reduce=grad_reduce,
-                           inner_rule=inner_rule)
+                           inner_rule=inner_rule, inner_floor=inner_floor)
     D1 = pair_t1(batch)
     l_out = loss_f(forward_with(model, fast, D1, copy_buffers=False), D1, reduction=reduction,
                    **_only_f(loss_kwargs or {}))
@@ -209,8 +241,8 @@ def bml_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batch: di
 def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, alpha: float,
               first_order: bool = False, reduction: str = "sum",
               loss_kwargs: dict[str, Any] | None = None,
-              grad_reduce: GradReduce | None = None,
-              inner_rule: str = "paper") -> tuple[Params, Params, dict[str, torch.Tensor]]:
+              grad_reduce: GradReduce | None = None, inner_rule: str = "paper",
+              inner_floor: float = INNER_FLOOR) -> tuple[Params, Params, dict[str, torch.Tensor]]:
     """Algorithm 2, inner loop, two steps.
 
     Step 1: L_in1 = sum_i L_c(theta^c, theta^p; D_t^i); theta^c_{t+1} = theta^c - alpha grad_{theta^c} L_in1.
@@ -228,7 +260,7 @@ def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
     out1 = coarse_and_pose_with(model, params, D_t)
     l_in1 = loss_c(out1, D_t, reduction=reduction, **_only_c(kw))
     after1 = sgd_update(params, l_in1, group_names(model, params, "coarse"), alpha=alpha, first_order=first_order,
-                        grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of)
+                        grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of, floor=inner_floor)
     # Step 2's forward: CoarseNet with its adapted weights, then DepthNet. PoseNet's weights and inputs are those
     # of step 1, so its output (still a function of theta^p in the graph) is reused instead of recomputed.
     state = _state(model, after1, copy_buffers=True)
@@ -238,19 +270,20 @@ def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
             "pose_vec": out1["pose_vec"]}
     l_in2 = loss_f(out2, D_t, reduction=reduction, **_only_f(kw))
     after2 = sgd_update(after1, l_in2, group_names(model, after1, "depth", "pose"), alpha=alpha,
-                        first_order=first_order, grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of)
+                        first_order=first_order, grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of,
+                        floor=inner_floor)
     return after1, after2, {"loss_in1": l_in1, "loss_in2": l_in2}
 
 
 def dml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,
                    first_order: bool = False, reduction: str = "sum",
                    loss_kwargs: dict[str, Any] | None = None,
-                   grad_reduce: GradReduce | None = None,
-                   inner_rule: str = "paper") -> tuple[torch.Tensor, dict[str, float]]:
+                   grad_reduce: GradReduce | None = None, inner_rule: str = "paper",
+                   inner_floor: float = INNER_FLOOR) -> tuple[torch.Tensor, dict[str, float]]:
     """L_out = sum_i L_f(theta_{t+1}; D_{t+1}^i) with theta_{t+1} from :func:`dml_inner`."""
     _, fast, inner = dml_inner(model, params, pair_t(batch), alpha=alpha, first_order=first_order,
                                reduction=reduction, loss_kwargs=loss_kwargs, grad_reduce=grad_reduce,
-                               inner_rule=inner_rule)
+                               inner_rule=inner_rule, inner_floor=inner_floor)
     D1 = pair_t1(batch)
     l_out = loss_f(forward_with(model, fast, D1, copy_buffers=False), D1, reduction=reduction,
                    **_only_f(loss_kwargs or {}))

@@ -39,7 +39,8 @@ _MODEL_PAPER = {"layers": 34, "width": 1.0, "pose_layers": 18, "pose_width": 1.0
 def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: float, meta_lr: float,
            epochs_lf: int | None = None, epochs_meta: int | None = None, ckpt_every: int = 50,
            warm_start: int | None = None, curve_every: int | None = None,
-           augment: dict[str, float] | None = None, inner_rule: str = "paper") -> dict[str, Any]:
+           augment: dict[str, float] | None = None, inner_rule: str = D.INNER_RULE,
+           inner_floor: float = D.INNER_FLOOR) -> dict[str, Any]:
     """Training hyper-parameters of the three methods (baseline L_f, BML, DML).
 
     ``warm_start=N``: meta-training starts from step N of the L_f run of the same cell, and the L_f run lasts
@@ -47,9 +48,15 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
     None: everything from scratch (the paper profile). ``curve_every=K``: the L_f run also keeps its checkpoints
     every K steps, for the learning curve of notebook 02. ``augment``: colour jitter and flip of every method's
     training triplets (:func:`metacomp_lite.augment.augment_triplets`), the same for every method.
-    ``inner_rule``: BML/DML's inner step (:data:`metacomp_lite.meta.INNER_RULES`; "paper" = SGD at ``alpha``;
-    "matched" = Adam's first-step displacement at lr = ``alpha``, so give it the online rate as ``alpha``).
-    Every profile keeps "paper" for now (docs/decisions.md, "Inner update rule").
+    ``inner_rule``: BML/DML's inner step (:data:`metacomp_lite.meta.INNER_RULES`): every profile uses "adam",
+    Adam's first step at ``alpha`` = the profile's online rate gamma, linear below the ``inner_floor`` quantile of
+    |g| per group, so that the inner step rehearses the online step (docs/decisions.md, "Inner update rule"); the
+    paper's literal rule, SGD at 1e-7, is the variant ``"paper"`` of ``variants`` below.
+    With ``warm_start``, meta-training *continues* the L_f run's checkpoint (``init_continue``: its Adam state, its
+    step count, hence the same batches and augmentation draws as L_f's steps N + 1 ... N + steps_meta), so the L_f
+    row is the control of BML/DML: same warm start, optimiser state, batches and number of updates.
+    ``variants``: supplementary meta-training runs (:func:`metacomp_lite.experiments.run_spec`'s ``variant``),
+    each a set of overrides of the BML/DML hyper-parameters: ``fo`` first order, ``paper`` the paper's inner rule.
     """
     total_lf = steps_lf + (steps_meta if warm_start else 0)
     lf = {"steps": total_lf, "epochs": epochs_lf, "batch_size": batch, "lr": lr, "ckpt_every": ckpt_every}
@@ -59,10 +66,12 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
         lf["keep_steps"] = sorted(keep)
     meta = {"steps": steps_meta, "epochs": epochs_meta, "batch_size": batch, "lr": meta_lr, "alpha": alpha,
             "first_order": False, "ckpt_every": ckpt_every, "init_from_lf": bool(warm_start),
-            "init_step": warm_start, "inner_rule": inner_rule}
+            "init_step": warm_start, "init_continue": bool(warm_start), "inner_rule": inner_rule,
+            "inner_floor": inner_floor}
     if augment:
         lf["augment"] = meta["augment"] = dict(augment)
-    return {"lf": lf, "bml": dict(meta), "dml": dict(meta)}
+    variants = {"fo": {"first_order": True}, "paper": {"inner_rule": "paper", "alpha": D.META_ALPHA}}
+    return {"lf": lf, "bml": dict(meta), "dml": dict(meta), "variants": variants}
 
 
 PROFILES: dict[str, dict[str, Any]] = {
@@ -78,14 +87,16 @@ PROFILES: dict[str, dict[str, Any]] = {
             "void": {"height": 48, "width": 64, "sequences": {"train": [6], "test": [5]}},
             "kitti_real_downscale": 2,  # the committed 64x224 real sample read at 32x112
         },
-        "train": _train(2, 2, 2, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, ckpt_every=2, warm_start=2, curve_every=2,
+        "train": _train(2, 2, 2, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=2, warm_start=2, curve_every=2,
                         augment=_AUGMENT),
         "curve": {"max_frames": 4},
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": 6},
-        "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05]},
+        "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
+        "supplementary": ["fo"],
     },
     "quick": {
-        "seeds": [0],
+        # seeds of Table I and the supplementary table (the meta-learning claims); "grid.seeds": Tables II-V
+        "seeds": [0, 1, 2],
         "workers": 2,  # two single-threaded runs side by side use the 2 cores best (small convolutions)
         "threads": 1,
         "model": dict(_MODEL_CPU),
@@ -95,14 +106,15 @@ PROFILES: dict[str, dict[str, Any]] = {
             # 9 scenes: three times the source geometries of the first quick profile (measured in docs/decisions.md)
             "vkitti2": {"height": 64, "width": 224, "scenes": 9, "frames": 24, "conditions": list(CONDITIONS),
                         "geometry": "kitti"},
-            "kitti": {"height": 64, "width": 224, "videos": {"train": [24, 24, 24], "val": [20, 50]}},
+            # val: 4 videos, 320 frames (issue 13: >= 4 videos, >= 300 frames for the claims)
+            "kitti": {"height": 64, "width": 224, "videos": {"train": [24, 24, 24], "val": [60, 80, 80, 100]}},
             "void": {"height": 96, "width": 128, "sequences": {"train": [40, 40], "test": [20]}},
             "kitti_real_downscale": 1,
         },
-        # alpha: the paper's 1e-7 (measured: one inner step lowers L_{f+c} by 0.7-2.5 %, 1e-6 already doubles it);
+        # alpha = gamma = 1e-3: the "adam" inner rule takes the online step (docs/decisions.md, "Inner update rule");
         # lr = beta = 1e-3 (the paper's ratio beta = baseline lr, at the rate that trains in 300 steps).
-        # 260 + 40: every method makes 300 updates, and the whole quick run fits its 30-minute budget.
-        "train": _train(260, 40, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, warm_start=260, curve_every=50,
+        # 260 + 40: every method makes 300 updates; BML/DML continue L_f's step 260 (optimiser state and batches).
+        "train": _train(260, 40, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, warm_start=260, curve_every=50,
                         augment=_AUGMENT),
         "curve": {"max_frames": 24},  # notebook 02's learning curve: frames per video scored at each kept step
         # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md). Re-measured with
@@ -110,7 +122,9 @@ PROFILES: dict[str, dict[str, Any]] = {
         # 2661 / 1059, 2662 / 1056, 2648 / 1045 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 (OA now refines, -0.5 % RMSE,
         # as the paper's L_f+OA: -0.6 %). The first model: 6378 without OA, 3435 at 1e-3 (OA repaired it).
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
-        "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
+        # Tables II-V at one seed; Table III / IV trimmed to 3 x 2 densities (the full profile keeps the paper's grid)
+        "grid": {"train_densities": [0.01, 0.05, 0.10], "test_densities": [0.01, 0.05], "seeds": [0]},
+        "supplementary": ["fo"],  # first-order BML / DML beside Table I (every seed)
     },
     "full": {
         "seeds": [0, 1, 2],
@@ -124,11 +138,13 @@ PROFILES: dict[str, dict[str, Any]] = {
             "void": {"height": 96, "width": 128, "sequences": {"train": [100] * 4, "test": [60, 60]}},
             "kitti_real_downscale": 1,
         },
-        "train": _train(3000, 500, 4, alpha=D.META_ALPHA, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=3000,
+        "train": _train(3000, 500, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=3000,
                         curve_every=500, augment=_AUGMENT),
         "curve": {"max_frames": 40},
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
-        "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
+        "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],
+                 "seeds": [0, 1, 2]},
+        "supplementary": ["fo", "paper"],
     },
     "paper": {
         "seeds": [0, 1, 2],
@@ -137,11 +153,14 @@ PROFILES: dict[str, dict[str, Any]] = {
         "model": dict(_MODEL_PAPER),
         # Real dataset roots are given as parameters; the crop is KITTI-DC's 352x1216 bottom crop.
         "data": {"crop": [352, 1216], "kitti_real_downscale": 1},
-        "train": _train(0, 0, 8, alpha=D.META_ALPHA, lr=D.BASELINE_LR, meta_lr=D.META_BETA,
+        # the "adam" inner rule at the paper's online rate gamma = 1e-6; the literal SGD at 1e-7 is variant "paper"
+        "train": _train(0, 0, 8, alpha=D.ONLINE_LR, lr=D.BASELINE_LR, meta_lr=D.META_BETA,
                         epochs_lf=D.BASELINE_EPOCHS, epochs_meta=D.META_EPOCHS, ckpt_every=2000),
         "curve": {"max_frames": 100},
         "online": {"lr": D.ONLINE_LR, "steps_per_frame": 1, "max_frames": None},
-        "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05]},
+        "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],
+                 "seeds": [0, 1, 2]},
+        "supplementary": ["fo", "paper"],
     },
 }
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping
 
@@ -30,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from . import atomic
+from . import claims as C
 from . import paper_numbers as P
 
 __all__ = ["MISSING", "REFERENCE_ROWS", "FILL_REFERENCE_ROWS", "COARSE_REFERENCE_ROWS", "Table", "normalise_store", "table_1", "table_2", "table_3", "table_4", "table_5",
@@ -89,6 +90,9 @@ class Table:
     display: pd.DataFrame
     caption: str
     summary: str = ""
+    #: (group, row, column) -> (the store rows of the cell, one per seed, and its metric): the per-video values
+    #: behind a cell, for the claims' paired bootstrap (:mod:`metacomp_lite.claims`). Not written to the files.
+    cells: dict = field(default_factory=dict, repr=False)
 
     def value(self, row: str, column: str, group: str = "", which: str = "mean") -> float:
         """One number of the table: ``which`` = ``mean`` (ours), ``std``, ``n_seeds`` or ``paper``; NaN if absent."""
@@ -270,8 +274,13 @@ def _cell_record(df: _Indexed, *, group: str, row: str, column: str, metric: str
     rec = {"group": group, "row": row, "column": column, "metric": metric, "paper": float(paper),
            "paper_star": bool(paper_star), "mean": mean, "std": std, "n_seeds": n, "star": star,
            "no_oa_mean": base_mean, "paper_text": _paper_text(float(paper), paper_star, digits),
-           "ours": _ours_text(mean, std, n, star, digits)}
+           "ours": _ours_text(mean, std, n, star, digits), "_sel": sel}
     return rec, sel
+
+
+def _cells(recs: list[dict[str, Any]]) -> dict[tuple[str, str, str], tuple[pd.DataFrame, str]]:
+    """(group, row, column) -> (selected store rows, metric) of every record built by :func:`_cell_record`."""
+    return {(r["group"], r["row"], r["column"]): (r["_sel"], r["metric"]) for r in recs if "_sel" in r}
 
 
 def _long(recs: list[dict[str, Any]]) -> pd.DataFrame:
@@ -453,7 +462,7 @@ def table_1(store: pd.DataFrame, target: str = "kitti", *, source: str = "vkitti
                     "about 7k frames), not on these frames. ")
     caption += _seed_note(long, used) + " " + _MARKS
     return Table(name="table_1_real" if real else "table_1", title="Table I" + (" (real KITTI)" if real else ""),
-                 numeric=long, display=display, caption=caption,
+                 cells=_cells(recs + ref_recs), numeric=long, display=display, caption=caption,
                  summary=_summary(long, what="lowest error (per metric column)"))
 
 
@@ -486,7 +495,7 @@ def table_2(store: pd.DataFrame, *, source: str = "void", target: str = "kitti",
     caption = (f"Table II — quantitative results on `{target}` (KITTI stand-in) pre-trained on `{source}` (VOID "
                f"stand-in, native density), native test density. RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
                + _seed_note(long, used) + " " + _MARKS)
-    return Table(name="table_2", title="Table II", numeric=long, display=display, caption=caption,
+    return Table(name="table_2", title="Table II", cells=_cells(recs + ref_recs), numeric=long, display=display, caption=caption,
                  summary=_summary(long, what="lowest error (per metric column)"))
 
 
@@ -529,7 +538,7 @@ def table_3(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitt
                   if native_as is not None else "")
                + "Our (*) for BML+OA and DML+OA compares with BML and DML when those are in the store. "
                + _seed_note(long, used) + " " + _MARKS)
-    return Table(name="table_3", title="Table III", numeric=long, display=display, caption=caption,
+    return Table(name="table_3", title="Table III", cells=_cells(recs), numeric=long, display=display, caption=caption,
                  summary=_summary(long, what="lowest RMSE"))
 
 
@@ -567,7 +576,7 @@ def table_4(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitt
                + (f"A cell with no explicitly resampled {_pct(test_density)} evaluation uses the native-density one. "
                   if native_as is not None else "")
                + _seed_note(long, used) + " " + _MARKS)
-    return Table(name="table_4", title="Table IV", numeric=long, display=display, caption=caption,
+    return Table(name="table_4", title="Table IV", cells=_cells(recs), numeric=long, display=display, caption=caption,
                  summary=_summary(long, focus="BML(-)+OA", what="lowest RMSE"))
 
 
@@ -649,16 +658,67 @@ def table_5(store: pd.DataFrame, *, source: str = "kitti", target: str = "vkitti
                f"Mean and Standard deviation are across the {len(conds)} conditions (std with ddof={ddof}, "
                f"which reproduces the paper's column), per seed, then averaged over seeds with every condition. "
                + _seed_note(long, used) + " " + _MARKS)
-    return Table(name="table_5", title="Table V", numeric=long, display=display, caption=caption,
+    return Table(name="table_5", title="Table V", cells=_cells(recs), numeric=long, display=display, caption=caption,
                  summary=_summary(long, skip_columns=[STD_COL], what="lowest RMSE"))
 
 
+#: Rows of the supplementary table: Table I's methods, then the variants (experiments.VARIANT_TAGS: -FO first order,
+#: -SGD the paper's inner rule); a variant row is shown when the store has it.
+SUPPLEMENTARY_BASE = ["L_f", "L_f+OA", "BML", "BML+OA", "DML", "DML+OA"]
+SUPPLEMENTARY_VARIANTS = ["BML-FO", "BML-FO+OA", "DML-FO", "DML-FO+OA", "BML-SGD", "BML-SGD+OA", "DML-SGD",
+                          "DML-SGD+OA"]
+CONTROL_ROW = "L_f+OA"
+
+
+def table_supplementary(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitti",
+                        train_density: float = 0.05, digits: int = 2) -> Table:
+    """Supplementary table S1 (issue 13): the meta-learning variants beside Table I's rows, on Table I's cells.
+
+    Rows: L_f ... DML+OA (Table I's) and the variants in the store (``-FO``: first-order BML/DML; ``-SGD``: the
+    paper's inner rule, SGD at 1e-7). The summary gives, for every OA row, the paired difference to the control
+    ``L_f+OA`` (L_f continued on the same batches from the same checkpoint and optimiser state, then adapted the
+    same way) with its 95 % bootstrap CI over (video, seed) (:mod:`metacomp_lite.claims`).
+    """
+    df = _index(store)
+    where = dict(source=source, target=target, train_density=train_density, test_density=None, condition="")
+    present = set(df.df["label"]) if len(df.df) else set()
+    rows = SUPPLEMENTARY_BASE + [r for r in SUPPLEMENTARY_VARIANTS if r in present]
+    recs, used = [], []
+    for row in rows:
+        for m in P.METRICS:
+            rec, sel = _cell_record(df, group="", row=row, column=METRIC_TITLES[m], metric=m, where=where,
+                                    paper=math.nan, paper_star=False, digits=digits)
+            recs.append(rec)
+            used.append(sel)
+    long = _long(recs)
+    display = _display(long, rows=rows, columns=[METRIC_TITLES[m] for m in P.METRICS])
+    display = display[[c for c in display.columns if not c.endswith(" paper")]]
+    table = Table(name="table_s1", title="Supplementary table S1", cells=_cells(recs), numeric=long, display=display,
+                  caption="")
+    u = _units(table)
+    lines = [C.compare(u(r, "RMSE", ""), u(CONTROL_ROW, "RMSE", ""), name_a=r, name_b=CONTROL_ROW)["text"]
+             for r in rows if r.endswith("+OA") and r != CONTROL_ROW]
+    table.caption = (f"Supplementary table S1 — the meta-learning variants on Table I's setting (`{source}` at "
+                     f"{_pct(train_density)} -> `{target}`, native test density): -FO = first-order BML / DML (the "
+                     "outer gradient at the adapted weights, no second-order term), -SGD = the paper's inner rule "
+                     "(SGD at alpha = 1e-7; the main rows use the adam rule, docs/decisions.md). On the CPU profiles L_f is the "
+                     "control: "
+                     "meta-training continues its checkpoint (weights, Adam state, batches), so every row made the "
+                     "same number of updates from the same start. RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
+                     + _seed_note(long, used))
+    table.summary = ("RMSE of each OA row against the control L_f+OA, paired over (video, seed), 95 % bootstrap CI "
+                     "(holds = lower than the control): " + "; ".join(lines) + ".") if lines else ""
+    return table
+
+
 def build_tables(store: pd.DataFrame, *, real: bool = True) -> dict[str, Table]:
-    """All tables: ``table_1``, ``table_1_real`` (with ``real``), ``table_2``, ``table_3``, ``table_4``, ``table_5``."""
+    """All tables: ``table_1``, ``table_1_real`` (with ``real``), ``table_2``, ``table_3``, ``table_4``, ``table_5``,
+    ``table_s1`` (the supplementary table of the meta-learning variants)."""
     tables = {"table_1": table_1(store, "kitti")}
     if real:
         tables["table_1_real"] = table_1(store, "kitti_real")
-    tables.update(table_2=table_2(store), table_3=table_3(store), table_4=table_4(store), table_5=table_5(store))
+    tables.update(table_2=table_2(store), table_3=table_3(store), table_4=table_4(store), table_5=table_5(store),
+                  table_s1=table_supplementary(store))
     return tables
 
 
@@ -782,65 +842,165 @@ def _claim_lowest_mean(get: Getter) -> tuple[bool | None, str]:
                                                           for x in P.TABLE_5_ROWS) + f" ({text})"
 
 
+UnitGetter = Callable[[str, str, str], pd.Series]
+
+
+def _units(table: Table) -> UnitGetter:
+    """(row, column, group) -> the cell's values per (video, seed) (Table V's condition columns: per (condition,
+    seed)); empty when the cell is not in the store."""
+    condition_titles = set(CONDITION_TITLES.values())
+
+    def get(row: str, column: str, group: str = "") -> pd.Series:
+        hit = table.cells.get((group, row, column))
+        if hit is None or hit[0] is None or not len(hit[0]):
+            return pd.Series(dtype=float)
+        sel, metric = hit
+        unit = "condition" if (table.name == "table_5" and column in condition_titles) else "video"
+        return C.unit_values(sel, metric, unit=unit)
+    return get
+
+
+def _ci_pairs(u: UnitGetter, pairs: list[tuple[str, str]], column: str = "RMSE") -> tuple[str, str]:
+    """Each pair (a, b): "b lower than a" (b = a+OA, or a with CoarseNet); verdict of all and the evidence."""
+    res = [C.compare(u(b, column, ""), u(a, column, ""), name_a=b, name_b=a) for a, b in pairs]
+    return C.combine(r["verdict"] for r in res), f"{column}: " + "; ".join(r["text"] for r in res)
+
+
+def _ci_meta_gains_more(u: UnitGetter) -> tuple[str, str]:
+    def drop(a: str) -> pd.Series:
+        x, y = u(a, "RMSE", ""), u(a + "+OA", "RMSE", "")
+        shared = x.index.intersection(y.index) if len(x) and len(y) else []
+        return (x.loc[shared] - y.loc[shared]) if len(shared) else pd.Series(dtype=float)
+    res = [C.compare(drop(lf), drop(meta), name_a=f"drop {lf}", name_b=f"drop {meta}")
+           for lf, meta in (("L_f(-)", "BML(-)"), ("L_f", "BML"))]
+    return C.combine(r["verdict"] for r in res), ("RMSE drop from OA (X - X+OA; the claim: the meta row's drop is "
+                                                   "larger): " + "; ".join(r["text"] for r in res))
+
+
+def _ci_lowest(u: UnitGetter, rows: list[str], columns: list[str], focus: str = "DML+OA",
+               groups: list[str] | None = None) -> tuple[str, str]:
+    """``focus`` lower than every other row, per column (and group): a rank decided by the paired CIs."""
+    res, lines = [], []
+    for g in groups or [""]:
+        for c in columns:
+            mine = u(focus, c, g)
+            if groups is not None and not len(mine):
+                continue  # a density cell this profile does not run
+            part = [C.compare(mine, u(r, c, g), name_a=focus, name_b=r) for r in rows if r != focus]
+            res += part
+            where = f"{g + ' / ' if g else ''}{c}"
+            wins = sum(p["verdict"] == C.HOLDS for p in part)
+            losses = [p["b"] for p in part if p["verdict"] == C.FAILS]
+            ties = [p["b"] for p in part if p["verdict"] == C.TIE]
+            lines.append(f"{where}: lower than {wins}/{len(part)}" + (f"; higher than {', '.join(losses)}" if losses
+                                                                       else "") + (f"; tie with {', '.join(ties)}"
+                                                                                   if ties else ""))
+            if groups is None:
+                lines += [p["text"] for p in part]
+    return C.combine(r["verdict"] for r in res), f"{focus} " + " | ".join(lines)
+
+
+def _ci_lowest_std(table: Table, u: UnitGetter, rows: list[str], focus: str = "DML+OA",
+                   ddof: int = P.TABLE_5_STD_DDOF) -> tuple[str, str]:
+    """Across-condition std of RMSE (mean over seeds), ``focus`` vs every other OA row, conditions resampled."""
+    conds = [c for c in CONDITION_TITLES.values() if any(k[2] == c for k in table.cells)]
+
+    def grid(row: str) -> pd.DataFrame:
+        s = pd.concat([u(row, c, "") for c in conds]) if conds else pd.Series(dtype=float)
+        return s.unstack("seed") if len(s) else pd.DataFrame()
+
+    def stat(v: np.ndarray) -> float:
+        return float(np.mean(np.std(v, axis=0, ddof=ddof)))
+    res = [C.compare_statistic(grid(focus), grid(r), stat, name_a=focus, name_b=r, what="across-condition std")
+           for r in rows if r != focus]
+    return C.combine(r["verdict"] for r in res), "; ".join(r["text"] for r in res)
+
+
+def _ci_lowest_mean(table: Table, u: UnitGetter, rows: list[str], focus: str = "DML+OA") -> tuple[str, str]:
+    conds = [c for c in CONDITION_TITLES.values() if any(k[2] == c for k in table.cells)]
+
+    def units(row: str) -> pd.Series:
+        parts = [u(row, c, "") for c in conds]
+        parts = [p for p in parts if len(p)]
+        return pd.concat(parts) if parts else pd.Series(dtype=float)
+    res = [C.compare(units(focus), units(r), name_a=focus, name_b=r, unit="condition") for r in rows if r != focus]
+    return C.combine(r["verdict"] for r in res), "RMSE over conditions: " + "; ".join(r["text"] for r in res)
+
+
+_OA_PAIRS = [("L_f(-)", "L_f(-)+OA"), ("BML(-)", "BML(-)+OA"), ("L_f", "L_f+OA"), ("BML", "BML+OA"),
+             ("DML", "DML+OA")]
+_COARSE_PAIRS = [("L_f(-)", "L_f"), ("L_f(-)+OA", "L_f+OA"), ("BML(-)", "BML"), ("BML(-)+OA", "BML+OA")]
+
+
 def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> list[dict[str, Any]]:
     """The claims of the paper's Sec. IV checked on built tables (see :func:`claims`)."""
     metric_cols = [METRIC_TITLES[m] for m in P.METRICS]
     t3 = tables["table_3"]
     groups = list(dict.fromkeys(t3.numeric["group"]))
     cols3 = list(dict.fromkeys(t3.numeric["column"]))
-    specs: list[tuple[str, str, str, Callable[[Getter], tuple[bool | None, str]]]] = []
+    Spec = tuple[str, str, str, Callable[[Getter], tuple[bool | None, str]], Callable[[Table], tuple[str, str]]]
+    specs: list[Spec] = []
     t1_names = ["table_1"] + (["table_1_real"] if real and "table_1_real" in tables else [])
     for tname in t1_names:
-        suffix, tt = ("", "I") if tname == "table_1" else ("r", "I (real KITTI)")
+        suffix = "" if tname == "table_1" else "r"
         specs += [
             ("1" + suffix, "Online adaptation lowers RMSE for every method (X+OA < X, five pairs)", tname,
-             _claim_oa_helps),
+             _claim_oa_helps, lambda t: _ci_pairs(_units(t), _OA_PAIRS)),
             ("2" + suffix, "Meta-learning gains more from OA than L_f: RMSE drop (c)-(d) > (a)-(b) and "
-                           "(g)-(h) > (e)-(f)", tname, _claim_meta_gains_more),
+                           "(g)-(h) > (e)-(f)", tname, _claim_meta_gains_more, lambda t: _ci_meta_gains_more(_units(t))),
             ("3" + suffix, "CoarseNet helps: (e)-(h) have lower RMSE than (a)-(d), pairwise", tname,
-             _claim_coarse_helps),
+             _claim_coarse_helps, lambda t: _ci_pairs(_units(t), _COARSE_PAIRS)),
             ("4" + suffix, "DML+OA has the lowest RMSE in Table I", tname,
-             lambda g: _claim_best(g, P.TABLE_1_ROWS, ["RMSE"])),
+             lambda g: _claim_best(g, P.TABLE_1_ROWS, ["RMSE"]), lambda t: _ci_lowest(_units(t), P.TABLE_1_ROWS, ["RMSE"])),
             ("4b" + suffix, "DML+OA is lowest in Table I on all four metrics (RMSE, MAE, iRMSE, iMAE)", tname,
-             lambda g: _claim_best(g, P.TABLE_1_ROWS, metric_cols)),
+             lambda g: _claim_best(g, P.TABLE_1_ROWS, metric_cols),
+             lambda t: _ci_lowest(_units(t), P.TABLE_1_ROWS, metric_cols)),
         ]
     specs += [
         ("5", "DML+OA has the lowest RMSE in Table II (VOID -> KITTI)", "table_2",
-         lambda g: _claim_best(g, P.TABLE_2_ROWS, ["RMSE"])),
+         lambda g: _claim_best(g, P.TABLE_2_ROWS, ["RMSE"]), lambda t: _ci_lowest(_units(t), P.TABLE_2_ROWS, ["RMSE"])),
         ("5b", "DML+OA is lowest in Table II on all four metrics", "table_2",
-         lambda g: _claim_best(g, P.TABLE_2_ROWS, metric_cols)),
+         lambda g: _claim_best(g, P.TABLE_2_ROWS, metric_cols),
+         lambda t: _ci_lowest(_units(t), P.TABLE_2_ROWS, metric_cols)),
         ("6", "DML+OA has the lowest RMSE at every (training, test) density of Table III", "table_3",
-         lambda g: _claim_best_every_density(g, groups, cols3)),
+         lambda g: _claim_best_every_density(g, groups, cols3),
+         lambda t: _ci_lowest(_units(t), P.TABLE_3_ROWS, cols3, groups=groups)),
         ("7", "DML+OA has the lowest across-condition standard deviation among the OA rows of Table V", "table_5",
-         _claim_lowest_std),
-        ("7b", "DML+OA has the lowest mean RMSE over the conditions of Table V", "table_5", _claim_lowest_mean),
+         _claim_lowest_std, lambda t: _ci_lowest_std(t, _units(t), ["L_f+OA", "BML+OA", "DML+OA"])),
+        ("7b", "DML+OA has the lowest mean RMSE over the conditions of Table V", "table_5", _claim_lowest_mean,
+         lambda t: _ci_lowest_mean(t, _units(t), P.TABLE_5_ROWS)),
     ]
     out = []
-    for cid, text, tname, fn in specs:
+    for cid, text, tname, paper_fn, ours_fn in specs:
         table = tables[tname]
-        holds, evidence = fn(_getter(table, "mean"))
-        paper_holds, paper_evidence = fn(_getter(table, "paper"))
-        out.append({"id": cid, "claim": text, "table": table.title, "holds": holds, "evidence": evidence,
-                    "paper_holds": paper_holds, "paper_evidence": paper_evidence})
+        verdict, evidence = ours_fn(table)
+        means = paper_fn(_getter(table, "mean"))[1]  # our means compared strictly (for reference only)
+        paper_holds, paper_evidence = paper_fn(_getter(table, "paper"))
+        out.append({"id": cid, "claim": text, "table": table.title, "verdict": verdict,
+                    "holds": {C.HOLDS: True, C.FAILS: False}.get(verdict), "evidence": evidence,
+                    "means": means, "paper_holds": paper_holds, "paper_evidence": paper_evidence})
     return out
 
 
 def claims(store: pd.DataFrame, *, real: bool = True) -> list[dict[str, Any]]:
-    """The paper's Sec. IV conclusions, each checked on our numbers and on the paper's own numbers.
+    """The paper's Sec. IV conclusions, each decided on our numbers by paired bootstrap CIs, and checked on the
+    paper's own numbers.
 
     Claims (RMSE unless said): 1 OA helps every method (Table I, five pairs); 2 meta-learning gains more from
     OA than L_f; 3 CoarseNet helps (pairwise); 4 DML+OA lowest RMSE in Table I (4b: on all four metrics);
-    5 / 5b the same for Table II; 6 DML+OA lowest at every density cell of Table III; 7 DML+OA lowest
-    across-condition std among the OA rows of Table V (7b: lowest mean). With ``real``, claims 1-4b are also
-    checked on the real-KITTI Table I (ids ``1r`` ...).
+    5 / 5b the same for Table II; 6 DML+OA lowest at every density cell of Table III (the cells the profile runs);
+    7 DML+OA lowest across-condition std among the OA rows of Table V (7b: lowest mean). With ``real``, claims 1-4b
+    are also checked on the real-KITTI Table I (ids ``1r`` ...).
 
     Args:
-        store: the result store DataFrame.
+        store: the result store DataFrame (with its ``per_video`` column: the units of the bootstrap).
         real: also check Table I on the real KITTI frames.
     Returns:
-        One dict per claim: ``id``, ``claim``, ``table``, ``holds`` (True / False / None = not enough cells in
-        the store), ``evidence`` (the numbers), ``paper_holds`` and ``paper_evidence`` (the same test on the
-        paper's printed numbers). "Lowest" is strict: a tie does not hold.
+        One dict per claim: ``id``, ``claim``, ``table``, ``verdict`` (ours: ``holds`` / ``fails`` / ``tie`` /
+        ``n/a``, :mod:`metacomp_lite.claims`: every paired comparison's 95 % CI over (video, seed) below 0, any
+        above 0, else a tie), ``holds`` (True / False; None for a tie or n/a), ``evidence`` (the differences and
+        CIs), ``means`` (the strict comparison of our means, for reference), ``paper_holds`` and ``paper_evidence``
+        (the strict test on the paper's printed numbers, which carry no CI).
     """
     return claims_from_tables(build_tables(store, real=real), real=real)
 
@@ -850,12 +1010,12 @@ def _verdict(x: bool | None) -> str:
 
 
 def claims_frame(claim_list: list[dict[str, Any]]) -> pd.DataFrame:
-    """The claims as a DataFrame with readable verdict columns ``ours`` and ``paper``."""
-    df = pd.DataFrame(claim_list, columns=["id", "claim", "table", "holds", "evidence", "paper_holds",
-                                           "paper_evidence"])
-    df.insert(3, "ours", df["holds"].map(_verdict))
+    """The claims as a DataFrame with readable verdict columns ``ours`` (holds / fails / tie / n/a) and ``paper``."""
+    df = pd.DataFrame(claim_list, columns=["id", "claim", "table", "verdict", "holds", "evidence", "means",
+                                           "paper_holds", "paper_evidence"])
+    df.insert(3, "ours", df["verdict"].fillna(C.NA))
     df.insert(4, "paper", df["paper_holds"].map(_verdict))
-    return df
+    return df.drop(columns=["verdict"])
 
 
 # ============================================================================ files
@@ -886,7 +1046,11 @@ def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike) -> dict[str, A
     atomic.write_text(out / "claims.csv", cf.to_csv(index=False))
     md = cf[["id", "claim", "table", "ours", "evidence", "paper", "paper_evidence"]].to_markdown(
         index=False, disable_numparse=True)
-    atomic.write_text(out / "claims.md", "**Claims of Sec. IV**, checked on our numbers and on the paper's.\n\n"
-                      + md + "\n")
+    n = C.counts(claim_list)
+    head = ("**Claims of Sec. IV**, decided on our numbers by paired differences with 95 % bootstrap CIs over "
+            "(video, seed) (holds: the CI is below 0; fails: above 0; tie: it contains 0; "
+            f"metacomp_lite/claims.py), and checked strictly on the paper's printed numbers. Ours: {n['holds']} hold, "
+            f"{n['fails']} fail, {n['tie']} tie, {n['n/a']} n/a of {len(claim_list)}.\n\n")
+    atomic.write_text(out / "claims.md", head + md + "\n")
     files += [out / "claims.csv", out / "claims.md"]
     return {"tables": tables, "claims": claim_list, "files": files}

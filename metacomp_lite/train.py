@@ -167,7 +167,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
           loss_kwargs: dict[str, Any] | None = None, progress: bool = True,
           stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None,
           amp: bool | str = False, augment: dict[str, float] | None = None,
-          inner_rule: str = "paper") -> Path:
+          inner_rule: str = "paper", inner_floor: float = DEF.INNER_FLOOR, init_continue: bool = False) -> Path:
     """Train one model and return its run folder.
 
     Args:
@@ -186,13 +186,21 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             norm of Adam's first step at lr = ``alpha``) or ``"adam"`` (Adam's first step elementwise); for the
             last two set ``alpha`` to the online rate (docs/decisions.md, "Inner update rule"). In
             ``config.json`` only when not ``"paper"``.
+        inner_floor: the ``"adam"`` rule's quantile of |g| per group below which its step is linear (0.5, the
+            median; :func:`metacomp_lite.meta.sgd_update`). In ``config.json`` with the ``"adam"`` rule only.
         seed: seeds the initial weights and the data order.
         device: ``"auto"`` (CUDA when present), ``"cpu"`` or ``"cuda[:i]"``.
         ckpt_every: write a checkpoint every this many steps (and at the end).
         keep_steps: also write checkpoints at these steps and never prune them (``checkpoints/step-N/`` then
             serves as ``init_from`` of another run, e.g. meta-training warm-started from step N of L_f).
         init_from: a finished run folder whose final weights initialise this run (e.g. meta-training
-            warm-started from the baseline); its path and config hash are recorded.
+            warm-started from the baseline), or a checkpoint folder ``checkpoints/step-N`` of one; its path is recorded.
+        init_continue: continue ``init_from`` (a checkpoint folder) instead of starting from its weights only: its
+            optimizer state (Adam's moments and step count; the learning rate is set to ``lr``) is loaded and the
+            step counter starts at its N, so the data order and the augmentation draws are those of steps N + 1 ...
+            of the run it came from, and the run ends at step N + ``steps``. Meta-training warm-started this way
+            is compared with the L_f run itself on the same batches and optimiser state (docs/decisions.md, "Fair
+            controls"). In ``config.json`` only when on.
         loss_kwargs: loss weights (w_sd, w_ph, w_sm, w_csd, w_cph, lam) overriding the paper's defaults.
         progress: show a tqdm bar with the loss and the ETA.
         stop_after: stop (without finishing) after this many steps of this call — for tests of resume.
@@ -235,6 +243,12 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         config["amp"] = amp
     if inner_rule != "paper":  # likewise only when not the default (old run hashes unchanged)
         config["inner_rule"] = inner_rule
+    if inner_rule == "adam":
+        config["inner_floor"] = float(inner_floor)
+    if init_continue:
+        if not init_from:
+            raise ValueError("init_continue continues a checkpoint: give init_from=<run>/checkpoints/step-N")
+        config["init_continue"] = True
     if augment:  # likewise only when on
         config["augment"] = {k: float(v) for k, v in sorted(dict(augment).items())}
     if keep_steps:
@@ -253,17 +267,22 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     out.mkdir(parents=True, exist_ok=True)
     if main:
         atomic.write_json(out / "config.json", config)
-    total = steps if steps is not None else (epochs or 1) * per_epoch
     model = build_model(**model_config).to(dev)
-    if init_from:
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)  # multi-tensor step: faster on CPU
+    offset = 0
+    if init_from and init_continue:  # the checkpoint's weights, Adam state and step: the run goes on from there
+        offset = int(checkpoint.load_checkpoint(init_from, model=model, optimizer=optimizer, map_location=dev)["step"])
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+    elif init_from:
         model.load_state_dict(checkpoint.load_weights(Path(init_from) / "model.safetensors", map_location=dev))
     model.train()
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)  # multi-tensor step: faster on CPU
+    total = offset + (steps if steps is not None else (epochs or 1) * per_epoch)
     # fp16 only: a GradScaler starting at 1 (the unscaled gradients are already near fp16's range; it halves
     # on overflow and grows after 2000 clean steps)
     scaler = torch.amp.GradScaler(dev.type, init_scale=1.0) if amp_dtype == torch.float16 else None
 
-    start = 0
+    start = offset
     st = checkpoint.resume_checkpoint(out, model=model, optimizer=optimizer, map_location=dev)
     if st is not None:  # the newest intact checkpoint (a broken newer one is named in a warning)
         start = st["step"]
@@ -299,7 +318,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             if augment:  # drawn for the global batch; this rank applies the draws of its slice [lo, hi)
                 batch = augment_triplets(batch, seed=seed, step=step, first=lo, total=batch_size, **augment)
             info = step_fn(model, optimizer, batch, alpha=alpha, first_order=first_order, kw=kw,
-                           inner_rule=inner_rule, **dp)
+                           inner_rule=inner_rule, inner_floor=inner_floor, **dp)
             if dist_on:
                 info = distributed.sum_floats(info, device=dev)  # the ranks' shares -> the global batch's values
                 if has_bn:
@@ -337,22 +356,23 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     return out
 
 
-def _lf(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", **dp):  # noqa: ARG001 - uniform
+def _lf(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=0.5,  # noqa: ARG001
+        **dp):
     return baseline_step(model, optimizer, batch, **dp,
                          **{k: v for k, v in kw.items() if k in ("w_sd", "w_ph", "w_sm")})
 
 
-def _bml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", grad_reduce=None,
+def _bml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=0.5, grad_reduce=None,
          global_batch=None):  # noqa: ARG001
     return bml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
-                    inner_rule=inner_rule,
+                    inner_rule=inner_rule, inner_floor=inner_floor,
                     lam=kw.get("lam", DEF.LAMBDA_C), loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 
-def _dml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", grad_reduce=None,
+def _dml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=0.5, grad_reduce=None,
          global_batch=None):  # noqa: ARG001
     return dml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
-                    inner_rule=inner_rule,
+                    inner_rule=inner_rule, inner_floor=inner_floor,
                     loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 

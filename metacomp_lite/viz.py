@@ -214,6 +214,33 @@ def show_predictions(ctx: Context, runs: dict[str, Path], *, domain: str = "vkit
     return fig
 
 
+def inner_step_diagnostic(ctx: Context, run: str | os.PathLike, *, rules: tuple[str, ...] = ("paper", "adam"),
+                          device: str = "cpu") -> dict[str, Any]:
+    """:func:`metacomp_lite.diagnostics.inner_step_diagnostic` for a meta-training run: on the weights it started from
+    (its ``init_from``, e.g. the L_f checkpoint it continues; else its final weights) and the batch of its first step,
+    the paper's rule (SGD at the profile variant's alpha) beside the run's own rule at the run's alpha, with the
+    profile's online rate. Returns the diagnostic dict (``frame``: the table to show)."""
+    from . import checkpoint, diagnostics  # noqa: PLC0415
+    from .model import build_model  # noqa: PLC0415
+
+    run = Path(run)
+    cfg = atomic.read_json(run / "config.json")
+    model = build_model(**cfg["model_config"]).to(device)
+    source = Path(cfg["init_from"]) if cfg.get("init_from") else run
+    model.load_state_dict(checkpoint.load_weights(source / "model.safetensors", map_location=device))
+    step = 0
+    if cfg.get("init_continue") and (source / "state.json").exists():
+        step = int(atomic.read_json(source / "state.json")["step"])
+    batch = diagnostics.training_batch(cfg["data"], batch_size=int(cfg["batch_size"]), seed=int(cfg["seed"]),
+                                       step=step, device=device)
+    own = cfg.get("inner_rule", "paper")
+    paper_alpha = float(ctx.profile["train"].get("variants", {}).get("paper", {}).get("alpha", 1e-7))
+    rates = {r: (float(cfg["alpha"]) if r == own else paper_alpha if r == "paper" else float(ctx.profile["online"]["lr"]))
+             for r in rules}
+    return diagnostics.inner_step_diagnostic(model, batch, rates=rates, online_lr=float(ctx.profile["online"]["lr"]),
+                                             inner_floor=float(cfg.get("inner_floor", diagnostics.INNER_FLOOR)))
+
+
 def save_outputs(ctx: Context, notebook: str, *, figures: dict[str, Figure] | None = None,
                  tables: dict[str, pd.DataFrame] | None = None, data: dict[str, Any] | None = None) -> Path:
     """A notebook's last cell: its figures (PNG), tables (CSV) and data (JSON) in ``OUT/outputs/<notebook>/``."""
@@ -326,8 +353,10 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
 
 
 def claims_frame(claims: list[dict[str, Any]]) -> pd.DataFrame:
-    """The claims summary as a table (claim, table, holds, evidence)."""
-    return pd.DataFrame(claims)
+    """The claims summary as a table: :func:`metacomp_lite.report.claims_frame` (ours: holds / fails / tie / n/a)."""
+    from .report import claims_frame as frame  # noqa: PLC0415
+
+    return frame(claims)
 
 
 def provenance(ctx: Context) -> dict[str, Any]:

@@ -47,6 +47,24 @@ from metacomp_lite import viz
 runs = X.train_named(ctx, {"DML": dict(method="dml", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED)})
 runs
 
+# %% [markdown]
+# ## Does the inner step rehearse the online step, and are BML and DML two algorithms?
+#
+# MAML's premise is that the inner update *is* the test-time update. Online adaptation takes one Adam step per frame
+# at $\gamma$, which moves every weight by about $\gamma$; the paper's inner SGD step at $\alpha = 10^{-7}$ moves
+# CoarseNet and PoseNet by $10^{-8}$–$10^{-10}$ of their norm, so DML's step 1 cannot act and the BML and DML
+# meta-gradients are equal to ~6 digits. The profiles' inner rule `adam` takes Adam's first step at $\alpha=\gamma$
+# (linear below the median $|g|$ of each group, so that its derivative stays bounded; docs/decisions.md, "Inner
+# update rule"). Measured on the weights this DML run continues (the L_f checkpoint) and the batch of its first step:
+# per group, one inner step beside one online step, and the two meta-gradients (targets: within 3x; >= 1 % apart).
+
+# %%
+diagnostic = viz.inner_step_diagnostic(ctx, runs["DML"])
+diagnostic["frame"].round(4)
+
+# %%
+diagnostic["targets"]
+
 # %%
 fig_loss = viz.plot_loss_curves(runs)
 
@@ -55,4 +73,5 @@ fig_pred = viz.show_predictions(ctx, runs, domain="vkitti2")
 
 # %%
 viz.save_outputs(ctx, "04_dml_meta_training", figures={"loss_curves": fig_loss, "predictions": fig_pred},
-                 data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": viz.final_losses(runs)})
+                 data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": viz.final_losses(runs),
+                       "inner_step_diagnostic": {"rows": diagnostic["rows"], "targets": diagnostic["targets"]}})

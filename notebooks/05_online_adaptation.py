@@ -51,7 +51,9 @@ print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 from metacomp_lite import report, viz
 
 # %%
-cells = X.run_table_1(ctx, seeds=SEEDS)  # the paper's rows and the reference rows
+# Table I (the paper's rows and the reference rows) and the supplementary variants (first-order BML / DML), in one
+# call so that every missing model is trained side by side
+cells = X.evaluate_cells(ctx, X.cells_table_1(ctx, seeds=SEEDS) + X.cells_supplementary(ctx, seeds=SEEDS))
 cells[["label", "target", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
 
 # %%
@@ -69,6 +71,18 @@ t1_real = report.table_1(X.read_store(ctx), target="kitti_real")
 t1_real.display
 
 # %% [markdown]
+# ## Controls: the variants against L_f continued
+#
+# BML and DML continue the L_f run's checkpoint (its weights, Adam state and batches), so the L_f row made the same
+# number of updates from the same start: it is their control. The supplementary table adds first-order BML / DML;
+# its summary gives each OA row's paired difference to L_f+OA with a 95 % bootstrap CI over (video, seed).
+
+# %%
+supplementary = report.table_supplementary(X.read_store(ctx))
+print(supplementary.summary)
+supplementary.display
+
+# %% [markdown]
 # ## RMSE against the adaptation step (the panels of Fig. 5 on the short video, the curve of Fig. 6 on the long one)
 
 # %%
@@ -80,4 +94,5 @@ fig6 = viz.figure_6_from(curves, video="long", references=ref_curves)
 # %%
 viz.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6},
                  tables={"table_1": t1.numeric, "table_1_real": t1_real.numeric, "cells": cells,
+                         "table_s1": supplementary.numeric,
                          "references": references})

@@ -39,7 +39,7 @@ from metacomp_lite import experiments as X
 
 ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
                 roots={"vkitti2": VKITTI2_ROOT, "kitti": KITTI_ROOT, "void": VOID_ROOT, "kitti_real": KITTI_REAL_ROOT})
-SEEDS = ctx.seeds
+SEEDS = ctx.grid_seeds  # Tables II-V: the profile's grid.seeds (Table I has ctx.seeds)
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
 from metacomp_lite import viz

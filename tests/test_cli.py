@@ -88,10 +88,12 @@ def test_cli_train_resolves_exactly_the_grids_run(tmp_path, profile, method, coa
         assert lf["steps"] == 300 and 260 in lf["keep_steps"] and meta["steps"] == 40
         assert meta["init_from"].endswith("checkpoints/step-0000260")
     # --from-scratch and --init-from opt out of the warm start
+    # (the continued warm start, init_continue, goes with them: a final weights file has no optimiser state)
+    assert meta["init_continue"] is True
     (alone,) = _plan(*argv, "--from-scratch")
-    assert alone["init_from"] is None and strip(alone) == strip(meta)
+    assert alone["init_from"] is None and strip(alone) == strip({k: v for k, v in meta.items() if k != "init_continue"})
     (given,) = _plan(*argv, "--init-from", str(tmp_path / "elsewhere"))
-    assert given["init_from"] == str(tmp_path / "elsewhere")
+    assert given["init_from"] == str(tmp_path / "elsewhere") and "init_continue" not in given
 
 
 def test_cli_dml_trains_its_lf_warm_start_then_dml_from_its_kept_step(tmp_path, capsys):

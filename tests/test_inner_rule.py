@@ -137,11 +137,30 @@ def test_matched_rule_moves_each_group_as_adams_first_step(setup):
         assert matched[g][0] <= GAMMA * math.sqrt(matched[g][2]) * (1 + 1e-6), g
 
 
-def test_dml_step_1_moves_coarse_net_and_nothing_else_by_the_stated_minimum(setup):
+def _above_floor(model, params, loss, names, q=0.5) -> dict[str, torch.Tensor]:
+    """name -> (the mask of the elements whose |g| is at least the group's ``q``-quantile (the adam rule's floor), |g|)."""
+    grads = dict(zip(names, torch.autograd.grad(loss, [params[n] for n in names], retain_graph=True,
+                                                allow_unused=True)))
+    out = {}
+    for g in GROUPS:
+        keys = [k for k in names if model.group_of(k) == g and grads[k] is not None]
+        if not keys:
+            continue
+        flat = torch.cat([grads[k].detach().abs().flatten() for k in keys])
+        kth = flat.kthvalue(min(flat.numel(), int(math.floor(q * (flat.numel() - 1))) + 1)).values + ADAM_EPS
+        out.update({k: (grads[k].detach().abs() >= kth, grads[k].detach().abs()) for k in keys})
+    return out
+
+
+@pytest.mark.parametrize("rule", ["matched", "adam"])
+def test_dml_step_1_moves_coarse_net_and_nothing_else_by_the_stated_minimum(setup, rule):
     model, params, batch = setup
-    after1, after2, _ = dml_inner(model, params, pair_t(batch), alpha=GAMMA, inner_rule="matched")
+    after1, after2, _ = dml_inner(model, params, pair_t(batch), alpha=GAMMA, inner_rule=rule)
     s1 = _group_stats(model, params, after1)
-    assert s1["coarse"][0] == pytest.approx(GAMMA * math.sqrt(s1["coarse"][2]), rel=1e-3)  # a few |g| ~ eps
+    if rule == "matched":
+        assert s1["coarse"][0] == pytest.approx(GAMMA * math.sqrt(s1["coarse"][2]), rel=1e-3)  # a few |g| ~ eps
+    else:  # at least the half of CoarseNet above the median moves by gamma each: >= gamma * sqrt(n / 2)
+        assert s1["coarse"][0] >= GAMMA * math.sqrt(s1["coarse"][2] / 2) * (1 - 1e-3)
     assert s1["coarse"][1] >= MIN_RELATIVE
     for k in params:  # step 1 passes DepthNet and PoseNet through untouched (the same tensors)
         if model.group_of(k) != "coarse":
@@ -150,14 +169,15 @@ def test_dml_step_1_moves_coarse_net_and_nothing_else_by_the_stated_minimum(setu
     assert s2["coarse"][0] == 0.0
     for g in ("depth", "pose"):
         assert s2[g][1] >= MIN_RELATIVE, g
-    # the paper's rule at its alpha hardly moves CoarseNet: what the matched rule repairs
+    # the paper's rule at its alpha hardly moves CoarseNet: what the matched and adam rules repair
     paper1, _, _ = dml_inner(model, params, pair_t(batch), alpha=1e-7)
     assert _group_stats(model, params, paper1)["coarse"][1] < 1e-6
 
 
-def test_bml_inner_step_moves_all_three_groups_by_the_stated_minimum(setup):
+@pytest.mark.parametrize("rule", ["matched", "adam"])
+def test_bml_inner_step_moves_all_three_groups_by_the_stated_minimum(setup, rule):
     model, params, batch = setup
-    fast, _ = bml_inner(model, params, pair_t(batch), alpha=GAMMA, inner_rule="matched")
+    fast, _ = bml_inner(model, params, pair_t(batch), alpha=GAMMA, inner_rule=rule)
     stats = _group_stats(model, params, fast)
     for g in GROUPS:
         assert stats[g][1] >= MIN_RELATIVE, g
@@ -165,8 +185,11 @@ def test_bml_inner_step_moves_all_three_groups_by_the_stated_minimum(setup):
     assert _group_stats(model, params, paper)["pose"][1] < 1e-6
 
 
-def test_matched_rule_tells_bml_and_dml_apart(setup):
-    """Under the matched rule the two meta-gradients differ by >= 1 % (the paper rule at 1e-7: ~1e-6)."""
+@pytest.mark.parametrize("rule", ["matched", "adam"])
+def test_rule_tells_bml_and_dml_apart(setup, rule):
+    """Under the matched and adam rules the two meta-gradients differ by >= 1 % / >= 0.2 % on this tiny model and
+    random batch (measured 2.8e-2 / 5.4e-3; the adam rule at the quick sizes: 6.5e-2, benchmarks/results/inner_step.json);
+    the paper rule at 1e-7: ~1e-6."""
     model, params, batch = setup
 
     def metagrad(outer, **kw):
@@ -176,10 +199,10 @@ def test_matched_rule_tells_bml_and_dml_apart(setup):
     def rel(a, b):
         return float((a - b).norm() / a.norm())
 
-    matched = rel(metagrad(bml_outer_loss, alpha=GAMMA, inner_rule="matched"),
-                  metagrad(dml_outer_loss, alpha=GAMMA, inner_rule="matched"))
+    matched = rel(metagrad(bml_outer_loss, alpha=GAMMA, inner_rule=rule),
+                  metagrad(dml_outer_loss, alpha=GAMMA, inner_rule=rule))
     paper = rel(metagrad(bml_outer_loss, alpha=1e-7), metagrad(dml_outer_loss, alpha=1e-7))
-    assert matched >= 1e-2
+    assert matched >= {"matched": 1e-2, "adam": 2e-3}[rule]
     assert paper < 1e-4
 
 
@@ -203,21 +226,28 @@ def test_train_records_the_rule_only_when_not_the_default(smoke_worlds, tmp_path
     assert {k: v for k, v in matched.items() if k != "alpha"} == {k: v for k, v in paper.items() if k != "alpha"}
 
 
-def test_profiles_keep_the_paper_rule_and_old_run_keys():
+def test_profiles_use_the_adam_rule_at_the_online_rate():
+    """Every profile's BML/DML inner step is the adam rule at the profile's online rate gamma; the paper's SGD at
+    1e-7 is the variant "paper"; the resolver passes the rule, its floor and the continued warm start to train()."""
     from metacomp_lite import experiments as X  # noqa: PLC0415
     from metacomp_lite.profiles import PROFILES  # noqa: PLC0415
 
     for name, prof in PROFILES.items():
         for method in ("bml", "dml"):
-            assert prof["train"][method]["inner_rule"] == "paper", (name, method)
+            assert prof["train"][method]["inner_rule"] == "adam", (name, method)
+            assert prof["train"][method]["alpha"] == prof["online"]["lr"], (name, method)
+        assert prof["train"]["variants"]["paper"] == {"inner_rule": "paper", "alpha": 1e-7}
     kw = X.train_arguments("quick", method="bml", data={"kind": "vkitti2", "root": "/x"}, out_dir="/y",
                            use_coarse=True, seed=0, device="cpu", lf_run="/z")
-    assert "inner_rule" not in kw  # the default is not passed, so config.json is the one of before
-    prof = X.get_profile("quick")
-    prof["train"]["bml"]["inner_rule"] = "matched"
-    kw = X.train_arguments(prof, method="bml", data={"kind": "vkitti2", "root": "/x"}, out_dir="/y",
-                           use_coarse=True, seed=0, device="cpu", lf_run="/z")
-    assert kw["inner_rule"] == "matched"
+    assert (kw["inner_rule"], kw["inner_floor"], kw["alpha"], kw["init_continue"]) == ("adam", 0.5, 1e-3, True)
+    assert kw["init_from"] == "/z/checkpoints/step-0000260"
+    kw = X.train_arguments("quick", method="bml", data={"kind": "vkitti2", "root": "/x"}, out_dir="/y",
+                           use_coarse=True, seed=0, device="cpu", lf_run="/z", variant="paper")
+    assert "inner_rule" not in kw and kw["alpha"] == 1e-7  # "paper" is train()'s default: config.json as before
+    assert X.train_arguments("quick", method="dml", data={"kind": "vkitti2", "root": "/x"}, out_dir="/y",
+                             lf_run="/z", variant="fo")["first_order"] is True
+    with pytest.raises(ValueError, match="variant"):
+        X.train_arguments("quick", method="lf", data={"kind": "vkitti2", "root": "/x"}, out_dir="/y", variant="fo")
 
 
 def test_bench_inner_step_reports_every_group_rule_and_target(tmp_path):
@@ -248,7 +278,9 @@ def test_bench_inner_step_reports_every_group_rule_and_target(tmp_path):
     assert res["targets"]["matched"]["displacement_within_3x"] and res["targets"]["adam"]["displacement_within_3x"]
 
 
-def test_adam_rule_is_adams_first_step_elementwise(setup):
+def test_adam_rule_is_adams_first_step_above_the_median(setup):
+    """Above its group's median |g| every weight takes torch Adam's first step (lr * sign(g)); below it moves less,
+    in the same direction; no weight moves by more than gamma."""
     model, params, batch = setup
     from metacomp_lite.losses import loss_fc  # noqa: PLC0415
     D = pair_t(batch)
@@ -257,7 +289,44 @@ def test_adam_rule_is_adams_first_step_elementwise(setup):
     opt = torch.optim.Adam(net.parameters(), lr=GAMMA)
     loss_fc(net(D), D, reduction="sum").backward()
     opt.step()
-    fast, _ = bml_inner(model, params, D, alpha=GAMMA, inner_rule="adam")
+    fast, l_in = bml_inner(model, params, D, alpha=GAMMA, inner_rule="adam")
+    above = _above_floor(model, params, l_in, list(params))
+    counts = {g: [0, 0, 0] for g in GROUPS}  # above the floor, all, with a gradient beyond eps
     for k, p in net.named_parameters():
-        assert float((fast[k].detach() - p.detach()).abs().max()) <= 2e-2 * GAMMA, k  # Adam: sqrt(v) + eps, float32
-    assert all(float((fast[k] - params[k]).abs().max()) <= GAMMA * (1 + 1e-3) for k in params)  # float32 ulps
+        step, adam = (fast[k] - params[k]).detach(), (p - params[k]).detach()
+        if k not in above:  # the loss does not reach it: neither rule moves it
+            assert float(step.abs().max()) == 0.0 and float(adam.abs().max()) == 0.0, k
+            continue
+        m, a = above[k]
+        c = counts[model.group_of(k)]
+        c[0], c[1], c[2] = c[0] + int(m.sum()), c[1] + m.numel(), c[2] + int((a > ADAM_EPS).sum())
+        # torch Adam's first step is lr * g / (|g| + eps): it falls short of lr * sign(g) by lr * eps / (|g| + eps)
+        tol = 2e-2 * GAMMA + GAMMA * ADAM_EPS / (a + ADAM_EPS)
+        assert bool(((step - adam).abs() <= tol)[m].all()), k
+        assert bool((step[~m].abs() <= GAMMA * (1 + 1e-3)).all()), k
+        assert bool((step[~m] * adam[~m] >= 0).all()), k
+    for g, (n_above, n_all, n_live) in counts.items():  # the upper half, or every live gradient when the median is 0
+        assert n_above >= min(n_all // 2, n_live) * 0.99, g
+
+
+def test_adam_rule_jacobian_on_a_quadratic():
+    """On L = 1/2 p^T A p (g = A p, H = A) and L_out = c . p', d L_out / d p = c - alpha * A (c * 1[|g| < m] / m),
+    m the median of |g| (+ eps), computed by hand; the first-order gradient is c."""
+    gen = torch.Generator().manual_seed(3)
+    n = 9
+    B = torch.randn(n, n, generator=gen, dtype=torch.float64)
+    A = B @ B.T + torch.eye(n, dtype=torch.float64)
+    p = torch.randn(n, generator=gen, dtype=torch.float64).requires_grad_(True)
+    c = torch.randn(n, generator=gen, dtype=torch.float64)
+    alpha = 0.01
+    for first_order in (False, True):
+        loss = 0.5 * p @ A @ p
+        new = sgd_update({"p": p}, loss, ["p"], alpha=alpha, first_order=first_order, rule="adam")
+        (grad,) = torch.autograd.grad((c * new["p"]).sum(), [p])
+        g = (A @ p).detach()
+        m = g.abs().kthvalue(int(math.floor(0.5 * (n - 1))) + 1).values + ADAM_EPS
+        assert torch.allclose(new["p"].detach(), p.detach() - alpha * g / torch.clamp(g.abs(), min=m))
+        expect = c if first_order else c - alpha * A @ (c * (g.abs() < m).double() / m)
+        assert torch.allclose(grad, expect, atol=1e-12), first_order
+    with pytest.raises(ValueError, match="inner_floor"):
+        sgd_update({"p": p}, 0.5 * p @ A @ p, ["p"], alpha=alpha, first_order=False, rule="adam", floor=1.5)

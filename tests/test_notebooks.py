@@ -120,7 +120,10 @@ def _check_training(out: Path, name: str) -> None:
         run = Path(run)
         assert (run / "final.json").exists() and (run / "model.safetensors").exists(), label
         losses = pd.read_csv(run / "losses.csv")
-        assert len(losses) == json.loads((run / "final.json").read_text())["steps"], label
+        final = json.loads((run / "final.json").read_text())["steps"]
+        steps = json.loads((run / "config.json").read_text())["steps"]
+        # a run that continues a checkpoint (init_continue) numbers its steps on from it: N + 1 ... N + steps
+        assert len(losses) == steps and list(losses["step"]) == list(range(final - steps + 1, final + 1)), label
         cols = [c for c in ("loss", "loss_in", "loss_in1", "loss_in2", "loss_out") if c in losses]
         assert "loss" in cols and _finite(losses[cols]), (label, cols)
 
@@ -176,13 +179,14 @@ def _check_table(df: pd.DataFrame, table: str) -> None:
 
 
 def _check_claims(claims: pd.DataFrame) -> None:
-    """A verdict per claim, on our numbers and on the paper's. Only claim 6 (every density of Table III) may lack
-    cells at the smoke profile, whose grid is smaller than the paper's."""
+    """A verdict per claim, on our numbers (holds / fails / tie, by the paired bootstrap CI) and on the paper's. Only
+    claim 6 (every density of Table III) may lack cells at the smoke profile, whose grid is smaller than the
+    paper's, and the real-frame claims may lack units (one seed, few videos)."""
     ids = list(claims["id"])
     assert len(ids) == len(set(ids))
     assert {"1", "2", "3", "4", "4b", "1r", "2r", "3r", "4r", "4br", "5", "5b", "6", "7", "7b"} <= set(ids)
     for _, c in claims.iterrows():
-        allowed = {"holds", "fails"} | ({"n/a (not enough cells)"} if c["id"] == "6" else set())
+        allowed = {"holds", "fails", "tie"} | ({"n/a"} if c["id"] == "6" or c["id"].endswith("r") else set())
         assert c["ours"] in allowed, (c["id"], c["ours"], c["evidence"])
         assert c["paper"] in {"holds", "fails"}, (c["id"], c["paper"])
         assert c["evidence"], c["id"]

@@ -89,8 +89,12 @@ def test_the_paper_profile_uses_the_papers_hyper_parameters():
     lf, bml, dml = (prof["train"][m] for m in ("lf", "bml", "dml"))
     assert (lf["lr"], lf["epochs"]) == (1e-4, 15)
     for meta in (bml, dml):
-        assert (meta["lr"], meta["alpha"], meta["epochs"], meta["first_order"]) == (1e-4, 1e-7, 10, False)
+        # the inner step: the adam rule at the paper's online rate gamma = 1e-6 (docs/decisions.md, "Inner update
+        # rule"); the paper's literal SGD at alpha = 1e-7 is the variant "paper"
+        assert (meta["lr"], meta["alpha"], meta["epochs"], meta["first_order"]) == (1e-4, 1e-6, 10, False)
+        assert meta["inner_rule"] == "adam"
         assert not meta.get("init_from_lf")  # the paper meta-trains from scratch
+    assert prof["train"]["variants"]["paper"] == {"inner_rule": "paper", "alpha": 1e-7}
     assert (prof["online"]["lr"], prof["online"]["steps_per_frame"], prof["online"]["max_frames"]) == (1e-6, 1, None)
     assert prof["data"]["crop"] == [352, 1216]  # KITTI-DC's bottom crop
 

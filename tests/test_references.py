@@ -302,7 +302,10 @@ def test_tables_show_reference_rows_below_the_paper_rows_without_ranking_them():
     assert "DML+OA has the lowest error (per metric column) in 4" in t.summary
     c4 = next(c for c in R.claims_from_tables({"table_1": t, "table_2": R.table_2(store), "table_3": R.table_3(store),
                                                "table_5": R.table_5(store)}, real=False) if c["id"] == "4")
-    assert c4["holds"] is True
+    # one unit per cell here (no per-video values, one seed): the CI claim cannot be decided, the strict rank of the
+    # means puts DML+OA first; neither compares with a reference row
+    assert c4["verdict"] == "n/a" and c4["means"].startswith("DML+OA RMSE rank 1/10")
+    assert "nearest" not in c4["evidence"] + c4["means"] and "CoarseNet only" not in c4["evidence"] + c4["means"]
     assert "nearest" in t.caption and "Reference cells in the store: 16/20" in t.caption
     # the same fills appear in Table II (same target frames); its CoarseNet rows are the void models'
     store2 = _table_1_store([_row("CoarseNet only (L_f)", 900.0, source="void", train_density=math.nan)])

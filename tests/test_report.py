@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import re
 import statistics
@@ -17,8 +18,11 @@ from metacomp_lite import report as R
 # the store's columns (metacomp_lite.experiments.STORE_COLUMNS), written out so this test does not import the
 # training stack
 COLUMNS = ["key", "label", "method", "use_coarse", "oa", "source", "train_density", "target", "test_density",
-           "condition", "seed", "mae", "rmse", "imae", "irmse", "n_videos", "n_frames", "skipped", "frames_csv",
-           "run_dir", "seconds"]
+           "condition", "seed", "mae", "rmse", "imae", "irmse", "n_videos", "n_frames", "skipped", "per_video",
+           "frames_csv", "run_dir", "seconds"]
+#: per-video offsets of every hand-made cell (mean 0, so the cell's value is the mean over its videos); the same for
+#: every row, so paired differences are the differences of the cells' values on every (video, seed) unit
+VIDEO_OFFSETS = {"v0": 30.0, "v1": -10.0, "v2": 5.0, "v3": -25.0}
 PAPER_TEX = Path("/work/shared/reference/metacomp_paper.tex")
 
 
@@ -32,16 +36,20 @@ def _parse(label: str) -> tuple[str, bool, bool]:
 
 def row(label: str, rmse: float, *, seed: int = 0, source: str = "vkitti2", train_density: float = 0.05,
         target: str = "kitti", test_density: float = math.nan, condition: str = "", mae: float | None = None,
-        irmse: float | None = None, imae: float | None = None) -> dict:
+        irmse: float | None = None, imae: float | None = None, per_video: dict | None = None) -> dict:
     method, coarse, oa = _parse(label)
+    vals = {"mae": rmse / 3 if mae is None else mae, "rmse": rmse,
+            "imae": rmse / 600 if imae is None else imae, "irmse": rmse / 300 if irmse is None else irmse}
+    if per_video is None:
+        per_video = {v: {m: x * (1 + off / 1e4) for m, x in vals.items()} for v, off in VIDEO_OFFSETS.items()}
     return {"key": f"{label}-{seed}-{source}-{target}-{train_density}-{test_density}-{condition}", "label": label,
             "method": method, "use_coarse": coarse, "oa": oa, "source": source,
             "train_density": train_density if source == "vkitti2" else math.nan, "target": target,
             "test_density": test_density, "condition": condition, "seed": seed,
             "mae": rmse / 3 if mae is None else mae, "rmse": rmse,
             "imae": rmse / 600 if imae is None else imae, "irmse": rmse / 300 if irmse is None else irmse,
-            "n_videos": 2, "n_frames": 80, "skipped": 0, "frames_csv": "store/frames/x.csv", "run_dir": "runs/x",
-            "seconds": 1.0}
+            "n_videos": len(per_video), "n_frames": 80, "skipped": 0, "per_video": json.dumps(per_video),
+            "frames_csv": "store/frames/x.csv", "run_dir": "runs/x", "seconds": 1.0}
 
 
 # Table I RMSE of a store where every Table I claim holds (drops: L_f(-) 100, BML(-) 250, L_f 10, BML 25)
@@ -226,6 +234,12 @@ def test_table_5_mean_and_std_match_hand_computation():
 
 # ============================================================================ claims
 
+def _revideo(r: dict) -> dict:
+    """``r`` with its per-video values rebuilt from its (changed) cell values and VIDEO_OFFSETS."""
+    pv = {v: {m: r[m] * (1 + off / 1e4) for m in ("mae", "rmse", "imae", "irmse")} for v, off in VIDEO_OFFSETS.items()}
+    return {**r, "per_video": json.dumps(pv)}
+
+
 def _full_store_rows() -> list[dict]:
     rows = table1_rows() + table1_rows(target="kitti_real")
     void = {"L_f": 9000.0, "L_f+OA": 3000.0, "BML": 3500.0, "BML+OA": 1600.0, "DML": 1500.0, "DML+OA": 1400.0}
@@ -244,7 +258,7 @@ def test_claims_hold_on_a_consistent_store_and_flip_when_one_number_changes():
     assert all(ok[k] is True for k in ("1", "2", "3", "4", "4b", "5", "5b", "6", "7", "7b", "1r", "4r"))
 
     def changed(pred, **new) -> pd.DataFrame:
-        return store([({**r, **new} if pred(r) else r) for r in base])
+        return store([(_revideo({**r, **new}) if pred(r) else r) for r in base])
 
     def t1(label):  # the Table I cell (kitti-like target) of a label
         return lambda r: (r["label"] == label and r["target"] == "kitti" and r["source"] == "vkitti2"
@@ -253,7 +267,8 @@ def test_claims_hold_on_a_consistent_store_and_flip_when_one_number_changes():
     # (1) one OA pair no longer improves (only on the kitti-like Table I, not on the real one)
     c = R.claims(changed(t1("BML+OA"), rmse=1506.0))
     assert claim(c, "1")["holds"] is False and claim(c, "1r")["holds"] is True
-    assert "BML 1505.00 -> BML+OA 1506.00" in claim(c, "1")["evidence"]
+    assert claim(c, "1")["verdict"] == "fails"
+    assert "BML+OA - BML = +1.0 [+1.0, +1.0]" in claim(c, "1")["evidence"]  # the same on every unit: a point CI
     # (2) BML gains less from OA than L_f: BML+OA 1500 (drop 5 < 10)
     c = R.claims(changed(t1("BML+OA"), rmse=1500.0))
     assert claim(c, "2")["holds"] is False and claim(c, "1")["holds"] is True
@@ -263,17 +278,17 @@ def test_claims_hold_on_a_consistent_store_and_flip_when_one_number_changes():
     # (4)/(4b) a single metric of one row beats DML+OA: 4 keeps holding (RMSE), 4b fails
     c = R.claims(changed(t1("BML"), irmse=0.1))
     assert claim(c, "4")["holds"] is True and claim(c, "4b")["holds"] is False
-    assert "iRMSE rank 2/10" in claim(c, "4b")["evidence"]
+    assert "iRMSE: lower than 8/9; higher than BML" in claim(c, "4b")["evidence"]
     # (5) Table II
     c = R.claims(changed(lambda r: r["label"] == "DML" and r["source"] == "void", rmse=1300.0))
     assert claim(c, "5")["holds"] is False and claim(c, "5b")["holds"] is False
     # (6) one density cell
     c = R.claims(changed(lambda r: r["label"] == "L_f" and r["train_density"] == 0.025
                          and r["test_density"] == 0.01, rmse=10.0))
-    assert claim(c, "6")["holds"] is False and "11 of 12" in claim(c, "6")["evidence"]
-    # (7) DML+OA's second seed varies a lot across conditions -> its mean std exceeds the others
-    rows7 = [r for r in base if not (r["label"] == "DML+OA" and r["seed"] == 1 and r["source"] == "kitti")]
-    rows7 += [row("DML+OA", 5000.0 + (400.0 if k % 2 else 0.0), seed=1, source="kitti", target="vkitti2",
+    assert claim(c, "6")["holds"] is False and "2.5% / 1%: lower than 2/3; higher than L_f" in claim(c, "6")["evidence"]
+    # (7) DML+OA varies a lot across conditions on the seed the other rows share -> its std exceeds the others'
+    rows7 = [r for r in base if not (r["label"] == "DML+OA" and r["seed"] == 0 and r["source"] == "kitti")]
+    rows7 += [row("DML+OA", 5000.0 + 400.0 * (k % 3), seed=0, source="kitti", target="vkitti2",
                   condition=cond, test_density=0.05) for k, cond in enumerate(P.CONDITIONS)]
     c = R.claims(store(rows7))
     assert claim(c, "7")["holds"] is False
@@ -292,7 +307,34 @@ def test_claims_are_unknown_without_cells_and_the_paper_verdicts_are_computed():
     partial = store([row("L_f", 1500.0), row("L_f+OA", 1600.0)])
     assert claim(R.claims(partial), "1")["holds"] is False
     partial = store([row("L_f", 1500.0), row("L_f+OA", 1400.0)])
-    assert claim(R.claims(partial), "1")["holds"] is None
+    assert claim(R.claims(partial), "1")["holds"] is None and claim(R.claims(partial), "1")["verdict"] == "n/a"
+
+
+def test_a_lead_inside_the_noise_of_videos_and_seeds_is_a_tie():
+    """DML+OA 12 mm below BML+OA on the shared seed (1400 vs 1402 over its two seeds), but above it on some videos: the CI contains 0, claim 4 is a tie (a
+    strict rank of the means would call it a win)."""
+    base = _full_store_rows()
+    noisy = {"v0": 25.0, "v1": -20.0, "v2": 18.0, "v3": -23.0}
+
+    def with_videos(r, offsets):
+        pv = {v: {m: r[m] + off * (r[m] / r["rmse"]) for m in ("mae", "rmse", "imae", "irmse")}
+              for v, off in offsets.items()}
+        return {**r, "per_video": json.dumps(pv)}
+
+    rows = []
+    for r in base:
+        if (r["target"] == "kitti" and r["source"] == "vkitti2" and math.isnan(r["test_density"])
+                and r["seed"] == 0):
+            if r["label"] == "DML+OA":
+                r = with_videos(r, noisy)
+            elif r["label"] == "BML+OA":
+                r = with_videos({**r, "rmse": r["rmse"] - 1480.0 + 1402.0}, {v: 0.0 for v in noisy})
+        rows.append(r)
+    c = R.claims(store(rows))
+    assert claim(c, "4")["verdict"] == "tie"
+    assert claim(c, "4")["holds"] is None
+    assert "lower than 8/9; tie with BML+OA" in claim(c, "4")["evidence"]
+    assert claim(c, "4")["means"].startswith("DML+OA RMSE rank 1/10")  # the strict rank of the means: a "win"
 
 
 def test_write_tables_writes_every_format(tmp_path):

@@ -1,0 +1,58 @@
+"""Fair controls (issue 13 item 3): meta-training warm-started with ``init_continue`` continues the L_f run's
+checkpoint (its weights, Adam state, step count, so its batches and augmentation draws), so that the L_f run itself
+is the control of BML / DML: the same warm start, optimiser state, batches and number of updates."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from metacomp_lite import atomic, checkpoint
+from metacomp_lite.model import build_model
+from metacomp_lite.train import train
+
+from conftest import TINY_MODEL
+
+
+def _kw(smoke_worlds):
+    data = {"kind": "vkitti2", "root": str(smoke_worlds / "vkitti2"), "options": {"conditions": ["clone"]}}
+    return dict(data=data, model_config={**TINY_MODEL, "use_coarse": True}, batch_size=2, lr=1e-3, seed=3,
+                progress=False, augment={"jitter": 0.1, "flip": 0.5})
+
+
+def _weights(run):
+    return checkpoint.load_weights(run / "model.safetensors")
+
+
+def test_lf_continued_from_its_checkpoint_is_the_uninterrupted_run(smoke_worlds, tmp_path):
+    """Continuing L_f's step-2 checkpoint for 2 steps ends bit-identical to the 4-step run: the optimiser state, the
+    data order and the augmentation draws all continue. From the weights alone (a fresh Adam) it does not."""
+    kw = _kw(smoke_worlds)
+    full = train(method="lf", out_dir=tmp_path / "full", steps=4, keep_steps=(2,), **kw)
+    ckpt = full / "checkpoints" / "step-0000002"
+    cont = train(method="lf", out_dir=tmp_path / "cont", steps=2, init_from=str(ckpt), init_continue=True, **kw)
+    fresh = train(method="lf", out_dir=tmp_path / "fresh", steps=2, init_from=str(ckpt), **kw)
+    a, b, c = _weights(full), _weights(cont), _weights(fresh)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not all(torch.equal(a[k], c[k]) for k in a)
+    assert atomic.read_json(cont / "final.json")["steps"] == 4  # the step count goes on: 2 + 2
+    assert atomic.read_json(cont / "config.json")["init_continue"] is True
+    assert "init_continue" not in atomic.read_json(fresh / "config.json")
+
+
+def test_meta_run_continues_the_adam_state_at_the_meta_rate(smoke_worlds, tmp_path):
+    """A DML run continued from L_f's checkpoint starts from its Adam moments (step count N + its own steps) and
+    takes them at its own rate ``lr``."""
+    kw = _kw(smoke_worlds)
+    lf = train(method="lf", out_dir=tmp_path / "lf", steps=2, **kw)
+    ckpt = lf / "checkpoints" / "step-0000002"
+    dml = train(method="dml", out_dir=tmp_path / "dml", steps=1, init_from=str(ckpt), init_continue=True,
+                alpha=1e-3, inner_rule="adam", **{**kw, "lr": 5e-4})
+    model = build_model(**{**TINY_MODEL, "use_coarse": True})
+    opt = torch.optim.Adam(model.parameters(), lr=1.0)
+    state = checkpoint.load_checkpoint(dml / "checkpoints" / "step-0000003", model=model, optimizer=opt)
+    assert state["step"] == 3
+    assert all(g["lr"] == 5e-4 for g in opt.param_groups)
+    assert {int(s["step"]) for s in opt.state_dict()["state"].values()} == {3}  # 2 of L_f + 1 of DML
+    with pytest.raises(ValueError, match="init_continue"):
+        train(method="dml", out_dir=tmp_path / "bad", steps=1, init_continue=True, **kw)
