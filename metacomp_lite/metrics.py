@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-__all__ = ["METRIC_NAMES", "depth_metrics", "video_means", "overall_means"]
+__all__ = ["METRIC_NAMES", "depth_metrics", "count_valid_gt", "video_means", "overall_means"]
 
 METRIC_NAMES = ("mae", "rmse", "imae", "irmse")
 
@@ -40,6 +40,26 @@ def as_depth_map(x, what: str, *, dtype=np.float64) -> np.ndarray:
     if arr.ndim != 2:
         raise ValueError(f"{what}: expected one depth map of shape (H,W), (1,H,W) or (1,1,H,W), got {shape}")
     return arr
+
+
+def _valid_mask(g: np.ndarray, min_depth: float, max_depth: float | None) -> np.ndarray:
+    """The pixels that are scored: ``g > 0`` and ``g > min_depth`` and (when given) ``g < max_depth`` (metres)."""
+    mask = (g > 0) & (g > min_depth)
+    if max_depth is not None:
+        mask &= g < max_depth
+    return mask
+
+
+def count_valid_gt(gt, min_depth: float = 0.0, max_depth: float | None = None) -> int:
+    """How many ground-truth pixels :func:`depth_metrics` scores (the same rule); 0: the frame is unscored.
+
+    Args:
+        gt: ground-truth depth in metres (0 = none), shape ``(H,W)``, ``(1,H,W)`` or ``(1,1,H,W)``.
+        min_depth, max_depth: the evaluated range in metres (exclusive), as for :func:`depth_metrics`.
+    Returns:
+        The number of valid pixels (an int).
+    """
+    return int(_valid_mask(as_depth_map(gt, "count_valid_gt: gt"), min_depth, max_depth).sum())
 
 
 def depth_metrics(pred, gt, min_depth: float = 0.0, max_depth: float | None = None, *, min_pred: float = 1e-3) -> dict:
@@ -69,9 +89,7 @@ def depth_metrics(pred, gt, min_depth: float = 0.0, max_depth: float | None = No
         raise ValueError(f"depth_metrics: pred {p.shape} and gt {g.shape} must have the same shape")
     if not min_pred > 0:
         raise ValueError(f"depth_metrics: min_pred must be > 0, got {min_pred}")
-    mask = (g > 0) & (g > min_depth)
-    if max_depth is not None:
-        mask &= g < max_depth
+    mask = _valid_mask(g, min_depth, max_depth)
     if not mask.any():
         return {k: math.nan for k in METRIC_NAMES}
     p, g = p[mask], g[mask]
