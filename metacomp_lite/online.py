@@ -20,7 +20,11 @@ function scores and adapts; with BatchNorm the running statistics are frozen).
 
 A non-finite or exploding adaptation loss (greater than ``explode_ratio`` times the median of the video's
 accepted losses so far), or a non-finite gradient, skips that update: the weights are untouched, the skip
-is counted in the frame's ``skipped`` column and in the summary.
+is counted in the frame's ``skipped`` column (its ``status`` is ``update_skipped``) and in the summary.
+That is not a dropped frame: a frame whose files cannot be read (``load_sequences(..., on_bad_frame="skip")``)
+never reaches the model; it is listed in the sequence's ``skipped`` and written to ``frames.csv`` with status
+``dropped``. A frame with no valid ground-truth pixel in the evaluated range is adapted on as any other, has
+``gt_pixels`` 0 and empty metrics (left out of the means) and is counted in the summary's ``counters``.
 
 Videos are independent under this protocol, so :func:`evaluate` with ``distributed=True`` (under torchrun)
 splits them over the ranks and gathers the per-frame rows on every rank into exactly the single-process
@@ -35,7 +39,7 @@ import os
 import statistics
 import time
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Callable, Iterable
 
 import pandas as pd
 import torch
@@ -44,10 +48,14 @@ from . import atomic
 from . import defaults as DEF
 from . import distributed as dist_utils
 from .losses import loss_c, loss_f, loss_fc
-from .metrics import depth_metrics, overall_means, video_means
+from .metrics import count_valid_gt, depth_metrics, overall_means, video_means
 from .utils import resolve_device
 
 MODES = ("none", "lf", "bml", "dml")
+#: The ``status`` column of ``frames.csv``: adapted on (every update made), adapted on with an update refused
+#: (``skipped`` > 0, weights untouched by it), not adapted on (frame 0 of a video, mode ``none``, a reference
+#: fill), dropped (its files could not be read; no metrics, never given to the model).
+STATUSES = ("adapted", "update_skipped", "not_adapted", "dropped")
 #: What is scored: the final depth ``P_t`` (the paper's rows) or CoarseNet's coarse map ``C_t`` (the
 #: "CoarseNet only" reference rows; same frames, same order of scoring and adapting, same ranges and clamps).
 OUTPUTS = ("depth", "coarse")
@@ -71,6 +79,11 @@ def _batch1(item: dict[str, Any], dev: torch.device) -> dict[str, Any]:
 def _score(depth: torch.Tensor, gt: torch.Tensor, preset: dict[str, Any]) -> dict[str, float]:
     pred = depth.detach().clamp(preset["pred_min"], preset["pred_max"])
     return depth_metrics(pred, gt, min_depth=preset["min_depth"], max_depth=preset["max_depth"])
+
+
+def _gt_pixels(gt: torch.Tensor, preset: dict[str, Any]) -> int:
+    """The number of ground-truth pixels :func:`_score` scores (0: the frame's metrics are NaN)."""
+    return count_valid_gt(gt, min_depth=preset["min_depth"], max_depth=preset["max_depth"])
 
 
 class _Guard:
@@ -117,6 +130,7 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
                  loss_kwargs: dict[str, Any] | None = None, explode_ratio: float | None = 10.0,
                  max_frames: int | None = None, keep_frames: Iterable[int] = (),
                  device: str | torch.device = "auto", output: str = "depth",
+                 on_frame: Callable[[int], Any] | None = None,
                  ) -> tuple[list[dict[str, Any]], dict[int, torch.Tensor]]:
     """Run one video through the online protocol (score, then adapt) from a copy of ``model``.
 
@@ -135,10 +149,13 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         output: ``"depth"`` scores the final depth (metres); ``"coarse"`` scores CoarseNet's coarse map of the
             same weights at the same moment (metres; the "CoarseNet only" reference rows; needs a CoarseNet).
             The adaptation itself is the same either way.
+        on_frame: called with 1 after every frame (a progress bar's ``update``).
     Returns:
         (rows, predictions): one dict per frame with video, frame, index, mae, rmse (mm), imae, irmse
         (1/km), loss (the adaptation loss of that frame; NaN when not adapted), skipped (updates refused),
-        seconds; and {index: predicted depth} for ``keep_frames``.
+        seconds, status (:data:`STATUSES`: adapted, update_skipped or not_adapted) and gt_pixels (valid
+        ground-truth pixels in the preset's range; 0: metrics NaN); and {index: predicted depth} for
+        ``keep_frames``.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -201,9 +218,13 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
             scores = _score(depth, cur["gt"], pre)
         if i in keep:
             kept[i] = depth.detach().squeeze(0).cpu()
+        status = "not_adapted" if not adapt else ("update_skipped" if skipped else "adapted")
         rows.append({"video": sequence.name, "frame": item.get("frame", i), "index": i, **scores,
-                     "loss": loss_value, "skipped": skipped, "seconds": round(time.perf_counter() - t0, 5)})
+                     "loss": loss_value, "skipped": skipped, "seconds": round(time.perf_counter() - t0, 5),
+                     "status": status, "gt_pixels": _gt_pixels(cur["gt"], pre)})
         prev = cur
+        if on_frame is not None:
+            on_frame(1)
     return rows, kept
 
 
@@ -250,22 +271,26 @@ def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: flo
             explode_ratio, max_frames, keep_frames, device, output).
         sequences: the videos (each starts again from ``model``).
         out_dir: when given, writes ``frames.csv`` (video, frame, index, mae, rmse, imae, irmse, loss, skipped,
-            seconds), ``videos.csv`` (per-video means), ``curves.csv`` (video, step, rmse, running mean RMSE) and
-            ``summary.json`` (overall means, per-video means, skipped updates, settings, provenance), atomically.
+            seconds, status, gt_pixels; plus a row with status ``dropped`` for each frame the reader dropped),
+            ``videos.csv`` (per-video means), ``curves.csv`` (video, step, rmse, running mean RMSE) and
+            ``summary.json`` (overall means, per-video means, skipped updates, :func:`frame_counters`, the
+            dropped frames, settings, provenance), atomically.
             The folder is checked first (:func:`check_output_dir`): it must be writable, and an evaluation of
             another checkpoint, data or setting there is refused unless ``overwrite``.
         provenance: what was evaluated, recorded in ``summary.json`` and compared with an evaluation already in
             ``out_dir``: ``{"checkpoint": {"path", "config_hash", ...}, "data": {"kind", "root", "options"}, ...}``
             (``metacomp adapt`` fills it); the commit and the package versions are added.
         overwrite: replace an evaluation of something else in ``out_dir``.
-        progress: a tqdm bar over the videos (rank 0's videos when distributed).
+        progress: a tqdm bar over the frames, with an ETA (rank 0's frames when distributed; ``max_frames``
+            respected).
         distributed: split the videos over the ranks of the process group (joined from torchrun's environment
             when needed; :func:`metacomp_lite.distributed.assign_videos` balances their frames). Every rank
             returns the full result; only rank 0 writes ``out_dir``. ``None``: distributed when a process group
             with several ranks is active. Every rank must pass the same ``sequences`` and settings; with CUDA,
             ``device="auto"`` is each rank's own GPU.
     Returns:
-        {"frames": DataFrame, "videos": DataFrame, "overall": dict, "skipped": int, "predictions": {video: {i: depth}}}
+        :func:`tabulate`'s {"frames": DataFrame (the frames read), "videos": DataFrame, "overall": dict,
+        "skipped": int, "counters": dict, "dropped": DataFrame, "predictions": {video: {i: depth}}}
     """
     from tqdm.auto import tqdm
 
@@ -278,15 +303,21 @@ def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: flo
         check_output_dir(out_dir, evaluation_identity(settings, provenance, [s.name for s in sequences]),
                          overwrite=overwrite)
     mine = range(len(sequences))
+    n_max = kwargs.get("max_frames")
+    lengths = [len(s) if n_max is None else min(len(s), n_max) for s in sequences]
     if distributed:
-        n_max = kwargs.get("max_frames")
-        lengths = [len(s) if n_max is None else min(len(s), n_max) for s in sequences]
         mine = dist_utils.assign_videos(lengths, dist_utils.world_size())[dist_utils.rank()]
     done: list[tuple[int, list[dict[str, Any]], dict[int, torch.Tensor]]] = []
     show = progress and dist_utils.is_main()
-    for j in tqdm(mine, desc=f"adapt {mode}", disable=not show, leave=False):
-        rows, kept = adapt_online(model, sequences[j], mode, lr, **kwargs)
-        done.append((j, rows, kept))
+    bar = tqdm(total=sum(lengths[j] for j in mine), desc=f"adapt {mode}", unit="frame", disable=not show,
+               leave=False)
+    try:
+        for j in mine:
+            bar.set_postfix_str(sequences[j].name, refresh=False)
+            rows, kept = adapt_online(model, sequences[j], mode, lr, on_frame=bar.update, **kwargs)
+            done.append((j, rows, kept))
+    finally:
+        bar.close()
     if distributed:  # every rank's videos, back in the order of the input list
         done = sorted((item for part in dist_utils.all_gather_object(done) for item in part), key=lambda t: t[0])
     all_rows: list[dict[str, Any]] = []
@@ -295,18 +326,68 @@ def evaluate(model: torch.nn.Module, sequences: list[Any], *, mode: str, lr: flo
         all_rows.extend(rows)
         if kept:
             predictions[sequences[j].name] = kept
-    frames = pd.DataFrame(all_rows)
-    videos = video_means(frames)
-    overall = overall_means(frames)
-    skipped = int(frames["skipped"].sum()) if len(frames) else 0
-    result = {"frames": frames, "videos": videos, "overall": overall, "skipped": skipped,
-              "predictions": predictions}
+    result = tabulate(all_rows, sequences, predictions)
     if out_dir is not None and dist_utils.is_main():
         write_evaluation(out_dir, result, settings=settings, provenance=provenance,
                          videos=[s.name for s in sequences])
     if distributed:
         dist_utils.barrier()  # no rank returns before rank 0 wrote the tables
     return result
+
+
+def tabulate(rows: list[dict[str, Any]], sequences: list[Any],
+             predictions: dict[str, dict[int, torch.Tensor]]) -> dict[str, Any]:
+    """An evaluation's result from its per-frame rows (also :func:`metacomp_lite.references.evaluate_reference`'s).
+
+    Returns:
+        {"frames": the rows as a DataFrame (the frames read, in order), "videos": :func:`video_means`, "overall":
+        :func:`overall_means`, "skipped": refused updates, "counters": :func:`frame_counters`, "dropped":
+        DataFrame (video, frame, error) of the frames the reader dropped (each sequence's ``skipped``),
+        "predictions"}.
+    """
+    frames = pd.DataFrame(rows)
+    dropped = pd.DataFrame([{"video": s.name, "frame": int(f), "error": str(msg)}
+                            for s in sequences for f, msg in getattr(s, "skipped", None) or []],
+                           columns=["video", "frame", "error"])
+    return {"frames": frames, "videos": video_means(frames), "overall": overall_means(frames),
+            "skipped": int(frames["skipped"].sum()) if len(frames) else 0,
+            "counters": frame_counters(frames, dropped), "dropped": dropped, "predictions": predictions}
+
+
+def frame_counters(frames: pd.DataFrame, dropped: pd.DataFrame | None = None) -> dict[str, int]:
+    """What happened to the frames of an evaluation, counted (``summary.json``'s ``counters``).
+
+    Returns:
+        ``frames_read`` (rows of ``frames``), ``frames_scored`` (with at least one valid ground-truth pixel),
+        ``frames_no_gt`` (none: metrics NaN, left out of the means), ``frames_adapted``, ``frames_update_skipped``
+        and ``frames_not_adapted`` (the ``status`` column), ``updates_skipped`` (sum of ``skipped``: refused
+        updates; DML makes two per frame) and ``frames_dropped`` (unreadable files, never read: ``dropped``).
+    """
+    n = len(frames)
+    gt = frames["gt_pixels"] if "gt_pixels" in frames else pd.Series(dtype=float)
+    status = frames["status"] if "status" in frames else pd.Series(dtype=object)
+    counters = {"frames_read": n, "frames_scored": int((gt > 0).sum()), "frames_no_gt": int((gt == 0).sum())}
+    counters.update({f"frames_{s}": int((status == s).sum()) for s in STATUSES if s != "dropped"})
+    counters["updates_skipped"] = int(frames["skipped"].sum()) if n else 0
+    counters["frames_dropped"] = 0 if dropped is None else int(len(dropped))
+    return counters
+
+
+def frames_table(result: dict[str, Any]) -> pd.DataFrame:
+    """The rows of ``frames.csv``: the frames read, and a ``dropped`` row (no metrics) for each dropped frame.
+
+    Each video keeps its place; inside a video the rows are in frame order. Without dropped frames this is
+    ``result["frames"]`` itself.
+    """
+    frames, dropped = result["frames"], result.get("dropped")
+    if dropped is None or not len(dropped):
+        return frames
+    extra = dropped[["video", "frame"]].assign(skipped=0, status="dropped")
+    table = pd.concat([frames, extra], ignore_index=True)
+    order = {v: k for k, v in enumerate(dict.fromkeys(table["video"]))}
+    table = table.assign(_v=table["video"].map(order)).sort_values(["_v", "frame"], kind="stable")
+    ints = {c: "Int64" for c in ("frame", "index", "skipped", "gt_pixels") if c in table}
+    return table.drop(columns="_v").astype(ints).reset_index(drop=True)
 
 
 def rmse_curves(frames: pd.DataFrame) -> pd.DataFrame:
@@ -403,14 +484,19 @@ def software_versions() -> dict[str, Any]:
 
 def write_evaluation(out_dir: str | os.PathLike, result: dict[str, Any], *, settings: dict[str, Any],
                      provenance: dict[str, Any] | None = None, videos: list[str] | None = None) -> None:
-    """Write an evaluation's tables atomically (see :func:`evaluate`); ``summary.json`` last, with the
-    evaluation's identity (:func:`evaluation_identity`) and its provenance (``provenance`` + commit + versions)."""
+    """Write an evaluation's tables atomically (see :func:`evaluate`; ``frames.csv``: :func:`frames_table`);
+    ``summary.json`` last, with the evaluation's :func:`frame_counters`, its identity (:func:`evaluation_identity`)
+    and its provenance (``provenance`` + commit + versions)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    atomic.write_text(out / "frames.csv", result["frames"].to_csv(index=False))
+    atomic.write_text(out / "frames.csv", frames_table(result).to_csv(index=False))
     atomic.write_text(out / "videos.csv", result["videos"].to_csv(index=False))
     atomic.write_text(out / "curves.csv", rmse_curves(result["frames"]).to_csv(index=False))
+    dropped = result.get("dropped")
+    counters = result.get("counters") or frame_counters(result["frames"], dropped)
     atomic.write_json(out / "summary.json", {"overall": result["overall"], "skipped": result["skipped"],
+                                             "counters": counters,
+                                             "dropped": [] if dropped is None else dropped.to_dict(orient="records"),
                                              "videos": result["videos"].to_dict(orient="records"),
                                              "settings": settings,
                                              "provenance": {**(provenance or {}), **software_versions()},

@@ -26,11 +26,10 @@ from typing import Any, Iterable
 
 import cv2
 import numpy as np
-import pandas as pd
 import torch
 from scipy import ndimage
 
-from .metrics import as_depth_map, overall_means, video_means
+from .metrics import as_depth_map
 
 __all__ = ["REFERENCE_METHODS", "DIAMOND_KERNEL_5", "nearest_fill", "classical_fill", "fill",
            "evaluate_reference"]
@@ -229,7 +228,8 @@ def evaluate_reference(sequences: list[Any], method: str, preset: str | dict[str
         fill_kwargs: options of :func:`classical_fill` (kernel sizes in pixels, ``max_depth`` in metres).
     Returns:
         ``{"frames", "videos", "overall", "skipped", "predictions"}`` exactly as :func:`online.evaluate`:
-        per-frame rows (video, frame, index, mae, rmse in mm, imae, irmse in 1/km, loss, skipped, seconds).
+        per-frame rows (video, frame, index, mae, rmse in mm, imae, irmse in 1/km, loss, skipped, seconds,
+        status ``not_adapted``, gt_pixels), counters and dropped frames.
     """
     from tqdm.auto import tqdm
 
@@ -261,10 +261,9 @@ def evaluate_reference(sequences: list[Any], method: str, preset: str | dict[str
             if i in keep:
                 predictions.setdefault(seq.name, {})[i] = dense
             rows.append({"video": seq.name, "frame": item.get("frame", i), "index": i, **scores,
-                         "loss": float("nan"), "skipped": 0, "seconds": round(time.perf_counter() - t0, 5)})
-    frames = pd.DataFrame(rows)
-    result = {"frames": frames, "videos": video_means(frames), "overall": overall_means(frames), "skipped": 0,
-              "predictions": predictions}
+                         "loss": float("nan"), "skipped": 0, "seconds": round(time.perf_counter() - t0, 5),
+                         "status": "not_adapted", "gt_pixels": online._gt_pixels(item["gt"], pre)})
+    result = online.tabulate(rows, sequences, predictions)
     if out_dir is not None:
         online.write_evaluation(out_dir, result, settings={"reference": method, "preset": preset,
                                                            "max_frames": max_frames, **fill_kwargs})

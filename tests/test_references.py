@@ -128,7 +128,9 @@ def test_evaluate_reference_nearest_equals_a_hand_computation():
     res = REF.evaluate_reference(_hand_videos(), "nearest", preset="kitti")
     f = res["frames"]
     assert list(f.columns) == ["video", "frame", "index", "mae", "rmse", "imae", "irmse", "loss", "skipped",
-                               "seconds"]
+                               "seconds", "status", "gt_pixels"]
+    # the gt pixels in KITTI's (0, 100) m: a0 has 4 and 6 (150 m is out), a1 has 1, b has 10, 12 and 18
+    assert f["gt_pixels"].tolist() == [2, 1, 3] and (f["status"] == "not_adapted").all()
     assert f["video"].tolist() == ["a", "a", "b"] and f["frame"].tolist() == [10, 11, 3]
     assert f["index"].tolist() == [0, 1, 0] and f["loss"].isna().all() and (f["skipped"] == 0).all()
     # frame a0: errors 1 m and 1 m; inverse (1/km): |200 - 250| = 50, |200 - 166.67| = 33.33
