@@ -255,7 +255,17 @@ def cmd_adapt(args: argparse.Namespace) -> int:
                    progress=not args.quiet and _is_main(), distributed=split, provenance=provenance,
                    overwrite=args.overwrite)
     if _is_main():
-        print(json.dumps({"overall": res["overall"], "skipped": res["skipped"], "out": str(args.out)}, indent=2))
+        c = res["counters"]
+        if c["frames_no_gt"]:
+            warnings.warn(f"{args.out / 'frames.csv'}: {c['frames_no_gt']} of {c['frames_read']} frame(s) have no "
+                          f"ground truth in the evaluated range (gt_pixels 0): adapted on, not scored, left out of "
+                          "the means", RuntimeWarning, stacklevel=1)
+        if c["frames_dropped"]:
+            warnings.warn(f"{args.out / 'frames.csv'}: {c['frames_dropped']} frame(s) dropped for unreadable files "
+                          "(status dropped; the files are listed in summary.json's 'dropped')", RuntimeWarning,
+                          stacklevel=1)
+        print(json.dumps({"overall": res["overall"], "skipped": res["skipped"], "counters": c,
+                          "out": str(args.out)}, indent=2))
     return 0
 
 
