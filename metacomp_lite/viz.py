@@ -2,7 +2,8 @@
 
 Each function is one call of a notebook cell; the paper's own figures are in :mod:`metacomp_lite.figures`
 and its tables in :mod:`metacomp_lite.report`. Figures are ``matplotlib.figure.Figure`` objects (no pyplot
-state), which Jupyter displays and :func:`save_outputs` writes as PNG.
+state): :func:`save_outputs` writes them as PNG and, in a notebook, also shows them (as :func:`paper_figures` shows
+the paper's), so that an executed notebook carries its figures (``make reproduce`` exports it for readers).
 """
 
 from __future__ import annotations
@@ -23,6 +24,30 @@ from .data import load_sequences
 from .experiments import Context, FIG4_LABELS, frames_of, load_predictions, read_store, row_label, target_spec
 
 DEPTH_CMAP = "turbo"
+#: The resolution of the figures shown in a notebook (dots per inch; the saved PNGs have 120).
+SHOW_DPI = 72
+
+
+def show_figure(fig: Figure, *, dpi: int = SHOW_DPI) -> bool:
+    """Show ``fig`` as a PNG output of the running notebook cell; nothing outside a Jupyter kernel.
+
+    ``Figure`` objects without pyplot are not shown by Jupyter on their own (and a cell that assigns one shows
+    nothing), so the notebooks' figures are shown explicitly. Returns whether it was shown.
+    """
+    try:
+        from IPython import get_ipython  # noqa: PLC0415
+        from IPython.display import Image, display  # noqa: PLC0415
+    except ImportError:
+        return False
+    shell = get_ipython()
+    if shell is None or not hasattr(shell, "kernel"):
+        return False
+    import io  # noqa: PLC0415
+
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=dpi, format="png")
+    display(Image(data=buf.getvalue(), format="png"))
+    return True
 
 
 def _np(x: Any) -> np.ndarray:
@@ -215,8 +240,10 @@ def show_predictions(ctx: Context, runs: dict[str, Path], *, domain: str = "vkit
 
 
 def save_outputs(ctx: Context, notebook: str, *, figures: dict[str, Figure] | None = None,
-                 tables: dict[str, pd.DataFrame] | None = None, data: dict[str, Any] | None = None) -> Path:
-    """A notebook's last cell: its figures (PNG), tables (CSV) and data (JSON) in ``OUT/outputs/<notebook>/``."""
+                 tables: dict[str, pd.DataFrame] | None = None, data: dict[str, Any] | None = None,
+                 show: bool = True) -> Path:
+    """A notebook's last cell: its figures (PNG, 120 dpi), tables (CSV) and data (JSON) in
+    ``OUT/outputs/<notebook>/``; with ``show``, the figures are also shown in the notebook (:func:`show_figure`)."""
     out = ctx.out / "outputs" / notebook
     out.mkdir(parents=True, exist_ok=True)
     for name, fig in (figures or {}).items():
@@ -224,6 +251,8 @@ def save_outputs(ctx: Context, notebook: str, *, figures: dict[str, Figure] | No
             continue
         with atomic.atomic_path(out / f"{name}.png") as tmp:
             fig.savefig(tmp, dpi=120, format="png")
+        if show:
+            show_figure(fig)
     for name, df in (tables or {}).items():
         atomic.write_text(out / f"{name}.csv", pd.DataFrame(df).to_csv(index=False))
     if data:
@@ -301,8 +330,9 @@ def figure_4_inputs(ctx: Context, *, seed: int = 0) -> tuple[list[Any], dict[str
     return images, {label: [preds[label][k] for k in keys] for label in FIG4_LABELS}, gts
 
 
-def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0) -> dict[str, str]:
-    """Figs. 4-6 and the three schematics, saved as PNG + PDF in ``figures_dir``; {name: path stem}."""
+def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0, show: bool = True) -> dict[str, str]:
+    """Figs. 4-6 and the three schematics, saved as PNG + PDF in ``figures_dir`` (and, with ``show``, shown in the
+    notebook: :func:`show_figure`); {name: path stem}."""
     from . import figures as F  # noqa: PLC0415
 
     out = Path(figures_dir)
@@ -322,6 +352,8 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
         if fig is not None:
             F.save_figure(fig, out / name)
             paths[name] = str(out / name)
+            if show:
+                show_figure(fig)
     return paths
 
 
@@ -355,7 +387,7 @@ def paper_readme(ctx: Context, figures_dir: str | os.PathLike, *, tables: Any, c
     return Path(path).read_text() if path else ""
 
 
-__all__ = ["manifest_table", "show_domains", "show_conditions", "domain_statistics", "density_histograms",
+__all__ = ["show_figure", "manifest_table", "show_domains", "show_conditions", "domain_statistics", "density_histograms",
            "plot_loss_curves", "final_losses", "show_predictions", "save_outputs", "curves_for",
            "reference_curves_for", "figure_5_from",
            "figure_6_from", "figure_4_inputs", "paper_figures", "claims_frame", "provenance", "paper_readme",
