@@ -2,7 +2,9 @@
 
 The notebooks are committed twice: ``notebooks/NN_name.py`` (jupytext py:percent, the reviewed source) and
 ``notebooks/NN_name.ipynb`` (the same cells, no outputs; regenerate with ``make notebooks``). Executed copies
-go to ``OUT/notebooks/NN_name.ipynb`` beside the results. A notebook that fails leaves its executed copy with
+go to ``OUT/notebooks/NN_name.ipynb`` beside the results (never onto the source: that is refused), and
+:func:`reproduce` also writes each finished one, cleaned and capped at 5 MiB in all
+(:mod:`metacomp_lite.notebook_export`), to ``FIGURES/notebooks/`` for readers. A notebook that fails leaves its executed copy with
 the traceback there, and :class:`NotebookFailed` names the notebook, the cell (index, ``In [n]``, first source
 line) and the error; :func:`reproduce` prints that to stderr, records it in ``OUT/reproduce.json`` and re-raises,
 so ``metacomp reproduce`` / ``make reproduce`` exit non-zero. A kernel that dies or a cell that times out is
@@ -102,6 +104,9 @@ def run_notebook(name: str, *, out_dir: str | os.PathLike, parameters: dict[str,
     dest_dir = Path(executed_dir) if executed_dir is not None else out_dir / "notebooks"
     dest_dir.mkdir(parents=True, exist_ok=True)
     dest = dest_dir / f"{name}.ipynb"
+    if dest.resolve() == src.resolve():
+        raise ValueError(f"{dest}: the executed copy would overwrite the source notebook, which stays without "
+                         "outputs; pass another out_dir or executed_dir")
     params = {"OUT_DIR": str(out_dir), **parameters}
     try:
         pm.execute_notebook(str(src), str(dest), parameters=params, kernel_name="python3", cwd=str(REPO_ROOT),
@@ -122,7 +127,8 @@ def run_notebook(name: str, *, out_dir: str | os.PathLike, parameters: dict[str,
 
 def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = None,
               figures_dir: str | os.PathLike = "paper_figures", device: str = "auto", seed: int | None = None,
-              notebooks: list[str] | None = None, roots: dict[str, str | None] | None = None) -> dict[str, Any]:
+              notebooks: list[str] | None = None, roots: dict[str, str | None] | None = None,
+              export_dir: str | os.PathLike | None = None, export: bool = True) -> dict[str, Any]:
     """All notebooks in order at ``profile``; a progress line per notebook; timings in ``OUT/reproduce.json``.
 
     Args:
@@ -133,6 +139,11 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
         seed: first seed (the profile lists the seeds of the multi-seed tables).
         notebooks: a subset of :data:`NOTEBOOKS` (default all, in order).
         roots: real dataset roots replacing the stand-ins (``vkitti2``, ``kitti``, ``void``, ``kitti_real``).
+        export_dir: where each finished notebook's cleaned copy goes, for readers (default
+            ``figures_dir/notebooks``; None with ``export=False``). All copies there stay within
+            :data:`~metacomp_lite.notebook_export.MAX_TOTAL_BYTES`: a copy that would pass the cap is not written, a
+            ``warning:`` line on stderr names it and ``OUT/reproduce.json`` records it under ``export_errors``.
+        export: write those copies at all.
     """
     out = Path(out_dir if out_dir is not None else Path("results") / profile).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -144,12 +155,15 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
         if value is not None:
             params[f"{key.upper()}_ROOT"] = str(value)
     timings: dict[str, float] = {}
+    exports: dict[str, Any] = {"dir": None, "notebooks": [], "bytes": 0, "errors": {}}
+    if export:
+        exports["dir"] = str(Path(export_dir if export_dir is not None else Path(figures_dir) / "notebooks").resolve())
     t_all = time.perf_counter()
     for i, name in enumerate(names, 1):
         t0 = time.perf_counter()
         print(f"[{i}/{len(names)}] {name} ...", flush=True)
         try:
-            run_notebook(name, out_dir=out, parameters=params)
+            executed = run_notebook(name, out_dir=out, parameters=params)
         except NotebookFailed as err:
             hint = ""
             if name != NOTEBOOKS[0] and not (out / "data" / "manifest.json").exists():
@@ -162,11 +176,31 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
                                                        "error": str(err)})
             raise
         timings[name] = round(time.perf_counter() - t0, 1)
+        if exports["dir"]:
+            _export(executed, exports)
         # written after every notebook, so that notebook 09 (and a killed run) sees the timings so far
         atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "running": True,
-                                                   "total_seconds": round(time.perf_counter() - t_all, 1)})
+                                                   "total_seconds": round(time.perf_counter() - t_all, 1),
+                                                   "exported_notebooks": exports})
         print(f"[{i}/{len(names)}] {name} done in {timings[name]:.0f} s "
               f"(total {time.perf_counter() - t_all:.0f} s)", flush=True)
-    summary = {"profile": profile, "seconds": timings, "total_seconds": round(time.perf_counter() - t_all, 1)}
+    summary = {"profile": profile, "seconds": timings, "total_seconds": round(time.perf_counter() - t_all, 1),
+               "exported_notebooks": exports}
     atomic.write_json(out / "reproduce.json", summary)
     return summary
+
+
+def _export(executed: Path, exports: dict[str, Any]) -> None:
+    """Export one finished notebook for readers (:func:`metacomp_lite.notebook_export.export_notebook`); a copy
+    over the size cap is reported (stderr, ``exports["errors"]``), not written, and the run goes on."""
+    from . import notebook_export as NE  # noqa: PLC0415
+
+    try:
+        dest = NE.export_notebook(executed, exports["dir"], max_total_bytes=NE.MAX_TOTAL_BYTES,
+                                  max_image_bytes=NE.MAX_IMAGE_BYTES)
+    except NE.ExportTooLarge as err:
+        print(f"warning: {err}", file=sys.stderr, flush=True)
+        exports["errors"][executed.stem] = str(err)
+    else:
+        exports["notebooks"].append(dest.name)
+    exports["bytes"] = NE.folder_bytes(exports["dir"])
