@@ -15,16 +15,19 @@
 # # 03 — Basic meta-learning (BML, Algorithm 1)
 #
 # MAML on consecutive frames: for a batch of triplets, the inner step adapts all parameters on
-# $D_t=(I_{t-1},I_t,S_t)$ with $\mathcal{L}_{in}=\sum_i\mathcal{L}_{f+c}$ and one SGD step of size $\alpha$;
+# $D_t=(I_{t-1},I_t,S_t)$ with $\mathcal{L}_{in}=\sum_i\mathcal{L}_{f+c}$ and one inner step of size $\alpha$;
 # the outer step evaluates $\mathcal{L}_{out}=\sum_i\mathcal{L}_f$ with the adapted parameters on
 # $D_{t+1}=(I_t,I_{t+1},S_{t+1})$ and updates the original parameters with Adam ($\beta$), **through** the inner
 # step (second order, `torch.func.functional_call` + `autograd.grad(create_graph=True)`).
 # Without CoarseNet ("BML(-)") there is no $\mathcal{L}_c$ and the inner loss is $\mathcal{L}_f$.
 #
-# The CPU profiles warm-start meta-training from step 260 of the $\mathcal{L}_f$ run of notebook 02 and use the
-# paper's $\alpha$ = 1e-7 with the paper's SGD inner step (`inner_rule="paper"`); at that rate the inner step
-# hardly moves the model, which `benchmarks/bench_inner_step.py` measures (`docs/decisions.md`, "Inner update
-# rule", for the alternatives).
+# The inner step (`inner_rule="adam"` in every profile): Adam's first step at $\alpha=\gamma$, the online rate, i.e.
+# $\theta'=\theta-\alpha\,g/\max(|g|, m_G)$ with $m_G$ the median $|g|$ of each group (CoarseNet, DepthNet, PoseNet):
+# the update online adaptation takes on a frame, rehearsed during meta-training, as MAML assumes. The paper's
+# literal SGD step at $\alpha=10^{-7}$ is the variant `"paper"`: at that rate it moves the model ~$10^4$ times less
+# than one online step (notebook 04 and `benchmarks/bench_inner_step.py` measure both; `docs/decisions.md`, "Inner
+# update rule"). The CPU profiles *continue* the $\mathcal{L}_f$ run of notebook 02 from its step 260 (weights, Adam
+# state and batches), so $\mathcal{L}_f$ is the control of BML and DML ("Fair controls").
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper
