@@ -1,0 +1,145 @@
+"""The top floor (issue 16 item 6): run keys, the cell cache, the seeds of a context, the scheduler's dependency
+order and the viz helpers the notebooks call."""
+
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from metacomp_lite import experiments as X
+from metacomp_lite.profiles import get_profile
+
+
+def _ctx(tmp_path, profile="quick", **changes):
+    prof = get_profile(profile)
+    for dotted, value in changes.items():
+        node = prof
+        *parents, last = dotted.split(".")
+        for p in parents:
+            node = node[p]
+        node[last] = value
+    return X.Context(profile=prof, out=tmp_path / "out", roots={"vkitti2": tmp_path / "vk", "kitti": tmp_path / "k",
+                                                                "void": tmp_path / "v"}, progress=False)
+
+
+def test_an_equal_configuration_reuses_its_run_and_a_changed_one_never_does(tmp_path):
+    spec = lambda ctx, **kw: X.run_spec(ctx, method="dml", source="vkitti2", train_density=0.05, seed=0, **kw)  # noqa: E731
+    a, b = spec(_ctx(tmp_path)), spec(_ctx(tmp_path))
+    assert a["out_dir"] == b["out_dir"] and a["kwargs"] == b["kwargs"]
+    # a change of the meta-run's own hyper-parameters: a new DML run, the same L_f run
+    c = spec(_ctx(tmp_path, **{"train.dml.alpha": 5e-4}))
+    assert c["out_dir"] != a["out_dir"] and c["init"]["out_dir"] == a["init"]["out_dir"]
+    # a change of the L_f run it continues: both change (the key names the L_f run)
+    d = spec(_ctx(tmp_path, **{"train.lf.lr": 5e-4}))
+    assert d["out_dir"] != a["out_dir"] and d["init"]["out_dir"] != a["init"]["out_dir"]
+    # the rule's floor and the continued warm start are part of the key
+    assert spec(_ctx(tmp_path, **{"train.dml.inner_floor": 0.25}))["out_dir"] != a["out_dir"]
+    assert spec(_ctx(tmp_path, **{"train.dml.init_continue": False}))["out_dir"] != a["out_dir"]
+    # another seed, density or variant: another run; a variant warm-starts from the same L_f run
+    assert X.run_spec(_ctx(tmp_path), method="dml", seed=1)["out_dir"] != a["out_dir"]
+    assert X.run_spec(_ctx(tmp_path), method="dml", train_density=0.01)["out_dir"] != a["out_dir"]
+    fo = spec(_ctx(tmp_path), variant="fo")
+    assert fo["out_dir"] != a["out_dir"] and fo["init"]["out_dir"] == a["init"]["out_dir"]
+    assert fo["kwargs"]["first_order"] is True and Path(fo["out_dir"]).name.startswith("dml-fo_")
+    # a moved results folder keeps its keys (roots are recorded relative to it)
+    moved = X.Context(profile=get_profile("quick"), out=tmp_path / "elsewhere",
+                      roots={"vkitti2": tmp_path / "elsewhere" / "data" / "vkitti2"}, progress=False)
+    here = X.Context(profile=get_profile("quick"), out=tmp_path / "out",
+                     roots={"vkitti2": tmp_path / "out" / "data" / "vkitti2"}, progress=False)
+    assert Path(spec(moved)["out_dir"]).name == Path(spec(here)["out_dir"]).name
+
+
+def test_context_shifts_both_seed_lists():
+    quick = X.context("quick", "/tmp/x", seed=5)
+    assert quick.seeds == [5, 6, 7] and quick.grid_seeds == [5]
+    plain = X.context("quick", "/tmp/x")
+    assert plain.seeds == [0, 1, 2] and plain.grid_seeds == [0]
+    # the tables read their seeds from the context: Table I every seed, Table II the grid seeds
+    assert {c["seed"] for c in X.cells_table_1(quick, references=False)} == {5, 6, 7}
+    assert {c["seed"] for c in X.cells_table_2(quick, references=False)} == {5}
+    assert {c["seed"] for c in X.cells_supplementary(quick)} == {5, 6, 7}
+    assert {c["variant"] for c in X.cells_supplementary(quick)} == {"fo"}
+
+
+def test_a_cell_is_cached_only_with_its_frames(tmp_path):
+    ctx = _ctx(tmp_path, "smoke")
+    cell = X.cell_spec(ctx, method="nearest", oa=False, target="kitti")
+    store = pd.DataFrame([{**cell["row"], "rmse": 1.0}])
+    assert X._cached(ctx, store, cell) is None  # the store row alone is not enough
+    frames = ctx.out / "store" / "frames" / f"{cell['key']}.csv"
+    frames.parent.mkdir(parents=True)
+    frames.write_text("video,frame\n")
+    assert X._cached(ctx, store, cell)["rmse"] == 1.0
+    assert X._cached(ctx, store.assign(key="other"), cell) is None
+
+
+def test_a_meta_run_never_starts_before_the_lf_run_it_continues(tmp_path, monkeypatch):
+    """Both scheduler paths (in process, and a pool of workers: threads here) start a meta-run only after its L_f
+    checkpoint's run has finished; independent runs overlap."""
+    log: list[tuple[str, str, float]] = []
+    lock = threading.Lock()
+
+    def fake_train(kwargs, threads):  # noqa: ARG001
+        with lock:
+            log.append(("start", kwargs["out_dir"], time.perf_counter()))
+        time.sleep(0.05)
+        with lock:
+            log.append(("end", kwargs["out_dir"], time.perf_counter()))
+        return kwargs["out_dir"]
+
+    monkeypatch.setattr(X, "_train_job", fake_train)
+    for workers in (1, 2):
+        log.clear()
+        ctx = _ctx(tmp_path, "quick", workers=workers)
+        specs = [X.run_spec(ctx, method=m, seed=s) for m in ("dml", "bml") for s in (0, 1)]
+        jobs = X._train_jobs(specs)
+        lf_runs = {s["init"]["out_dir"] for s in specs}
+        assert len(jobs) == 6 and {dep for _, dep in jobs.values()} == lf_runs | {None}
+        if workers > 1:
+            pool = ThreadPoolExecutor(max_workers=workers)
+            monkeypatch.setattr(X, "_pool", lambda n: pool)
+        X._schedule(ctx, jobs, {})
+        t = {(kind, run): when for kind, run, when in log}
+        for spec in specs:
+            assert t[("start", spec["out_dir"])] >= t[("end", spec["init"]["out_dir"])], (workers, spec["out_dir"])
+        assert len({run for _, run, _ in log}) == 6  # every run once
+
+
+def test_viz_claims_frame_is_the_reports():
+    from metacomp_lite import report, viz  # noqa: PLC0415
+
+    claims = [{"id": "1", "claim": "c", "table": "Table I", "verdict": "tie", "holds": None, "evidence": "e",
+               "means": "m", "paper_holds": True, "paper_evidence": "p"}]
+    frame = viz.claims_frame(claims)
+    assert frame.equals(report.claims_frame(claims))
+    assert list(frame["ours"]) == ["tie"] and list(frame["paper"]) == ["holds"]
+
+
+@pytest.mark.parametrize("method", ["dml"])
+def test_viz_inner_step_diagnostic_on_a_continued_run(smoke_worlds, tmp_path, method):
+    """The notebook-04 diagnostic on a tiny continued run: the paper rule misses both targets, the adam rule moves
+    every group within 3x of the online step and separates BML from DML, one row per rule and method."""
+    from conftest import TINY_MODEL  # noqa: PLC0415
+
+    from metacomp_lite import viz  # noqa: PLC0415
+    from metacomp_lite.train import train  # noqa: PLC0415
+
+    data = {"kind": "vkitti2", "root": str(smoke_worlds / "vkitti2"), "options": {"conditions": ["clone"]}}
+    kw = dict(data=data, model_config={**TINY_MODEL, "use_coarse": True}, batch_size=2, lr=1e-3, seed=0,
+              progress=False)
+    lf = train(method="lf", out_dir=tmp_path / "lf", steps=2, **kw)
+    run = train(method=method, out_dir=tmp_path / method, steps=1, init_from=str(lf / "checkpoints" / "step-0000002"),
+                init_continue=True, alpha=1e-3, inner_rule="adam", **kw)
+    ctx = _ctx(tmp_path, "smoke")
+    diag = viz.inner_step_diagnostic(ctx, run)
+    assert list(zip(diag["frame"]["rule"], diag["frame"]["method"])) == [
+        ("paper", "BML"), ("paper", "DML"), ("adam", "BML"), ("adam", "DML")]
+    assert diag["targets"]["paper"] == {"displacement_within_3x": False, "metagrad_diff_at_least_1pct": False}
+    assert diag["targets"]["adam"]["displacement_within_3x"] is True
+    diff = diag["frame"].groupby("rule")["meta-grad BML vs DML"].first()
+    assert diff["adam"] > 100 * diff["paper"]  # tiny model, 2 L_f steps: 6e-4 vs ~1e-6 (quick sizes: 6.5e-2, 4e-6)
