@@ -3,7 +3,7 @@
 Speed: one baseline step (:func:`metacomp_lite.train.baseline_step`), one BML step and one DML step
 (:func:`metacomp_lite.meta.bml_step` / :func:`~metacomp_lite.meta.dml_step`), each second order and first
 order, on the same synthetic triplet batch at the profile's batch size and resolution, with the profile's
-inner rate alpha. Each contender has its own copy of the same initial model and its own Adam; the five are
+inner rule and rate alpha. Each contender has its own copy of the same initial model and its own Adam; the five are
 timed round-robin, and a ratio is the median over rounds of the ratio within a round. Goals: meta step
 <= 3.0 x baseline step (second order), <= 2.0 x (first order).
 
@@ -55,8 +55,9 @@ def _steps(model: torch.nn.Module, prof: dict[str, Any], batch: dict[str, Any]) 
             fns[name] = (lambda n=net, o=opt: baseline_step(n, o, batch))
         else:
             step = bml_step if method == "bml" else dml_step
-            fns[name] = (lambda n=net, o=opt, s=step, a=float(hp["alpha"]), fo=name.endswith("1st"):
-                         s(n, o, batch, alpha=a, first_order=fo))
+            rule = {"inner_rule": hp.get("inner_rule", "paper"), "inner_floor": float(hp.get("inner_floor", 0.5))}
+            fns[name] = (lambda n=net, o=opt, s=step, a=float(hp["alpha"]), fo=name.endswith("1st"), r=rule:
+                         s(n, o, batch, alpha=a, first_order=fo, **r))
     return fns
 
 

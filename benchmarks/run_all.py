@@ -19,6 +19,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_data  # noqa: E402
+import bench_floor  # noqa: E402
 import bench_inner_step  # noqa: E402
 import bench_online  # noqa: E402
 import bench_throughput  # noqa: E402
@@ -26,7 +27,7 @@ import bench_train  # noqa: E402
 import common  # noqa: E402
 
 BENCHES = {"data": bench_data, "train": bench_train, "online": bench_online, "throughput": bench_throughput,
-           "inner": bench_inner_step}
+           "inner": bench_inner_step, "floor": bench_floor}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,7 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     shared = common.settings_from_args(args)
     extra = {"train": bench_train.options_from_args(args), "online": bench_online.options_from_args(args),
              "throughput": bench_throughput.options_from_args(args), "data": {},
-             "inner": bench_inner_step.options_from_args(args)}
+             "inner": bench_inner_step.options_from_args(args),
+             "floor": {"frames": args.online_frames}}  # bench_floor's --online-frames is bench_online's
     results = []
     for name in only:
         t0 = time.perf_counter()

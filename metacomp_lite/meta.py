@@ -5,10 +5,12 @@ steps are ``theta' = theta - alpha * grad`` with ``torch.autograd.grad(create_gr
 gradient flows through the inner step (second-order MAML). ``first_order=True`` detaches the inner gradient
 (FOMAML): the outer gradient is then the gradient of L_out at the adapted parameters.
 
-``inner_rule`` (:data:`INNER_RULES`, all in :func:`sgd_update`): ``"paper"`` (default) is the SGD step above;
-``"matched"`` rescales the gradient of each parameter group (coarse / depth / pose) so that the step moves the
-group as far as the first Adam step of online adaptation at lr = ``alpha`` does (docs/decisions.md, "Inner update
-rule").
+``inner_rule`` (:data:`INNER_RULES`, all in :func:`sgd_update`): ``"paper"`` (these functions' default) is the SGD
+step above; ``"adam"`` (every profile's rule, at alpha = the online rate) is Adam's first step, alpha * sign(g), for
+the weights whose gradient is above their group's median and linear below it, so that the inner step rehearses the
+online update; ``"matched"`` rescales the gradient of each parameter group (coarse / depth / pose) so that the step
+moves the group as far as the first Adam step of online adaptation at lr = ``alpha`` does (docs/decisions.md,
+"Inner update rule").
 
 No third-party meta-learning library is used (higher, learn2learn and torchopt are unmaintained); torch 2.15
 supports double backward through ``grid_sample``, which the photometric warp needs.

@@ -179,13 +179,14 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         steps / epochs: length of training (steps wins when both are given; an epoch = all triplets once).
         batch_size: triplets per step.
         lr: Adam learning rate (baseline: the paper's 1e-4; meta: the outer rate beta).
-        alpha: inner SGD rate of BML/DML (paper 1e-7; ignored by ``lf``).
+        alpha: inner rate of BML/DML (the paper's SGD: 1e-7; the adam rule: the online rate; ignored by ``lf``).
         first_order: FOMAML instead of second-order MAML (BML/DML).
         inner_rule: the form of BML/DML's inner step (:data:`metacomp_lite.meta.INNER_RULES`):
-            ``"paper"`` (SGD at ``alpha``, Algorithms 1 and 2), ``"matched"`` (per group, the displacement
-            norm of Adam's first step at lr = ``alpha``) or ``"adam"`` (Adam's first step elementwise); for the
-            last two set ``alpha`` to the online rate (docs/decisions.md, "Inner update rule"). In
-            ``config.json`` only when not ``"paper"``.
+            ``"paper"`` (SGD at ``alpha``, Algorithms 1 and 2; this function's default), ``"matched"`` (per group,
+            the displacement norm of Adam's first step at lr = ``alpha``) or ``"adam"`` (the profiles' rule: Adam's
+            first step, linear below the ``inner_floor`` quantile of |g| per group); for the last two set ``alpha``
+            to the online rate (docs/decisions.md, "Inner update rule"). In ``config.json`` only when not
+            ``"paper"``.
         inner_floor: the ``"adam"`` rule's quantile of |g| per group below which its step is linear (0.5, the
             median; :func:`metacomp_lite.meta.sgd_update`). In ``config.json`` with the ``"adam"`` rule only.
         seed: seeds the initial weights and the data order.
