@@ -895,8 +895,11 @@ def _ci_lowest(u: UnitGetter, rows: list[str], columns: list[str], focus: str = 
             lines.append(f"{where}: lower than {wins}/{len(part)}" + (f"; higher than {', '.join(losses)}" if losses
                                                                        else "") + (f"; tie with {', '.join(ties)}"
                                                                                    if ties else ""))
+            # the comparisons that decide: every tie or failure, else the closest competitor (all hold)
+            shown = [p for p in part if p["verdict"] != C.HOLDS] or sorted(
+                [p for p in part if np.isfinite(p["diff"])], key=lambda p: -p["diff"])[:1]
             if groups is None:
-                lines += [p["text"] for p in part]
+                lines += [p["text"] for p in shown]
     return C.combine(r["verdict"] for r in res), f"{focus} " + " | ".join(lines)
 
 
