@@ -191,7 +191,8 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     fps = {m: 1.0 / med[f"online_{m}_frame"] for m in ("lf", "bml", "dml")}
     fps["inference"] = 1.0 / med["inference"]
     for m, v in fps.items():
-        measurements[f"fps_{m}"] = common.quantity(v, "frames/s", what=f"adapt_online {m}, {sz['height']}x{sz['width']}")
+        what = "online._predict, no_grad" if m == "inference" else f"adapt_online {m}, adapted frame"
+        measurements[f"fps_{m}"] = common.quantity(v, "frames/s", what=f"{what}, {sz['height']}x{sz['width']}")
     settings = {"seed": seed, **sz, "frames": frames, "online_lr": lr,
                 "model": common.model_config(prof, model_width=model_width)}
     notes = [f"overhead = step / floor, target <= {TARGET_OVERHEAD}; the floor of a step is the sum of the parts it "
