@@ -24,7 +24,6 @@ Run: ``python benchmarks/bench_floor.py --profile quick`` (CPU); ``--device cuda
 
 from __future__ import annotations
 
-import argparse
 import copy
 import sys
 import time
@@ -35,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import torch  # noqa: E402
 
+import bench_online  # noqa: E402
 import common  # noqa: E402
 from metacomp_lite import online  # noqa: E402
 from metacomp_lite.data import pair_t  # noqa: E402
@@ -204,15 +204,9 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     return res
 
 
-def add_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The options of this benchmark (besides :func:`common.add_common_args`)."""
-    parser.add_argument("--online-frames", type=int, default=4, help="frames per synthetic video (default 4)")
-    return parser
-
-
-def options_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    """This benchmark's own options as :func:`run` keywords."""
-    return {"frames": args.online_frames}
+# the same option as bench_online (``--online-frames``, frames per synthetic video), so run_all shares it
+add_args = bench_online.add_args
+options_from_args = bench_online.options_from_args
 
 
 def main(argv: list[str] | None = None) -> int:
