@@ -67,7 +67,7 @@ def test_reproduce_exports_each_executed_notebook_with_outputs_and_leaves_the_so
     assert source.read_bytes() == before  # papermill wrote elsewhere: the source has no outputs
     assert not _outputs(json.loads(before))
     executed = json.loads((tmp_path / "out" / "notebooks" / f"{TINY}.ipynb").read_text())
-    export = figures / "notebooks" / f"{TINY}.ipynb"
+    export = tmp_path / "out" / pipeline.EXPORT_SUBDIR / f"{TINY}.ipynb"  # beside the results, not in figures
     assert summary["exported_notebooks"]["notebooks"] == [export.name]
     assert atomic.read_json(tmp_path / "out" / "reproduce.json")["exported_notebooks"]["bytes"] == export.stat().st_size
     nb = json.loads(export.read_text())
@@ -88,7 +88,8 @@ def test_reproduce_exports_each_executed_notebook_with_outputs_and_leaves_the_so
     assert cv2.imdecode(np.frombuffer(small, np.uint8), cv2.IMREAD_COLOR).shape[0] < 600
     raw = next(o["data"]["image/png"] for o in _outputs(executed) if "image/png" in o.get("data", {}))
     assert len(base64.b64decode(raw)) > NE.MAX_IMAGE_BYTES  # the results folder keeps the full executed copy
-    assert NE.folder_bytes(figures / "notebooks") <= NE.MAX_TOTAL_BYTES
+    assert NE.folder_bytes(export.parent) <= NE.MAX_TOTAL_BYTES
+    assert not (figures / "notebooks").exists()
 
 
 def _executed(path: Path, side: int, seed: int = 0) -> Path:
