@@ -136,8 +136,7 @@ def _steps(model: torch.nn.Module, batch: dict[str, Any], prof: dict[str, Any]) 
             fns[name] = (lambda n=net, o=opt: baseline_step(n, o, batch))
         else:
             step = bml_step if method == "bml" else dml_step
-            kw = {"alpha": float(hp["alpha"]), "first_order": "1st" in name,
-                  "inner_rule": hp.get("inner_rule", "paper"), "inner_floor": float(hp.get("inner_floor", 0.5))}
+            kw = {"alpha": float(hp["alpha"]), "first_order": "1st" in name, **common.inner_rule_kwargs(hp)}
             fns[name] = (lambda n=net, o=opt, s=step, k=kw: s(n, o, batch, **k))
     return fns
 

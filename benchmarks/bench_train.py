@@ -55,7 +55,7 @@ def _steps(model: torch.nn.Module, prof: dict[str, Any], batch: dict[str, Any]) 
             fns[name] = (lambda n=net, o=opt: baseline_step(n, o, batch))
         else:
             step = bml_step if method == "bml" else dml_step
-            rule = {"inner_rule": hp.get("inner_rule", "paper"), "inner_floor": float(hp.get("inner_floor", 0.5))}
+            rule = common.inner_rule_kwargs(hp)
             fns[name] = (lambda n=net, o=opt, s=step, a=float(hp["alpha"]), fo=name.endswith("1st"), r=rule:
                          s(n, o, batch, alpha=a, first_order=fo, **r))
     return fns

@@ -430,6 +430,14 @@ def cli_main(doc: str, run: Callable[..., dict[str, Any]], argv: list[str] | Non
     return 0
 
 
+def inner_rule_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
+    """The ``inner_rule`` / ``inner_floor`` keywords of ``bml_step`` / ``dml_step`` from a profile's BML/DML
+    hyper-parameters (the rule the profile trains with)."""
+    from metacomp_lite.defaults import INNER_FLOOR  # noqa: PLC0415
+
+    return {"inner_rule": hp.get("inner_rule", "paper"), "inner_floor": float(hp.get("inner_floor", INNER_FLOOR))}
+
+
 def load_profile(name: str) -> dict[str, Any]:
     """:func:`metacomp_lite.profiles.get_profile` (kept here so every script resolves profiles alike)."""
     return get_profile(name)

@@ -903,10 +903,15 @@ def _ci_lowest(u: UnitGetter, rows: list[str], columns: list[str], focus: str = 
     return C.combine(r["verdict"] for r in res), f"{focus} " + " | ".join(lines)
 
 
+def _condition_columns(table: Table) -> list[str]:
+    """Table V's condition columns that the table has cells for, in the paper's order."""
+    return [c for c in CONDITION_TITLES.values() if any(k[2] == c for k in table.cells)]
+
+
 def _ci_lowest_std(table: Table, u: UnitGetter, rows: list[str], focus: str = "DML+OA",
                    ddof: int = P.TABLE_5_STD_DDOF) -> tuple[str, str]:
     """Across-condition std of RMSE (mean over seeds), ``focus`` vs every other OA row, conditions resampled."""
-    conds = [c for c in CONDITION_TITLES.values() if any(k[2] == c for k in table.cells)]
+    conds = _condition_columns(table)
 
     def grid(row: str) -> pd.DataFrame:
         s = pd.concat([u(row, c, "") for c in conds]) if conds else pd.Series(dtype=float)
@@ -920,7 +925,7 @@ def _ci_lowest_std(table: Table, u: UnitGetter, rows: list[str], focus: str = "D
 
 
 def _ci_lowest_mean(table: Table, u: UnitGetter, rows: list[str], focus: str = "DML+OA") -> tuple[str, str]:
-    conds = [c for c in CONDITION_TITLES.values() if any(k[2] == c for k in table.cells)]
+    conds = _condition_columns(table)
 
     def units(row: str) -> pd.Series:
         parts = [u(row, c, "") for c in conds]

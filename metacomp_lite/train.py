@@ -357,21 +357,21 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     return out
 
 
-def _lf(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=0.5,  # noqa: ARG001
-        **dp):
+def _lf(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper",  # noqa: ARG001 - uniform
+        inner_floor=DEF.INNER_FLOOR, **dp):
     return baseline_step(model, optimizer, batch, **dp,
                          **{k: v for k, v in kw.items() if k in ("w_sd", "w_ph", "w_sm")})
 
 
-def _bml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=0.5, grad_reduce=None,
-         global_batch=None):  # noqa: ARG001
+def _bml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=DEF.INNER_FLOOR,
+         grad_reduce=None, global_batch=None):  # noqa: ARG001
     return bml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
                     inner_rule=inner_rule, inner_floor=inner_floor,
                     lam=kw.get("lam", DEF.LAMBDA_C), loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 
-def _dml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=0.5, grad_reduce=None,
-         global_batch=None):  # noqa: ARG001
+def _dml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=DEF.INNER_FLOOR,
+         grad_reduce=None, global_batch=None):  # noqa: ARG001
     return dml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
                     inner_rule=inner_rule, inner_floor=inner_floor,
                     loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
