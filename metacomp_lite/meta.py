@@ -127,6 +127,19 @@ def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: f
     _check_rule(rule)
     targets = [params[n] for n in names]
     grads = torch.autograd.grad(loss, targets, create_graph=not first_order, allow_unused=True)
+    return apply_inner_step(params, names, grads, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
+                            rule=rule, group_of=group_of, floor=floor)
+
+
+def apply_inner_step(params: Params, names: list[str], grads: Sequence[torch.Tensor | None], *, alpha: float,
+                     first_order: bool, grad_reduce: GradReduce | None = None, rule: str = "paper",
+                     group_of: Callable[[str], str] | None = None, floor: float = INNER_FLOOR) -> Params:
+    """The step of :func:`sgd_update` from gradients already taken (``grads[i]`` of ``params[names[i]]``).
+
+    :func:`dml_inner`'s step 2 takes its gradients itself (partial derivatives, see there) and steps here, so both
+    inner steps share one rule."""
+    _check_rule(rule)
+    targets = [params[n] for n in names]
     if grad_reduce is not None:
         grads = grad_reduce([g.detach() if (first_order and g is not None) else g for g in grads], targets)
     grads = [None if g is None else (g.detach() if first_order else g) for g in grads]
@@ -268,13 +281,43 @@ def dml_inner(model: torch.nn.Module, params: Params, D_t: dict[str, Any], *, al
     state = _state(model, after1, copy_buffers=True)
     coarse2, conf2 = functional_call(model.coarse_net, _sub(state, "coarse_net."), (D_t["sparse"],))
     depth2 = functional_call(model.depth_net, _sub(state, "depth_net."), (D_t["image"], coarse2, D_t["sparse"]))
-    out2 = {"depth": depth2, "coarse": coarse2, "confidence": conf2, "T_t_to_s": out1["T_t_to_s"],
-            "pose_vec": out1["pose_vec"]}
+    T1 = out1["T_t_to_s"]
+    # Step 2's pose enters L_in2 through this alias of PoseNet's output, so that its gradient can be taken at this
+    # use alone (below); its value and its graph back to theta^p are T1's.
+    T2 = T1 if first_order else T1.view_as(T1)
+    out2 = {"depth": depth2, "coarse": coarse2, "confidence": conf2, "T_t_to_s": T2, "pose_vec": out1["pose_vec"]}
     l_in2 = loss_f(out2, D_t, reduction=reduction, **_only_f(kw))
-    after2 = sgd_update(after1, l_in2, group_names(model, after1, "depth", "pose"), alpha=alpha,
-                        first_order=first_order, grad_reduce=grad_reduce, rule=inner_rule, group_of=model.group_of,
-                        floor=inner_floor)
+    names2 = group_names(model, after1, "depth", "pose")
+    if first_order:
+        after2 = sgd_update(after1, l_in2, names2, alpha=alpha, first_order=True, grad_reduce=grad_reduce,
+                            rule=inner_rule, group_of=model.group_of, floor=inner_floor)
+    else:
+        grads2 = _partial_grads_step2(model, after1, names2, l_in2, T1, T2)
+        after2 = apply_inner_step(after1, names2, grads2, alpha=alpha, first_order=False, grad_reduce=grad_reduce,
+                                  rule=inner_rule, group_of=model.group_of, floor=inner_floor)
     return after1, after2, {"loss_in1": l_in1, "loss_in2": l_in2}
+
+
+def _partial_grads_step2(model: torch.nn.Module, after1: Params, names2: list[str], l_in2: torch.Tensor,
+                         T1: torch.Tensor, T2: torch.Tensor) -> list[torch.Tensor | None]:
+    """Step 2's gradients, d L_in2 / d theta^{d,p} with theta^c_{t+1} held (create_graph, for the outer gradient).
+
+    Algorithm 2 writes L_in2 = L_f(theta^c_{t+1}, theta^d, theta^p) and steps on its gradient in theta^d and theta^p:
+    a partial derivative, theta^c_{t+1} being an argument, as in the online step (Eq. 7), where step 1's result is a
+    fixed tensor. In the second-order graph theta^c_{t+1} = theta^c - alpha grad L_c(theta^c, theta^p) is itself a
+    function of theta^p (L_c's photometric term warps with the pose), so ``autograd.grad(L_in2, theta^p)`` would add
+    the path through it: a different (total) derivative, and a double backward through L_c inside the inner step.
+    Taking the gradient at the alias ``T2`` of PoseNet's output, then back through PoseNet alone (a vector-Jacobian
+    product with ``grad_outputs``), counts only the direct path. theta^d does not enter step 1, so its gradient is
+    the same either way. The outer gradient still flows through every path (docs/decisions.md, "DML step 2")."""
+    pose = [n for n in names2 if model.group_of(n) == "pose"]
+    others = [n for n in names2 if model.group_of(n) != "pose"]
+    g = torch.autograd.grad(l_in2, [T2] + [after1[n] for n in others], create_graph=True, allow_unused=True)
+    by_name = dict(zip(others, g[1:]))
+    if pose and g[0] is not None:
+        by_name.update(zip(pose, torch.autograd.grad(T1, [after1[n] for n in pose], grad_outputs=g[0],
+                                                     create_graph=True, allow_unused=True)))
+    return [by_name.get(n) for n in names2]
 
 
 def dml_outer_loss(model: torch.nn.Module, params: Params, batch: dict[str, Any], *, alpha: float,

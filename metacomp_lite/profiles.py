@@ -122,8 +122,10 @@ PROFILES: dict[str, dict[str, Any]] = {
         # 2661 / 1059, 2662 / 1056, 2648 / 1045 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 (OA now refines, -0.5 % RMSE,
         # as the paper's L_f+OA: -0.6 %). The first model: 6378 without OA, 3435 at 1e-3 (OA repaired it).
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
-        # Tables II-V at one seed; Table III / IV trimmed to 3 x 2 densities (the full profile keeps the paper's grid)
-        "grid": {"train_densities": [0.01, 0.05, 0.10], "test_densities": [0.01, 0.05], "seeds": [0]},
+        # Tables II-V at one seed; Table III / IV trimmed to 2 x 2 densities (train 1 and 5 %, test 1 and 5 %: a matched
+        # and a mismatched test density both ways), to pay for Table I's three seeds within 45 minutes (issue 13 item 5:
+        # the 10 % training column cost ~5 min of 48); the full profile keeps the paper's grid
+        "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
         "supplementary": ["fo"],  # first-order BML / DML beside Table I (every seed)
     },
     "full": {

@@ -238,13 +238,17 @@ def reference_bml(model, theta: dict, batch: dict, alpha: float, *, swap: bool =
 
 
 def reference_dml(model, theta: dict, batch: dict, alpha: float, *, swap: bool = False,
-                  stale_coarse: bool = False, one_step: bool = False) -> tuple[torch.Tensor, dict, dict]:
+                  stale_coarse: bool = False, one_step: bool = False,
+                  total_derivative: bool = False, w_csd: float = PAPER_C["w_csd"]) -> tuple[torch.Tensor, dict, dict]:
     """Algorithm 2. Step 1: theta^c' = theta^c - alpha grad_{theta^c} sum_i L_c(theta^c, theta^p; D_t^i).
-    Step 2: theta^{d,p}' = theta^{d,p} - alpha grad_{theta^{d,p}} sum_i L_f(theta^c', theta^d, theta^p; D_t^i).
+    Step 2: theta^{d,p}' = theta^{d,p} - alpha grad_{theta^{d,p}} sum_i L_f(theta^c', theta^d, theta^p; D_t^i), the
+    partial gradient, theta^c' an argument: PoseNet runs on fresh aliases of theta^p, and the gradient is taken at
+    those, so the path theta^p -> grad L_c -> theta^c' is not counted (the outer gradient still takes every path).
     Returns (sum_i L_f(theta'; D_{t+1}^i), parameters after step 1, after step 2).
 
     Mistakes it can make on purpose: ``swap`` (D_t <-> D_{t+1}), ``stale_coarse`` (step 2 through the un-adapted
-    CoarseNet), ``one_step`` (the BML-like single step on L_f over all parameters at once)."""
+    CoarseNet), ``one_step`` (the BML-like single step on L_f over all parameters at once), ``total_derivative``
+    (step 2's gradient in theta^p also through theta^c'(theta^p))."""
     D_t, D_t1 = _pairs(batch)
     if swap:
         D_t, D_t1 = D_t1, D_t
@@ -252,8 +256,11 @@ def reference_dml(model, theta: dict, batch: dict, alpha: float, *, swap: bool =
     if one_step:
         after2 = _sgd(theta, _lf(model, theta, D_t), list(theta), alpha)
         return _lf(model, after2, D_t1), theta, after2
-    after1 = _sgd(theta, loss_c(_run(model, theta, D_t), D_t, reduction="sum", **PAPER_C), coarse, alpha)
+    after1 = _sgd(theta, loss_c(_run(model, theta, D_t), D_t, reduction="sum", **{**PAPER_C, "w_csd": w_csd}),
+                  coarse, alpha)
     at = {**after1, **{n: theta[n] for n in coarse}} if stale_coarse else after1
+    if not total_derivative:
+        at = {n: (v.view_as(v) if n in depth_pose else v) for n, v in at.items()}
     after2 = _sgd(at, _lf(model, at, D_t), depth_pose, alpha)
     if stale_coarse:
         after2 = {**after2, **{n: after1[n] for n in coarse}}
@@ -330,6 +337,34 @@ def test_dml_matches_algorithm_2(ref_batch):
     assert info["loss_out"] == pytest.approx(float(l_ref.detach()), rel=1e-12)
     assert _rel(g_step, g_ref) < REF_RTOL
     assert {groups[k] for k in g_step if g_step[k].abs().max() > 0} == {"coarse", "depth", "pose"}
+
+
+def test_dml_step_2_takes_the_partial_gradient_in_pose(ref_batch):
+    """Step 2 steps on grad_{theta^p} L_f(theta^c', theta^d, theta^p) with theta^c' an argument (Algorithm 2), not the
+    total derivative through theta^c' = theta^c - alpha grad L_c(theta^c, theta^p). The two differ only through L_c's
+    photometric term, so the check uses L_c = its photometric term alone and a step (alpha = 1) that moves PoseNet by
+    ~1e-2, where the total derivative moves it ~1e-4 elsewhere: far outside the tolerance."""
+    from metacomp_lite.meta import group_names
+
+    model = tiny_model()
+    theta = _leaves(model)
+    alpha, kw = 1.0, {"w_csd": 0.0}
+    _, _, ref2 = reference_dml(model, theta, ref_batch, alpha, w_csd=0.0)
+    _, _, tot2 = reference_dml(model, theta, ref_batch, alpha, w_csd=0.0, total_derivative=True)
+    _, after2, _ = dml_inner(model, theta, pair_t(ref_batch), alpha=alpha, loss_kwargs=kw)
+    pose = group_names(model, theta, "pose")
+
+    def flat(d):
+        return torch.cat([d[n].detach().reshape(-1) - theta[n].detach().reshape(-1) for n in pose])
+
+    step = flat(ref2)
+    assert float(step.norm()) > 1e-3
+    assert float((flat(after2) - step).norm() / step.norm()) < 1e-10
+    assert float((flat(tot2) - step).norm() / step.norm()) > 1e-4  # the mistake this test must see
+    # and the meta-gradient is the reference's at this step
+    l_out, _ = dml_outer_loss(model, theta, ref_batch, alpha=alpha, loss_kwargs=kw)
+    l_ref = reference_dml(model, theta, ref_batch, alpha, w_csd=0.0)[0]
+    assert _rel(_grad(l_out, theta), _grad(l_ref, theta)) < REF_RTOL
 
 
 def test_bml_matches_algorithm_1(ref_batch):
