@@ -20,7 +20,13 @@ import torch.nn.functional as F
 from metacomp_lite import defaults
 from metacomp_lite.geometry import resize_intrinsics, warp
 
-__all__ = ["ssim", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc", "photometric_term"]
+__all__ = ["ssim", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc", "photometric_term",
+           "split_loss_kwargs", "F_WEIGHTS", "C_WEIGHTS", "SHARED_OPTIONS"]
+
+#: The weights of :func:`loss_f` (Eq. 4) and of :func:`loss_c` (Eq. 5), and the options both take.
+F_WEIGHTS = ("w_sd", "w_ph", "w_sm")
+C_WEIGHTS = ("w_csd", "w_cph")
+SHARED_OPTIONS = ("alpha", "num_scales", "exclude_sparse", "padding_mode", "min_depth")
 
 _REDUCTIONS = ("mean", "sum", "none")
 
@@ -250,6 +256,28 @@ def _check_image_range(D: dict, fn: str, tol: float = 1e-3) -> None:
             raise ValueError(
                 f"{fn}: D[{key!r}] must be RGB in [0, 1] (SSIM constants assume it), got range [{lo:.3g}, {hi:.3g}]"
             )
+
+
+def split_loss_kwargs(loss_kwargs: dict | None) -> tuple[dict, dict, float]:
+    """Route one dict of loss options to ``(keywords of loss_f, keywords of loss_c, lam)``.
+
+    The one place that knows which keyword belongs to which loss (training, meta-learning and online adaptation
+    all take a single ``loss_kwargs``): :data:`F_WEIGHTS` go to L_f, :data:`C_WEIGHTS` to L_c,
+    :data:`SHARED_OPTIONS` (SSIM weight, scales, ...) to both, ``lam`` (lambda of L_{f+c}, Eq. 6; default the
+    paper's) is returned on its own.
+
+    Raises:
+        ValueError: on a keyword no loss takes (named).
+    """
+    kw = dict(loss_kwargs or {})
+    lam = kw.pop("lam", defaults.LAMBDA_C)
+    unknown = sorted(set(kw) - set(F_WEIGHTS) - set(C_WEIGHTS) - set(SHARED_OPTIONS))
+    if unknown:
+        raise ValueError(f"loss_kwargs: unknown keyword(s) {unknown}; expected lam, {F_WEIGHTS} (L_f), {C_WEIGHTS} "
+                         f"(L_c) or {SHARED_OPTIONS} (both)")
+    f_kw = {k: v for k, v in kw.items() if k not in C_WEIGHTS}
+    c_kw = {k: v for k, v in kw.items() if k not in F_WEIGHTS}
+    return f_kw, c_kw, lam
 
 
 def _finish(total, terms, return_terms):

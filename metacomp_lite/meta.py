@@ -39,7 +39,7 @@ from torch.func import functional_call
 
 from . import defaults as DEF
 from .data import pair_t, pair_t1
-from .losses import loss_c, loss_f, loss_fc
+from .losses import loss_c, loss_f, loss_fc, split_loss_kwargs
 
 Params = dict[str, torch.Tensor]
 #: ``grad_reduce(grads, params)``: the sum over the ranks of gradients (None = none) of ``params``,
@@ -372,15 +372,9 @@ def reduce_param_grads(params: list[torch.Tensor], grad_reduce: GradReduce | Non
         p.grad = None if g is None else g.detach()
 
 
-# --------------------------------------------------------------------------------------- loss kwargs
-
-_F_KEYS = {"w_sd", "w_ph", "w_sm"}
-_C_KEYS = {"w_csd", "w_cph"}
-
-
 def _only_f(kw: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in kw.items() if k not in _C_KEYS}
+    return split_loss_kwargs(kw)[0]
 
 
 def _only_c(kw: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in kw.items() if k not in _F_KEYS}
+    return split_loss_kwargs(kw)[1]

@@ -47,7 +47,7 @@ import torch
 from . import atomic
 from . import defaults as DEF
 from . import distributed as dist_utils
-from .losses import loss_c, loss_f, loss_fc
+from .losses import loss_c, loss_f, loss_fc, split_loss_kwargs
 from .metrics import count_valid_gt, depth_metrics, overall_means, video_means
 from .utils import resolve_device
 
@@ -167,10 +167,7 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         raise ValueError("output 'coarse' scores CoarseNet's map; this model has no CoarseNet (use_coarse=False)")
     dev = resolve_device(device)
     pre = EVAL_PRESETS[preset] if isinstance(preset, str) else dict(preset)
-    kw = dict(loss_kwargs or {})
-    f_kw = {k: v for k, v in kw.items() if k in ("w_sd", "w_ph", "w_sm")}
-    c_kw = {k: v for k, v in kw.items() if k in ("w_csd", "w_cph")}
-    lam = kw.get("lam", DEF.LAMBDA_C)
+    f_kw, c_kw, lam = split_loss_kwargs(loss_kwargs)
     keep = set(keep_frames)
 
     net = copy.deepcopy(model).to(dev).eval()

@@ -37,7 +37,7 @@ from . import distributed
 from .augment import augment_triplets
 from .data import TripletDataset, load_sequences, pair_t
 from .geometry import pose_vec_to_mat
-from .losses import loss_f
+from .losses import loss_f, split_loss_kwargs
 from .meta import INNER_RULES, GradReduce, bml_step, dml_step, reduce_param_grads
 from .model import build_model
 from .utils import resolve_device, seed_everything, to_device
@@ -359,15 +359,14 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
 
 def _lf(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper",  # noqa: ARG001 - uniform
         inner_floor=DEF.INNER_FLOOR, **dp):
-    return baseline_step(model, optimizer, batch, **dp,
-                         **{k: v for k, v in kw.items() if k in ("w_sd", "w_ph", "w_sm")})
+    return baseline_step(model, optimizer, batch, **dp, **split_loss_kwargs(kw)[0])
 
 
 def _bml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=DEF.INNER_FLOOR,
          grad_reduce=None, global_batch=None):  # noqa: ARG001
     return bml_step(model, optimizer, batch, alpha=alpha, first_order=first_order, grad_reduce=grad_reduce,
                     inner_rule=inner_rule, inner_floor=inner_floor,
-                    lam=kw.get("lam", DEF.LAMBDA_C), loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
+                    lam=split_loss_kwargs(kw)[2], loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 
 def _dml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper", inner_floor=DEF.INNER_FLOOR,

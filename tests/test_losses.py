@@ -263,3 +263,28 @@ def test_image_range_is_checked():
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         loss_f(out, D)
     loss_f(out, D, check_image_range=False)
+
+
+def test_split_loss_kwargs_routes_each_keyword_to_the_losses_that_take_it():
+    from metacomp_lite.losses import split_loss_kwargs
+
+    f_kw, c_kw, lam = split_loss_kwargs({"w_sd": 2.0, "w_cph": 3.0, "alpha": 0.5, "lam": 0.3})
+    assert f_kw == {"w_sd": 2.0, "alpha": 0.5} and c_kw == {"w_cph": 3.0, "alpha": 0.5} and lam == 0.3
+    assert split_loss_kwargs(None) == ({}, {}, defaults.LAMBDA_C)
+    with pytest.raises(ValueError, match="w_typo"):
+        split_loss_kwargs({"w_typo": 1.0})
+
+
+def test_split_loss_kwargs_gives_loss_fc_its_parts():
+    """L_{f+c} with one dict equals L_f + lam L_c with the routed dicts (the routing loses nothing)."""
+    from metacomp_lite.losses import split_loss_kwargs
+
+    torch.manual_seed(0)
+    D = {"image_prev": torch.rand(1, 3, 16, 24), "image": torch.rand(1, 3, 16, 24),
+         "sparse": (torch.rand(1, 1, 16, 24) < 0.3) * 5.0, "K": torch.tensor([[[20.0, 0, 12], [0, 20.0, 8], [0, 0, 1]]])}
+    out = {"depth": 1 + 4 * torch.rand(1, 1, 16, 24), "coarse": 1 + 4 * torch.rand(1, 1, 16, 24),
+           "T_t_to_s": torch.eye(4)[None].clone()}
+    out["T_t_to_s"][0, 0, 3] = 0.1
+    kw = {"w_sd": 0.5, "w_ph": 3.0, "w_csd": 2.0, "w_cph": 0.7, "alpha": 0.6, "lam": 0.25}
+    f_kw, c_kw, lam = split_loss_kwargs(kw)
+    torch.testing.assert_close(loss_fc(out, D, **kw), loss_f(out, D, **f_kw) + lam * loss_c(out, D, **c_kw))

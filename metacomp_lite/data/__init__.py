@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 from typing import Any, Iterable
 
+from .. import defaults as D
 from .base import ON_BAD_FRAME, FrameOptions, FrameRecord, Sequence
 from .io import BadFileError
 from .kitti import load_kitti
@@ -54,7 +55,8 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         crop: ``(H, W)`` KITTI-style bottom crop, horizontally centred (``left = (W0 - W) // 2``); K adjusted.
         downscale: integer f >= 1 applied after the crop: image by area averaging, depth maps by the nearest
             (smallest positive) depth per f x f block; K adjusted (``fx / f``, ``cx = (cx + 0.5) / f - 0.5``).
-        sparse_density: vkitti2 only: binomial keep-probability of each valid depth pixel (default 0.05).
+        sparse_density: vkitti2 only: binomial keep-probability of each valid depth pixel (default
+            ``defaults.TRAIN_DENSITY``, the paper's 5 %).
         resample_density: any kind: thin the sparse map to this fraction of the image pixels
             (:func:`metacomp_lite.sparsify.resample_to_density`; warns and keeps all points when the map is
             already sparser).
@@ -105,7 +107,7 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         if d is not None and not 0.0 <= float(d) <= 1.0:
             raise ValueError(f"load_sequences: {name} must be a fraction in [0, 1], got {d}")
     if kind == "vkitti2" and sparse_density is None:
-        sparse_density = 0.05
+        sparse_density = D.TRAIN_DENSITY
     options = FrameOptions(crop=crop, downscale=int(downscale),
                            sparse_density=None if sparse_density is None else float(sparse_density),
                            resample_density=None if resample_density is None else float(resample_density),

@@ -32,7 +32,7 @@ from .io import BadFileError, check_same_size, load_matrix_txt, load_pose_txt, r
 
 __all__ = ["FrameRecord", "FrameOptions", "Sequence", "downscale_depth", "downscale_image", "bottom_crop_offsets",
            "split_consecutive", "layout_error", "ON_BAD_FRAME", "find_bad_frames", "good_runs", "assign_skipped",
-           "warn_skipped"]
+           "warn_skipped", "sequences_from_runs"]
 
 #: Values of ``load_sequences(..., on_bad_frame=)``.
 ON_BAD_FRAME = ("error", "skip")
@@ -237,7 +237,49 @@ def warn_skipped(name: str, bad: dict[int, str], n_total: int) -> None:
         return
     first = min(bad)
     warnings.warn(f"{name}: skipped {len(bad)} of {n_total} frame(s) with unreadable files (on_bad_frame='skip'); "
-                  f"first: frame {first}: {bad[first]}", RuntimeWarning, stacklevel=3)
+                  f"first: frame {first}: {bad[first]}", RuntimeWarning, stacklevel=4)
+
+
+def sequences_from_runs(base: str, kind: str, records: dict[int, "FrameRecord"], runs: list[list[int]],
+                        bad: dict[int, str], *, options: "FrameOptions",
+                        read_depths: Callable[["FrameRecord"], tuple[np.ndarray | None, np.ndarray | None]],
+                        skip: bool, n_total: int, sequences: set[str] | None, max_frames: int | None,
+                        meta: Callable[[list["FrameRecord"]], dict[str, Any]], seed_key: str | None = None,
+                        has_pose: bool = False) -> list["Sequence"]:
+    """The readers' shared tail: bad frames -> good runs -> owned skips -> ``<base>_part<k>`` names -> Sequences.
+
+    Args:
+        base: the video's name (a drive, scene/condition or VOID sequence); parts are ``<base>_part<k>``
+            when bad frames or gaps cut it into several runs.
+        kind: ``"kitti"``, ``"vkitti2"`` or ``"void"``.
+        records: frame id -> :class:`FrameRecord` of every frame whose files were found.
+        runs: the video's runs of frame ids before bad frames are removed (consecutive numbers, or VOID's time
+            gaps); ``bad`` ids (missing files found by the reader) may be in them.
+        bad: frame id -> error of the frames already known to be unreadable; with ``skip`` every frame of
+            ``records`` is read once here and the unreadable ones are added (:func:`find_bad_frames`), with one
+            warning per video (:func:`warn_skipped`; ``n_total`` frames in all).
+        sequences: the names asked for (None: all); a part is kept if its own name or ``base`` is asked for.
+        max_frames: the first frames of each part (None: all).
+        meta: the part's records -> its ``Sequence.meta``.
+
+    Returns:
+        one :class:`Sequence` per run, each owning the dropped frames of :func:`assign_skipped`.
+    """
+    if skip:
+        bad.update(find_bad_frames(list(records.values()), options, read_depths, name=base, kind=kind,
+                                   seed_key=seed_key, has_pose=has_pose))
+        warn_skipped(base, bad, n_total)
+    good = good_runs(runs, bad)
+    owned = assign_skipped(good, bad)
+    out = []
+    for k, run in enumerate(good):
+        name = base if len(good) == 1 else f"{base}_part{k}"
+        if sequences is not None and name not in sequences and base not in sequences:
+            continue
+        recs = [records[i] for i in run[:max_frames]]
+        out.append(Sequence(name, kind, recs, options, read_depths, seed_key=seed_key, has_pose=has_pose,
+                            skipped=owned[k], meta=meta(recs)))
+    return out
 
 
 class Sequence:

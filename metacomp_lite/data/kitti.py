@@ -16,8 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import (FrameOptions, FrameRecord, Sequence, assign_skipped, find_bad_frames, good_runs, layout_error,
-                   split_consecutive, warn_skipped)
+from .base import FrameOptions, FrameRecord, Sequence, layout_error, sequences_from_runs, split_consecutive
 from .io import BadFileError, calib_array, load_matrix_txt, read_calib_file, read_depth_png
 
 __all__ = ["load_kitti", "KITTI_TOP_LEVEL", "read_kitti_K"]
@@ -111,18 +110,10 @@ def load_kitti(root: Path, *, split: str, options: FrameOptions, sequences: set[
         K = calib_cache[date]
         records = {i: FrameRecord(frame=i, image=img_files[i], sparse=sparse_files[i], gt=gt_files.get(i), K=K)
                    for i in sorted(sparse_files) if i not in bad}
-        if skip:
-            bad.update(find_bad_frames(list(records.values()), options, reader, name=drive, kind="kitti"))
-            warn_skipped(drive, bad, len(sparse_files))
-        runs = good_runs(split_consecutive(sorted(sparse_files)), bad)
-        owned = assign_skipped(runs, bad)
-        for k, run in enumerate(runs):
-            name = drive if len(runs) == 1 else f"{drive}_part{k}"
-            if sequences is not None and name not in sequences and drive not in sequences:
-                continue
-            recs = [records[i] for i in run[:max_frames]]
-            out.append(Sequence(name, "kitti", recs, options, reader, skipped=owned[k],
-                                meta={"date": date, "drive": drive, "split": split}))
+        out += sequences_from_runs(drive, "kitti", records, split_consecutive(sorted(sparse_files)), bad,
+                                   options=options, read_depths=reader, skip=skip, n_total=len(sparse_files),
+                                   sequences=sequences, max_frames=max_frames,
+                                   meta=lambda recs: {"date": date, "drive": drive, "split": split})
     return out
 
 
@@ -169,16 +160,9 @@ def _load_selection(root: Path, *, options: FrameOptions, sequences: set[str] | 
             # Intrinsics are read here (one small file per frame), so a bad one fails fast, naming the file.
             K = load_matrix_txt(k_path, (3, 3), what="intrinsics")
             records[i] = FrameRecord(frame=i, image=frames[i], sparse=sparse, gt=gt if gt.is_file() else None, K=K)
-        if skip:
-            bad.update(find_bad_frames(list(records.values()), options, reader, name=base, kind="kitti"))
-            warn_skipped(base, bad, len(frames))
-        runs = good_runs(split_consecutive(sorted(frames)), bad)
-        owned = assign_skipped(runs, bad)
-        for k, run in enumerate(runs):
-            name = base if len(runs) == 1 else f"{base}_part{k}"
-            if sequences is not None and name not in sequences and base not in sequences:
-                continue
-            recs = [records[i] for i in run[:max_frames]]
-            out.append(Sequence(name, "kitti", recs, options, reader, skipped=owned[k],
-                                meta={"drive": drive, "camera": int(cam), "split": "val_selection_cropped"}))
+        out += sequences_from_runs(base, "kitti", records, split_consecutive(sorted(frames)), bad,
+                                   options=options, read_depths=reader, skip=skip, n_total=len(frames),
+                                   sequences=sequences, max_frames=max_frames,
+                                   meta=lambda recs: {"drive": drive, "camera": int(cam),
+                                                      "split": "val_selection_cropped"})
     return out

@@ -15,8 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import (FrameOptions, FrameRecord, Sequence, assign_skipped, find_bad_frames, good_runs, layout_error,
-                   split_consecutive, warn_skipped)
+from .base import FrameOptions, FrameRecord, Sequence, layout_error, sequences_from_runs, split_consecutive
 from .io import BadFileError, check_finite, read_depth_png
 
 __all__ = ["load_vkitti2", "VKITTI2_TOP_LEVEL", "read_vkitti2_table"]
@@ -129,17 +128,8 @@ def load_vkitti2(root: Path, *, options: FrameOptions, scenes: set[str] | None =
                                        f"(last row {E[3].tolist()})")
                 records[i] = FrameRecord(frame=i, image=rgb[i], sparse=None, gt=depth[i], K=K,
                                          pose=np.linalg.inv(E), extra={"scene": scene})
-            if skip:
-                bad.update(find_bad_frames(list(records.values()), options, _read_depths, name=base,
-                                           kind="vkitti2", seed_key=scene, has_pose=True))
-                warn_skipped(base, bad, len(rgb))
-            runs = good_runs(split_consecutive(sorted(rgb)), bad)
-            owned = assign_skipped(runs, bad)
-            for k, run in enumerate(runs):
-                name = base if len(runs) == 1 else f"{base}_part{k}"
-                if sequences is not None and name not in sequences and base not in sequences:
-                    continue
-                recs = [records[i] for i in run[:max_frames]]
-                out.append(Sequence(name, "vkitti2", recs, options, _read_depths, seed_key=scene, has_pose=True,
-                                    skipped=owned[k], meta={"scene": scene, "condition": cond, "camera": camera}))
+            out += sequences_from_runs(base, "vkitti2", records, split_consecutive(sorted(rgb)), bad,
+                                       options=options, read_depths=_read_depths, skip=skip, n_total=len(rgb),
+                                       sequences=sequences, max_frames=max_frames, seed_key=scene, has_pose=True,
+                                       meta=lambda recs: {"scene": scene, "condition": cond, "camera": camera})
     return out

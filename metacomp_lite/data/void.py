@@ -16,8 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import (FrameOptions, FrameRecord, Sequence, assign_skipped, find_bad_frames, good_runs, layout_error,
-                   warn_skipped)
+from .base import FrameOptions, FrameRecord, Sequence, layout_error, sequences_from_runs
 from .io import BadFileError, load_matrix_txt, read_depth_png, read_uint16_png
 
 __all__ = ["load_void", "VOID_LISTS"]
@@ -130,19 +129,9 @@ def load_void(root: Path, *, split: str, options: FrameOptions, sequences: set[s
                                        sparse=base / lists["sparse_depth"][j], gt=base / lists["ground_truth"][j],
                                        validity=base / lists["validity_map"][j], K=k_cache[kpath],
                                        pose=base / lists["absolute_pose"][j], extra={"timestamp": t})
-        bad: dict[int, str] = {}
-        if on_bad_frame == "skip":
-            bad = find_bad_frames(list(records.values()), options, _read_depths, name=seq, kind="void",
-                                  has_pose=True)
-            warn_skipped(seq, bad, len(records))
-        runs = good_runs([list(map(int, r)) for r in _split_by_time(times, max_gap)], bad)
-        owned = assign_skipped(runs, bad)
-        for r, run in enumerate(runs):
-            name = seq if len(runs) == 1 else f"{seq}_part{r}"
-            if sequences is not None and name not in sequences and seq not in sequences:
-                continue
-            recs = [records[idx] for idx in run[:max_frames]]
-            out.append(Sequence(name, "void", recs, options, _read_depths, has_pose=True, skipped=owned[r],
-                                meta={"void": void_dir.name, "split": split,
-                                      "timestamps": [rec.extra["timestamp"] for rec in recs]}))
+        out += sequences_from_runs(seq, "void", records, [list(map(int, r)) for r in _split_by_time(times, max_gap)],
+                                   {}, options=options, read_depths=_read_depths, skip=on_bad_frame == "skip",
+                                   n_total=len(records), sequences=sequences, max_frames=max_frames, has_pose=True,
+                                   meta=lambda recs: {"void": void_dir.name, "split": split,
+                                                      "timestamps": [rec.extra["timestamp"] for rec in recs]})
     return out
