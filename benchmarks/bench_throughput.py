@@ -8,7 +8,7 @@ uses; "1t" = one torch thread):
   mode as :func:`metacomp_lite.utils.seed_everything` sets it);
 * ``eager_Nt``: the same in this process with ``--threads`` threads;
 * ``workers_Nx1``: ``--threads`` worker processes of 1 thread each, each running independent steps at the
-  same time (how the grid trains runs side by side, experiments._schedule); the sample is the aggregate
+  same time (how the grid trains runs side by side, scheduler._schedule); the sample is the aggregate
   seconds per step (wall time of all workers / steps done by all of them);
 * ``passive_Nt``: a worker process with ``--threads`` threads and ``OMP_WAIT_POLICY=PASSIVE`` (OpenMP threads
   sleep instead of spinning at barriers; it must be set before torch starts, hence a process);

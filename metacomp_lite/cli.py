@@ -38,6 +38,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from .defaults import TRAIN_DENSITY
 from .profiles import profile_names
 
 KINDS = ("kitti", "vkitti2", "void")
@@ -321,8 +322,8 @@ def build_parser() -> argparse.ArgumentParser:
     _profile_arg(tr, "hyper-parameters, schedule and model size")
     tr.add_argument("--out", required=True, type=Path, help="run folder (resumed if it holds the same run)")
     tr.add_argument("--density", type=float,
-                    help="training density: vkitti2 binomial keep-probability (default 0.05, Tables I, III, IV); "
-                         "kitti/void: resample the sparse input to this fraction (default: native)")
+                    help=f"training density: vkitti2 binomial keep-probability (default {TRAIN_DENSITY:g}, Tables I, "
+                         "III, IV); kitti/void: resample the sparse input to this fraction (default: native)")
     tr.add_argument("--option", action="append", metavar="KEY=VALUE",
                     help="extra load_sequences option, e.g. on_bad_frame=skip, check_max_255=false (repeatable)")
     tr.add_argument("--lf-run", type=Path,

@@ -21,8 +21,13 @@ META_BETA = 1e-4  # outer Adam step of BML / DML
 META_EPOCHS = 10
 ONLINE_LR = 1e-6  # gamma: Adam step per frame during online adaptation
 
-# Training density of the source domain (VKITTI: binomial sampling of 5 % of the valid pixels).
+# Training density of the source domain (VKITTI: binomial sampling of 5 % of the valid pixels), a fraction of pixels.
 TRAIN_DENSITY = 0.05
+# The paper's test density (KITTI's LiDAR at full resolution, the 5 % of Tables III-V), a fraction of pixels.
+TEST_DENSITY = TRAIN_DENSITY
+
+# The six conditions of VKITTI (Table V's columns, the vkitti-like world's renderings), in the paper's order.
+CONDITIONS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
 
 # BML / DML inner step (docs/decisions.md, "Inner update rule"): the paper's literal rule is SGD at META_ALPHA ("paper");
 # the profiles use "adam", Adam's first step at the online rate, linear below the INNER_FLOOR quantile of |g| per group.

@@ -1,4 +1,4 @@
-"""The paper's figures as matplotlib :class:`~matplotlib.figure.Figure` objects, and the ``paper_figures`` README.
+"""The paper's figures as matplotlib :class:`~matplotlib.figure.Figure` objects.
 
 - :func:`figure_4` — qualitative depth maps (Image, L_f, L_f+OA, BML+OA, DML+OA), one colour scale per row.
 - :func:`figure_5` — RMSE (mm) vs adaptation step on a short video, four panels (a)-(d) as the paper.
@@ -7,10 +7,11 @@
   lines at their mean RMSE over the frames of the plotted video (:func:`reference_frames_from_store`).
 - :func:`figure_network`, :func:`figure_dml`, :func:`figure_online` — the schematics of Figs. 1-3, drawn with
   patches (no image files).
-- :func:`save_figure` — PNG + PDF, atomically; :func:`write_readme` — ``paper_figures/README.md``.
+- :func:`save_figure` — PNG + PDF, atomically (the ``paper_figures/README.md`` is written by
+  :func:`metacomp_lite.report.write_readme`).
 
 Figures are built with ``matplotlib.figure.Figure`` directly: no pyplot, no global backend state, nothing
-left open. Per-frame tables come from the result store (:func:`frames_from_store`).
+left open. Per-frame tables come from the result store (:func:`frames_from_store`, :func:`metacomp_lite.store.select`).
 """
 
 from __future__ import annotations
@@ -26,12 +27,15 @@ from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
 
 from . import atomic
+from .defaults import TRAIN_DENSITY
+from .paper_numbers import FIG4_LABELS
+from .store import ANY, REFERENCE_SOURCE, index_store, select
+from .table import FILL_REFERENCE_ROWS
 
 __all__ = ["FIG4_LABELS", "CURVE_LABELS", "REFERENCE_LINES", "FIGURE_TEXT", "figure_4", "figure_5", "figure_6",
            "figure_network", "figure_dml", "figure_online", "save_figure", "frames_from_store",
-           "reference_frames_from_store", "reference_level", "write_readme"]
+           "reference_frames_from_store", "reference_level"]
 
-FIG4_LABELS = ("L_f", "L_f+OA", "BML+OA", "DML+OA")
 CURVE_LABELS = ("L_f", "L_f+OA", "DML", "DML+OA")
 _METHOD_COLOURS = {"L_f": "tab:blue", "BML": "tab:green", "DML": "tab:red"}
 #: The reference rows drawn as horizontal lines in Figs. 5 and 6 (store labels, metacomp_lite.report).
@@ -504,7 +508,8 @@ def _metadata(ext: str) -> dict[str, Any] | None:
 
 
 def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
-                      labels: Sequence[str] = CURVE_LABELS, source: str = "vkitti2", train_density: float = 0.05,
+                      labels: Sequence[str] = CURVE_LABELS, source: str = "vkitti2",
+                      train_density: float = TRAIN_DENSITY,
                       target: str = "kitti", test_density: float | None = None, condition: str = "",
                       seed: int | None = None) -> dict[str, pd.DataFrame]:
     """The per-frame tables of one store cell per label (the inputs of :func:`figure_5` / :func:`figure_6`).
@@ -514,22 +519,18 @@ def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
         results_dir: the results folder the store's ``frames_csv`` paths are relative to.
         labels: row labels wanted; a label not in the store is left out of the result.
         source, train_density, target, test_density, condition: the cell (defaults: Table I's;
-            ``train_density=report._ANY`` matches any, as the source-free reference fills need).
+            ``train_density=store.ANY`` matches any, as the source-free reference fills need).
         seed: which seed; None = the smallest seed of each cell.
     Returns:
         ``{label: DataFrame}`` with columns video, frame, index, mae, rmse, imae, irmse, loss, skipped, seconds.
     Raises:
         FileNotFoundError: a per-frame table named by the store is missing.
     """
-    from .report import _index, _pick
-
-    df = _index(store)
+    df = index_store(store)
     out: dict[str, pd.DataFrame] = {}
     for lab in labels:
-        rows = _pick(df, lab, source=source, target=target, train_density=train_density, test_density=test_density,
-                     condition=condition)
-        if seed is not None:
-            rows = rows[rows["seed"] == seed]
+        rows = select(df, lab, source=source, target=target, train_density=train_density, test_density=test_density,
+                      condition=condition, seed=ANY if seed is None else seed)
         if rows.empty:
             continue
         row = rows.sort_values("seed").iloc[0]
@@ -542,7 +543,7 @@ def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
 
 def reference_frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
                                 labels: Sequence[str] = REFERENCE_LINES, source: str = "vkitti2",
-                                train_density: float | None = 0.05, target: str = "kitti",
+                                train_density: float | None = TRAIN_DENSITY, target: str = "kitti",
                                 test_density: float | None = None, condition: str = "",
                                 seed: int | None = None) -> dict[str, pd.DataFrame]:
     """The per-frame tables of the reference rows of one table's selection (the ``references`` of Figs. 5, 6).
@@ -554,100 +555,13 @@ def reference_frames_from_store(store: pd.DataFrame, results_dir: str | os.PathL
     Returns:
         ``{label: DataFrame}`` (columns as :func:`frames_from_store`).
     """
-    from .report import _ANY, FILL_REFERENCE_ROWS, REFERENCE_SOURCE
-
     out: dict[str, pd.DataFrame] = {}
     fills = [lab for lab in labels if lab in FILL_REFERENCE_ROWS]
     others = [lab for lab in labels if lab not in FILL_REFERENCE_ROWS]
     if fills:
-        out.update(frames_from_store(store, results_dir, labels=fills, source=REFERENCE_SOURCE, train_density=_ANY,
+        out.update(frames_from_store(store, results_dir, labels=fills, source=REFERENCE_SOURCE, train_density=ANY,
                                      target=target, test_density=test_density, condition=condition))
     if others:
         out.update(frames_from_store(store, results_dir, labels=others, source=source, train_density=train_density,
                                      target=target, test_density=test_density, condition=condition, seed=seed))
     return {lab: out[lab] for lab in labels if lab in out}
-
-
-def _provenance_line(provenance: Mapping[str, Any] | str | None) -> str:
-    if provenance is None:
-        return "Provenance: not given."
-    if isinstance(provenance, str):
-        return f"Provenance: {provenance}"
-    parts = []
-    for k, v in provenance.items():
-        if isinstance(v, float):
-            v = f"{v:.0f}" if k.endswith("seconds") and math.isfinite(v) else f"{v:g}"
-        parts.append(f"{k} = {v}")
-    return "Provenance: " + ", ".join(parts) + "."
-
-
-def _verdict(x: Any) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else ("holds" if x else "fails")
-
-
-def write_readme(out_dir: str | os.PathLike, tables: Mapping[str, Any], claims: Sequence[Mapping[str, Any]],
-                 figures: Mapping[str, Any], provenance: Mapping[str, Any] | str | None = None, *,
-                 title: str = "MetaComp-lite: the paper's tables and figures, reproduced") -> Path:
-    """Write ``<out_dir>/README.md``: every table inline, every figure linked, the claims, the provenance.
-
-    Args:
-        out_dir: the figures folder (``paper_figures``); links are relative to it.
-        tables: ``{name: Table}`` (:class:`metacomp_lite.report.Table`: ``title``, ``caption``, ``summary``,
-            ``to_markdown()``); its files are expected as ``<name>.csv`` / ``.tex`` beside the README.
-        claims: the list of :func:`metacomp_lite.report.claims`.
-        figures: ``{name: path}`` (the PNG or the stem written by :func:`save_figure`) or
-            ``{name: {"path": ..., "text": ...}}``; without a text the paper's figure text of
-            :data:`FIGURE_TEXT` is used.
-        provenance: ``{"profile", "commit", "date", "seconds", ...}`` or a line of text.
-        title: the page title.
-    Returns:
-        The README path.
-    """
-    out = Path(out_dir)
-    lines = [f"# {title}", "", _provenance_line(provenance), ""]
-    if claims:
-        n = len(claims)
-        verdicts = [c.get("verdict") or _verdict(c.get("holds")) for c in claims]
-        count = {v: verdicts.count(v) for v in ("holds", "fails", "tie", "n/a")}
-        paper = sum(c.get("paper_holds") is True for c in claims)
-        lacking = f", {count['n/a']} lack cells" if count["n/a"] else ""
-        lines += ["## Claims of Sec. IV", "",
-                  f"On our numbers **{count['holds']} of {n} claims hold, {count['fails']} fail and {count['tie']} "
-                  f"tie**{lacking}: each claim is decided by "
-                  "paired differences with a 95 % bootstrap CI over (video, seed) (holds: below 0; fails: above 0; "
-                  "tie: the CI contains 0; a rank is decided the same way). On the paper's own numbers (strict "
-                  f"comparisons, no CI) {paper} of {n} hold.", "",
-                  "| id | claim | table | ours | evidence (ours: difference [95 % CI]) | paper |",
-                  "|---|---|---|---|---|---|"]
-        for c, v in zip(claims, verdicts):
-            cells = [str(c.get("id", "")), str(c.get("claim", "")), str(c.get("table", "")), v,
-                     str(c.get("evidence", "")), _verdict(c.get("paper_holds"))]
-            lines.append("| " + " | ".join(x.replace("|", "/") for x in cells) + " |")
-        lines.append("")
-    lines += ["## Tables", ""]
-    for name, t in tables.items():
-        lines += [f"### {getattr(t, 'title', name)} (`{name}`)", "", getattr(t, "caption", ""), "",
-                  getattr(t, "summary", ""), "", t.to_markdown(), "",
-                  f"Files: [{name}.csv]({name}.csv) (numbers, long form) · [{name}.md]({name}.md) · "
-                  f"[{name}.tex]({name}.tex)", ""]
-    lines += ["## Figures", ""]
-    for name, spec in figures.items():
-        if isinstance(spec, Mapping):
-            path, text = spec.get("path"), spec.get("text")
-        else:
-            path, text = spec, None
-        if path is None:
-            raise ValueError(f"write_readme: figure {name!r} has no path")
-        p = Path(path)
-        png = p if p.suffix.lower() == ".png" else p.with_name(p.name + ".png") if p.suffix == "" else p
-        try:
-            rel = Path(os.path.relpath(png, out))
-        except ValueError:  # another drive (Windows)
-            rel = png
-        pdf = rel.with_suffix(".pdf")
-        text = text or FIGURE_TEXT.get(name, "")
-        lines += [f"### {name}", "", f"![{name}]({rel.as_posix()})", "", text, "",
-                  f"Files: [{rel.name}]({rel.as_posix()}) · [{pdf.name}]({pdf.as_posix()})", ""]
-    path = out / "README.md"
-    atomic.write_text(path, "\n".join(lines).rstrip() + "\n")
-    return path

@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import pandas as pd
 
+from .defaults import CONDITIONS
+
 __all__ = ["METRICS", "TABLE_1", "TABLE_1_ROWS", "TABLE_1_LETTERS", "TABLE_2", "TABLE_2_ROWS", "TABLE_3",
            "TABLE_3_ROWS", "TABLE_3_STARS", "TRAIN_DENSITIES", "TEST_DENSITIES", "TABLE_4", "TABLE_4_ROWS",
            "TABLE_4_STARS", "TABLE_5", "TABLE_5_ROWS", "TABLE_5_MEAN", "TABLE_5_STD", "CONDITIONS",
-           "TABLE_5_STD_DDOF", "frame"]
+           "TABLE_5_STD_DDOF", "FIG4_LABELS", "frame"]
 
 METRICS = ("rmse", "mae", "irmse", "imae")  # the paper's column order in Tables I and II
 
@@ -97,7 +99,7 @@ TABLE_4: dict[str, dict[float, float]] = {
 TABLE_4_STARS: set[tuple[str, float]] = {("L_f(-)+OA", 0.01), ("BML(-)+OA", 0.01), ("BML(-)+OA", 0.025)}
 
 # ----------------------------------------------------------------------------- Table V (KITTI -> VKITTI Scene01)
-CONDITIONS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
+# CONDITIONS (the columns of Table V, in the paper's order) is metacomp_lite.defaults.CONDITIONS.
 TABLE_5_ROWS = ["L_f", "L_f+OA", "BML+OA", "DML+OA"]
 TABLE_5: dict[str, dict[str, float]] = {
     "L_f":    {"clone": 5697.57, "fog": 5702.62, "morning": 5695.82, "overcast": 5687.62, "rain": 5699.44,
@@ -115,6 +117,9 @@ TABLE_5_STD: dict[str, float] = {"L_f": 5.20, "L_f+OA": 18.49, "BML+OA": 28.67, 
 # (ddof=1): it reproduces all four printed values to 0.01, the population std (ddof=0) does not
 # (e.g. L_f: 5.198 vs 4.745). Checked in tests/test_report.py.
 TABLE_5_STD_DDOF = 1
+
+# ----------------------------------------------------------------------------- Fig. 4 (qualitative)
+FIG4_LABELS = ("L_f", "L_f+OA", "BML+OA", "DML+OA")  # its rows of predicted depth, below the image
 
 
 def _pct(d: float) -> str:

@@ -19,7 +19,7 @@ from typing import Any
 
 from . import defaults as D
 
-CONDITIONS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
+CONDITIONS = D.CONDITIONS
 
 # Ma et al.'s training augmentation (colour jitter 0.1, horizontal flip), used by the CPU profiles: it lowered the
 # target error of the quick L_f model on the kitti-like train videos (docs/decisions.md).

@@ -21,7 +21,10 @@ from matplotlib.figure import Figure
 
 from . import atomic
 from .data import load_sequences
-from .experiments import Context, FIG4_LABELS, frames_of, load_predictions, read_store, row_label, target_spec
+from .paper_claims import claims_frame  # noqa: F401 - the notebooks' viz.claims_frame
+from .paper_numbers import FIG4_LABELS
+from .specs import Context, row_label, target_spec
+from .store import ANY, frames_of, load_predictions, read_store, select
 
 DEPTH_CMAP = "turbo"
 #: The resolution of the figures shown in a notebook (dots per inch; the saved PNGs have 120).
@@ -291,9 +294,8 @@ def save_outputs(ctx: Context, notebook: str, *, figures: dict[str, Figure] | No
 
 def curves_for(ctx: Context, *, target: str = "kitti", seed: int = 0) -> dict[str, pd.DataFrame]:
     """Per-frame tables of the Table I rows with CoarseNet on ``target`` for one seed: {label: frames}."""
-    store = read_store(ctx)
-    sel = store[(store["target"] == target) & (store["source"] == "vkitti2") & (store["seed"] == seed)
-                & (store["use_coarse"].astype(str) == "True") & store["test_density"].isna()]
+    sel = select(read_store(ctx), source="vkitti2", target=target, train_density=ANY, test_density=None,
+                 condition=ANY, use_coarse=True, seed=seed)
     return {row["label"]: frames_of(ctx, row) for _, row in sel.iterrows()}
 
 
@@ -336,9 +338,9 @@ def figure_6_from(curves: dict[str, pd.DataFrame], *, video: str = "long",
 
 def figure_4_inputs(ctx: Context, *, seed: int = 0) -> tuple[list[Any], dict[str, list[Any]], list[Any]] | None:
     """Images, kept predictions per label and ground truths of the frames kept for Fig. 4 (first kitti video)."""
-    store = read_store(ctx)
-    sel = store[(store["target"] == "kitti") & (store["source"] == "vkitti2") & (store["seed"] == seed)
-                & store["test_density"].isna() & store["label"].isin(FIG4_LABELS)]
+    sel = select(read_store(ctx), source="vkitti2", target="kitti", train_density=ANY, test_density=None,
+                 condition=ANY, seed=seed)
+    sel = sel[sel["label"].isin(FIG4_LABELS)]
     preds: dict[str, dict[str, Any]] = {}
     for _, row in sel.iterrows():
         path = ctx.out / "store" / "predictions" / f"{row['key']}.safetensors"
@@ -384,13 +386,6 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
     return paths
 
 
-def claims_frame(claims: list[dict[str, Any]]) -> pd.DataFrame:
-    """The claims summary as a table: :func:`metacomp_lite.report.claims_frame` (ours: holds / fails / tie / n/a)."""
-    from .report import claims_frame as frame  # noqa: PLC0415
-
-    return frame(claims)
-
-
 def provenance(ctx: Context) -> dict[str, Any]:
     """Profile, commit, date and the timings of the last ``make reproduce`` (if recorded) of this results folder."""
     try:
@@ -408,7 +403,7 @@ def provenance(ctx: Context) -> dict[str, Any]:
 def paper_readme(ctx: Context, figures_dir: str | os.PathLike, *, tables: Any, claims: list[dict[str, Any]],
                  figures: dict[str, str]) -> str:
     """Write ``figures_dir/README.md`` (every table and figure, one paragraph each) and return its text."""
-    from .figures import write_readme  # noqa: PLC0415
+    from .report import write_readme  # noqa: PLC0415
 
     if isinstance(tables, dict) and "tables" in tables:  # the return value of report.write_tables
         tables = tables["tables"]

@@ -50,13 +50,14 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
+from data_prep.prepare import prepare_data
 from metacomp_lite import viz
 
 # %% [markdown]
 # ## Build (or validate) the data of the profile
 
 # %%
-manifest = X.prepare_data(ctx, seed=SEED)
+manifest = prepare_data(ctx, seed=SEED)
 viz.manifest_table(manifest)
 
 # %% [markdown]

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from metacomp_lite import experiments as X
+from metacomp_lite import scheduler as S
 from metacomp_lite.profiles import get_profile
 
 
@@ -70,12 +71,12 @@ def test_a_cell_is_cached_only_with_its_frames(tmp_path):
     ctx = _ctx(tmp_path, "smoke")
     cell = X.cell_spec(ctx, method="nearest", oa=False, target="kitti")
     store = pd.DataFrame([{**cell["row"], "rmse": 1.0}])
-    assert X._cached(ctx, store, cell) is None  # the store row alone is not enough
+    assert S._cached(ctx, store, cell) is None  # the store row alone is not enough
     frames = ctx.out / "store" / "frames" / f"{cell['key']}.csv"
     frames.parent.mkdir(parents=True)
     frames.write_text("video,frame\n")
-    assert X._cached(ctx, store, cell)["rmse"] == 1.0
-    assert X._cached(ctx, store.assign(key="other"), cell) is None
+    assert S._cached(ctx, store, cell)["rmse"] == 1.0
+    assert S._cached(ctx, store.assign(key="other"), cell) is None
 
 
 def test_a_meta_run_never_starts_before_the_lf_run_it_continues(tmp_path, monkeypatch):
@@ -92,18 +93,18 @@ def test_a_meta_run_never_starts_before_the_lf_run_it_continues(tmp_path, monkey
             log.append(("end", kwargs["out_dir"], time.perf_counter()))
         return kwargs["out_dir"]
 
-    monkeypatch.setattr(X, "_train_job", fake_train)
+    monkeypatch.setattr(S, "_train_job", fake_train)
     for workers in (1, 2):
         log.clear()
         ctx = _ctx(tmp_path, "quick", workers=workers)
         specs = [X.run_spec(ctx, method=m, seed=s) for m in ("dml", "bml") for s in (0, 1)]
-        jobs = X._train_jobs(specs)
+        jobs = S._train_jobs(specs)
         lf_runs = {s["init"]["out_dir"] for s in specs}
         assert len(jobs) == 6 and {dep for _, dep in jobs.values()} == lf_runs | {None}
         if workers > 1:
             pool = ThreadPoolExecutor(max_workers=workers)
-            monkeypatch.setattr(X, "_pool", lambda n: pool)
-        X._schedule(ctx, jobs, {})
+            monkeypatch.setattr(S, "_pool", lambda n: pool)
+        S._schedule(ctx, jobs, {})
         t = {(kind, run): when for kind, run, when in log}
         for spec in specs:
             assert t[("start", spec["out_dir"])] >= t[("end", spec["init"]["out_dir"])], (workers, spec["out_dir"])

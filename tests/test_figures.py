@@ -7,6 +7,7 @@ import pandas as pd
 import pytest
 
 from metacomp_lite import figures as F
+from metacomp_lite import report
 
 
 def _frames(lengths: dict[str, int], seed: int = 0) -> pd.DataFrame:
@@ -123,7 +124,7 @@ def test_write_readme_mentions_every_table_and_figure(tmp_path):
     claims = [{"id": "1", "claim": "OA helps", "table": "Table I", "holds": True, "evidence": "a|b",
                "paper_holds": True}, {"id": "4b", "claim": "best everywhere", "table": "Table I", "holds": None,
                                       "evidence": "", "paper_holds": False}]
-    path = F.write_readme(tmp_path, tables, claims, figs, {"profile": "quick", "commit": "abc123",
+    path = report.write_readme(tmp_path, tables, claims, figs, {"profile": "quick", "commit": "abc123",
                                                             "date": "2026-01-01", "seconds": 12.5})
     text = path.read_text()
     for n in tables:

@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from metacomp_lite import experiments as X
+from metacomp_lite import scheduler as S
 from metacomp_lite import paper_numbers as P
 from metacomp_lite.online import MODES
 
@@ -101,10 +102,10 @@ def test_evaluate_cells_trains_and_adapts_each_row_as_named(ctx, monkeypatch):
         return {"frames": frames, "videos": frames, "overall": {"mae": 1.0, "rmse": code, "imae": 3.0, "irmse": 4.0},
                 "skipped": 0, "predictions": {}}
 
-    monkeypatch.setattr(X, "train", fake_train)
-    monkeypatch.setattr(X, "load_trained", lambda out_dir, device="auto": str(out_dir))
-    monkeypatch.setattr(X, "load_sequences", lambda kind, root, **options: [])
-    monkeypatch.setattr(X, "evaluate", fake_evaluate)
+    monkeypatch.setattr(S, "train", fake_train)
+    monkeypatch.setattr(S, "load_trained", lambda out_dir, device="auto": str(out_dir))
+    monkeypatch.setattr(S, "load_sequences", lambda kind, root, **options: [])
+    monkeypatch.setattr(S, "evaluate", fake_evaluate)
     rows = X.evaluate_cells(ctx, _model_cells(X.cells_table_1(ctx, targets=("kitti",), keep_frames=())))
     assert list(rows["label"]) == P.TABLE_1_ROWS
     assert len(evaluated) == len(P.TABLE_1_ROWS)

@@ -17,6 +17,7 @@ import torch
 
 from metacomp_lite import experiments as X
 from metacomp_lite import report as R
+from metacomp_lite import store as ST
 
 
 @pytest.fixture(autouse=True)
@@ -72,7 +73,7 @@ def test_writing_into_a_store_of_another_profile_is_refused(tmp_path):
     msg = str(err.value)
     assert "'smoke'" in msg and "'quick'" in msg and str(ctx.store_path) in msg
     with pytest.raises(ValueError, match="quick"):  # the writer itself refuses too
-        X._write_store(quick, X.read_store(quick))
+        ST.write_store(quick, X.read_store(quick))
     assert ctx.store_path.read_text() == before  # nothing was replaced
 
 

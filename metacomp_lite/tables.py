@@ -1,0 +1,325 @@
+"""The paper's Tables I-V and the supplementary table S1, built from the tidy result store.
+
+Every builder is a pure function of the store DataFrame (:func:`metacomp_lite.store.read_store`): it selects the
+evaluations of its cells (:func:`metacomp_lite.store.select`), averages them over seeds, puts the paper's number
+beside ours and returns a :class:`~metacomp_lite.table.Table` (conventions, units and marks:
+:mod:`metacomp_lite.table`).
+Nothing is written by the builders; :func:`metacomp_lite.report.write_tables` writes the files.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable
+
+import numpy as np
+import pandas as pd
+
+from . import claims as C
+from . import paper_numbers as P
+from .defaults import TEST_DENSITY, TRAIN_DENSITY
+from .store import ANY, StoreIndex, index_store, select
+from .table import (CONDITION_TITLES, MARKS, MEAN_COL, METRIC_TITLES, REFERENCE_NAMES, REFERENCE_ROWS, STD_COL, Table,
+                    cell_record, cells_of, display_frame, long_frame, no_oa_label, pct, record, reference_records,
+                    reference_where, seed_note, stats, summary_text, unit_getter)
+
+__all__ = ["table_1", "table_2", "table_3", "table_4", "table_5", "table_supplementary", "build_tables",
+           "SUPPLEMENTARY_BASE", "SUPPLEMENTARY_VARIANTS", "CONTROL_ROW"]
+
+
+def _metric_table(store: pd.DataFrame, *, rows: list[str], paper: dict[str, dict[str, float]],
+                  where: dict[str, Any], row_names: dict[str, str], digits: int
+                  ) -> tuple[pd.DataFrame, pd.DataFrame, dict, list[pd.DataFrame]]:
+    """Tables I and II: ``rows`` (then the reference rows) x RMSE, MAE, iRMSE, iMAE of one selection ``where``.
+
+    Returns (the long frame, the display frame, the cells of :attr:`Table.cells`, the store rows of the methods)."""
+    df = index_store(store)
+    recs, used = [], []
+    for row in rows:
+        for m in P.METRICS:
+            rec, sel = cell_record(df, group="", row=row, column=METRIC_TITLES[m], metric=m, where=where,
+                                   paper=paper[row][m], paper_star=False, digits=digits)
+            recs.append(rec)
+            used.append(sel)
+    ref_recs, _ = reference_records(df, columns=[(METRIC_TITLES[m], m) for m in P.METRICS], where=where,
+                                    digits=digits)
+    long = long_frame(recs + ref_recs)
+    display = display_frame(long, rows=rows + REFERENCE_ROWS, columns=[METRIC_TITLES[m] for m in P.METRICS],
+                            row_names=row_names)
+    return long, display, cells_of(recs + ref_recs), used
+
+
+def table_1(store: pd.DataFrame, target: str = "kitti", *, source: str = "vkitti2",
+            train_density: float = TRAIN_DENSITY, test_density: float | None = None, digits: int = 2) -> Table:
+    """Table I: rows (a)-(j) × RMSE, MAE, iRMSE, iMAE; pre-trained on VKITTI (5 %), tested on KITTI.
+
+    Args:
+        store: the result store DataFrame (:func:`metacomp_lite.store.read_store`).
+        target: ``kitti`` (the kitti-like world; file ``table_1``) or ``kitti_real`` (the real KITTI frames;
+            file ``table_1_real``; the paper column is still the paper's full-KITTI-val Table I).
+        source: training domain of the selection.
+        train_density: training density (fraction).
+        test_density: test density (fraction; None = native, as the paper).
+        digits: decimals shown.
+    Returns:
+        :class:`Table`; ``numeric`` columns are the metric titles (``RMSE``...), rows the paper's row names.
+    """
+    where = dict(source=source, target=target, train_density=train_density, test_density=test_density,
+                 condition="")
+    names = {**{r: f"({P.TABLE_1_LETTERS[r]}) {r}" for r in P.TABLE_1_ROWS}, **REFERENCE_NAMES}
+    long, display, cells, used = _metric_table(store, rows=P.TABLE_1_ROWS, paper=P.TABLE_1, where=where,
+                                               row_names=names, digits=digits)
+    real = target == "kitti_real"
+    where_txt = "the real KITTI frames (data/kitti_snippet)" if real else f"target `{target}` (KITTI stand-in)"
+    caption = (f"Table I{' (real KITTI frames)' if real else ''} — quantitative results on {where_txt}, pre-trained "
+               f"on `{source}` (VKITTI stand-in) at {pct(train_density)} training density, "
+               f"{'native' if test_density is None else pct(test_density)} test density. RMSE, MAE in mm; "
+               f"iRMSE, iMAE in 1/km. (-) = no CoarseNet, +OA = online adaptation. ")
+    if real:
+        caption += ("The paper column is the paper's Table I, measured on the full KITTI validation set (26 videos, "
+                    "about 7k frames), not on these frames. ")
+    caption += seed_note(long, used) + " " + MARKS
+    return Table(name="table_1_real" if real else "table_1", title="Table I" + (" (real KITTI)" if real else ""),
+                 cells=cells, numeric=long, display=display, caption=caption,
+                 summary=summary_text(long, what="lowest error (per metric column)"))
+
+
+def table_2(store: pd.DataFrame, *, source: str = "void", target: str = "kitti", test_density: float | None = None,
+            digits: int = 2) -> Table:
+    """Table II: pre-trained on VOID, tested on KITTI; rows L_f ... DML+OA × RMSE, MAE, iRMSE, iMAE.
+
+    Args:
+        store: the result store DataFrame.
+        source, target: the selection (VOID stand-in -> KITTI stand-in).
+        test_density: None = native (the paper).
+        digits: decimals shown.
+    Returns:
+        :class:`Table` (``numeric`` columns: metric titles).
+    """
+    where = dict(source=source, target=target, train_density=ANY, test_density=test_density, condition="")
+    long, display, cells, used = _metric_table(store, rows=P.TABLE_2_ROWS, paper=P.TABLE_2, where=where,
+                                               row_names=REFERENCE_NAMES, digits=digits)
+    caption = (f"Table II — quantitative results on `{target}` (KITTI stand-in) pre-trained on `{source}` (VOID "
+               f"stand-in, native density), native test density. RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
+               + seed_note(long, used) + " " + MARKS)
+    return Table(name="table_2", title="Table II", cells=cells, numeric=long, display=display, caption=caption,
+                 summary=summary_text(long, what="lowest error (per metric column)"))
+
+
+def table_3(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitti",
+            train_densities: Iterable[float] = P.TRAIN_DENSITIES, test_densities: Iterable[float] = P.TEST_DENSITIES,
+            native_as: float | None = TEST_DENSITY, digits: int = 2) -> Table:
+    """Table III: RMSE on KITTI by training density (groups) × row × test density (columns).
+
+    Args:
+        store: the result store DataFrame.
+        source, target: the selection (VKITTI stand-in -> KITTI stand-in).
+        train_densities: training densities (fractions), one group each.
+        test_densities: test densities (fractions), one column each.
+        native_as: a cell with no row at this explicit test density uses its native-density rows instead (the
+            paper's 5 % column repeats Table I's native-density numbers); None = never.
+        digits: decimals shown.
+    Returns:
+        :class:`Table`; ``group`` = training density title (``1%``), ``column`` = test density title.
+    """
+    df = index_store(store)
+    trs, tes = list(train_densities), list(test_densities)
+    recs, used = [], []
+    for tr in trs:
+        for row in P.TABLE_3_ROWS:
+            for te in tes:
+                paper = P.TABLE_3.get(tr, {}).get(row, {}).get(te, math.nan)
+                where = dict(source=source, target=target, train_density=tr, test_density=te, condition="",
+                             native_as=native_as)
+                rec, sel = cell_record(df, group=pct(tr), row=row, column=pct(te), metric="rmse", where=where,
+                                       paper=paper, paper_star=(tr, row, te) in P.TABLE_3_STARS, digits=digits)
+                recs.append(rec)
+                used.append(sel)
+    long = long_frame(recs)
+    display = display_frame(long, rows=P.TABLE_3_ROWS, columns=[pct(t) for t in tes], groups=[pct(t) for t in trs],
+                            group_title="Training density")
+    caption = (f"Table III — RMSE (mm) on `{target}` (KITTI stand-in) for the sensitivity to sparsity: trained on "
+               f"`{source}` (VKITTI stand-in) at each training density (rows), tested at each test density "
+               f"(columns: fraction of pixels kept from the sparse input). "
+               + (f"A {pct(native_as)} cell with no explicitly resampled evaluation uses the native-density one. "
+                  if native_as is not None else "")
+               + "Our (*) for BML+OA and DML+OA compares with BML and DML when those are in the store. "
+               + seed_note(long, used) + " " + MARKS)
+    return Table(name="table_3", title="Table III", cells=cells_of(recs), numeric=long, display=display, caption=caption,
+                 summary=summary_text(long, what="lowest RMSE"))
+
+
+def table_4(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitti",
+            train_densities: Iterable[float] = P.TRAIN_DENSITIES, test_density: float = TEST_DENSITY,
+            native_as: float | None = TEST_DENSITY, digits: int = 2) -> Table:
+    """Table IV: RMSE on KITTI without CoarseNet; rows L_f(-), L_f(-)+OA, BML(-), BML(-)+OA × training density.
+
+    Args:
+        store: the result store DataFrame.
+        source, target: the selection.
+        train_densities: one column each (fractions).
+        test_density: fixed test density (paper: 5 %).
+        native_as: as in :func:`table_3`.
+        digits: decimals shown.
+    Returns:
+        :class:`Table`; ``column`` = training density title.
+    """
+    df = index_store(store)
+    trs = list(train_densities)
+    recs, used = [], []
+    for row in P.TABLE_4_ROWS:
+        for tr in trs:
+            where = dict(source=source, target=target, train_density=tr, test_density=test_density, condition="",
+                         native_as=native_as)
+            rec, sel = cell_record(df, group="", row=row, column=pct(tr), metric="rmse", where=where,
+                                   paper=P.TABLE_4.get(row, {}).get(tr, math.nan),
+                                   paper_star=(row, tr) in P.TABLE_4_STARS, digits=digits)
+            recs.append(rec)
+            used.append(sel)
+    long = long_frame(recs)
+    display = display_frame(long, rows=P.TABLE_4_ROWS, columns=[pct(t) for t in trs])
+    caption = (f"Table IV — RMSE (mm) on `{target}` (KITTI stand-in) without CoarseNet ((-)): trained on `{source}` "
+               f"(VKITTI stand-in) at each training density (columns), tested at {pct(test_density)}. "
+               + (f"A cell with no explicitly resampled {pct(test_density)} evaluation uses the native-density one. "
+                  if native_as is not None else "")
+               + seed_note(long, used) + " " + MARKS)
+    return Table(name="table_4", title="Table IV", cells=cells_of(recs), numeric=long, display=display, caption=caption,
+                 summary=summary_text(long, focus="BML(-)+OA", what="lowest RMSE"))
+
+
+def _condition_stats(df: StoreIndex, label: str, where: dict[str, Any], conditions: list[str],
+                     ddof: int) -> tuple[tuple[float, float, int], tuple[float, float, int]]:
+    """((mean, std, n) over seeds of the across-condition mean, same of the across-condition std).
+
+    Only seeds with all conditions count; the across-condition std uses ``ddof`` (the paper's: 1).
+    """
+    per_seed: dict[int, dict[str, float]] = {}
+    for c in conditions:
+        for r in select(df, label, **where, condition=c).itertuples(index=False):
+            if np.isfinite(r.rmse):
+                per_seed.setdefault(int(r.seed), {})[c] = float(r.rmse)
+    complete = [np.array([v[c] for c in conditions]) for v in per_seed.values() if len(v) == len(conditions)]
+    means = [float(v.mean()) for v in complete]
+    stds = [float(v.std(ddof=ddof)) for v in complete] if len(conditions) > ddof else []
+    return stats(means), stats(stds)
+
+
+def table_5(store: pd.DataFrame, *, source: str = "kitti", target: str = "vkitti2",
+            conditions: Iterable[str] = P.CONDITIONS, test_density: float | None = TEST_DENSITY, digits: int = 2,
+            ddof: int = P.TABLE_5_STD_DDOF) -> Table:
+    """Table V: RMSE on VKITTI Scene01 by condition, pre-trained on KITTI; plus Mean and Standard deviation.
+
+    Mean and Standard deviation are taken across the conditions for each seed (std with ``ddof``, the paper's
+    convention: 1), then averaged over the seeds that have every condition (± their std over seeds).
+
+    Args:
+        store: the result store DataFrame.
+        source, target: the selection (KITTI stand-in -> VKITTI stand-in).
+        conditions: condition names (columns).
+        test_density: the test density (paper: 5 %); native-density rows (NaN) count as this density.
+        digits: decimals shown.
+        ddof: delta degrees of freedom of the across-condition std.
+    Returns:
+        :class:`Table`; ``column`` = condition title, ``Mean``, ``Standard deviation``.
+    """
+    df = index_store(store)
+    conds = list(conditions)
+    where = dict(source=source, target=target, train_density=ANY, test_density=test_density,
+                 native_as=test_density)
+    recs, used = [], []
+    for row in P.TABLE_5_ROWS + REFERENCE_ROWS:
+        ref = row in REFERENCE_ROWS
+        w = reference_where(row, where) if ref else where
+        paper_row = {} if ref else P.TABLE_5.get(row, {})
+        for c in conds:
+            rec, sel = cell_record(df, group="", row=row, column=CONDITION_TITLES.get(c, c), metric="rmse",
+                                   where={**w, "condition": c}, paper=paper_row.get(c, math.nan),
+                                   paper_star=False, digits=digits)
+            rec["reference"] = ref
+            recs.append(rec)
+            if not ref:
+                used.append(sel)
+        (m, ms, mn), (s, ss, sn) = _condition_stats(df, row, w, conds, ddof)
+        star, base_mean = False, math.nan
+        base = no_oa_label(row)
+        if base is not None and mn:
+            (base_mean, _, bn), _ = _condition_stats(df, base, w, conds, ddof)
+            star = bool(bn) and not (m < base_mean)
+        same = tuple(conds) == tuple(P.CONDITIONS) and not ref
+        pm = P.TABLE_5_MEAN.get(row, math.nan) if same else math.nan
+        ps = P.TABLE_5_STD.get(row, math.nan) if same else math.nan
+        recs.append({**record(group="", row=row, column=MEAN_COL, metric="rmse", paper=pm, paper_star=False,
+                              digits=digits, mean=m, std=ms, n=mn, star=star, no_oa_mean=base_mean), "reference": ref})
+        recs.append({**record(group="", row=row, column=STD_COL, metric="rmse_std", paper=ps, paper_star=False,
+                              digits=digits, mean=s, std=ss, n=sn), "reference": ref})
+    long = long_frame(recs)
+    display = display_frame(long, rows=P.TABLE_5_ROWS + REFERENCE_ROWS,
+                            columns=[CONDITION_TITLES.get(c, c) for c in conds] + [MEAN_COL, STD_COL],
+                            row_names=REFERENCE_NAMES)
+    caption = (f"Table V — RMSE (mm) on `{target}` Scene01 (VKITTI stand-in) under each condition, pre-trained on "
+               f"`{source}` (KITTI stand-in), {pct(test_density) if test_density else 'native'} test density. "
+               f"Mean and Standard deviation are across the {len(conds)} conditions (std with ddof={ddof}, "
+               f"which reproduces the paper's column), per seed, then averaged over seeds with every condition. "
+               + seed_note(long, used) + " " + MARKS)
+    return Table(name="table_5", title="Table V", cells=cells_of(recs), numeric=long, display=display, caption=caption,
+                 summary=summary_text(long, skip_columns=[STD_COL], what="lowest RMSE"))
+
+
+#: Rows of the supplementary table: Table I's methods, then the variants (experiments.VARIANT_TAGS: -FO first order,
+#: -SGD the paper's inner rule); a variant row is shown when the store has it.
+SUPPLEMENTARY_BASE = ["L_f", "L_f+OA", "BML", "BML+OA", "DML", "DML+OA"]
+SUPPLEMENTARY_VARIANTS = ["BML-FO", "BML-FO+OA", "DML-FO", "DML-FO+OA", "BML-SGD", "BML-SGD+OA", "DML-SGD",
+                          "DML-SGD+OA"]
+CONTROL_ROW = "L_f+OA"
+
+
+def table_supplementary(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitti",
+                        train_density: float = TRAIN_DENSITY, digits: int = 2) -> Table:
+    """Supplementary table S1 (issue 13): the meta-learning variants beside Table I's rows, on Table I's cells.
+
+    Rows: L_f ... DML+OA (Table I's) and the variants in the store (``-FO``: first-order BML/DML; ``-SGD``: the
+    paper's inner rule, SGD at 1e-7). The summary gives, for every OA row, the paired difference to the control
+    ``L_f+OA`` (L_f continued on the same batches from the same checkpoint and optimiser state, then adapted the
+    same way) with its 95 % bootstrap CI over (video, seed) (:mod:`metacomp_lite.claims`).
+    """
+    df = index_store(store)
+    where = dict(source=source, target=target, train_density=train_density, test_density=None, condition="")
+    present = set(df.df["label"]) if len(df.df) else set()
+    rows = SUPPLEMENTARY_BASE + [r for r in SUPPLEMENTARY_VARIANTS if r in present]
+    recs, used = [], []
+    for row in rows:
+        for m in P.METRICS:
+            rec, sel = cell_record(df, group="", row=row, column=METRIC_TITLES[m], metric=m, where=where,
+                                   paper=math.nan, paper_star=False, digits=digits)
+            recs.append(rec)
+            used.append(sel)
+    long = long_frame(recs)
+    display = display_frame(long, rows=rows, columns=[METRIC_TITLES[m] for m in P.METRICS])
+    display = display[[c for c in display.columns if not c.endswith(" paper")]]
+    table = Table(name="table_s1", title="Supplementary table S1", cells=cells_of(recs), numeric=long, display=display,
+                  caption="")
+    u = unit_getter(table)
+    lines = [C.compare(u(r, "RMSE", ""), u(CONTROL_ROW, "RMSE", ""), name_a=r, name_b=CONTROL_ROW)["text"]
+             for r in rows if r.endswith("+OA") and r != CONTROL_ROW]
+    table.caption = (f"Supplementary table S1 — the meta-learning variants on Table I's setting (`{source}` at "
+                     f"{pct(train_density)} -> `{target}`, native test density): -FO = first-order BML / DML (the "
+                     "outer gradient at the adapted weights, no second-order term), -SGD = the paper's inner rule "
+                     "(SGD at alpha = 1e-7; the main rows use the adam rule, docs/decisions.md). On the CPU profiles L_f is the "
+                     "control: "
+                     "meta-training continues its checkpoint (weights, Adam state, batches), so every row made the "
+                     "same number of updates from the same start. RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
+                     + seed_note(long, used))
+    table.summary = ("RMSE of each OA row against the control L_f+OA, paired over (video, seed), 95 % bootstrap CI "
+                     "(holds = lower than the control): " + "; ".join(lines) + ".") if lines else ""
+    return table
+
+
+def build_tables(store: pd.DataFrame, *, real: bool = True) -> dict[str, Table]:
+    """All tables: ``table_1``, ``table_1_real`` (with ``real``), ``table_2``, ``table_3``, ``table_4``, ``table_5``,
+    ``table_s1`` (the supplementary table of the meta-learning variants)."""
+    tables = {"table_1": table_1(store, "kitti")}
+    if real:
+        tables["table_1_real"] = table_1(store, "kitti_real")
+    tables.update(table_2=table_2(store), table_3=table_3(store), table_4=table_4(store), table_5=table_5(store),
+                  table_s1=table_supplementary(store))
+    return tables
