@@ -2,7 +2,7 @@
 
 Modules (see docs/architecture.md): geometry, losses, metrics, nets, model, data, sparsify,
 meta, train, online, specs, scheduler, store, experiments, table, tables, paper_claims, report, figures,
-profiles, defaults, cli.
+schematics, profiles, defaults, cli.
 """
 
 __version__ = "0.1.0"
