@@ -324,8 +324,9 @@ def require_data(ctx: Context, roots: list[str | os.PathLike], *, cause: BaseExc
     this context (``OUT/data/<domain>``, not replaced by a real root) that does not exist yet.
 
     The worlds are written by notebook 01 (``01_data_preparation``, same ``PROFILE`` and ``OUT_DIR``), by
-    :func:`data_prep.prepare.prepare_data`, by ``metacomp prepare synthetic --profile P --out OUT/data`` or by ``make reproduce``;
-    a notebook 02-09 run alone on a fresh clone meets this error instead of a bare "dataset root not found".
+    :func:`data_prep.prepare.prepare_data`, by ``metacomp prepare synthetic --profile P --out OUT/data`` or by
+    ``make reproduce``; a notebook 02-09 run alone on a fresh clone meets this error instead of a bare "dataset root
+    not found".
     ``cause``: the error this one replaces (chained).
     """
     data_dir = ctx.out / "data"
