@@ -48,6 +48,7 @@ _REFERENCE_NOTE = ("Reference rows ([ref], below the paper's methods; not ranked
 
 
 def pct(d: float) -> str:
+    """A density (fraction of pixels) as a column title: ``0.05`` -> ``5%``."""
     return f"{d * 100:g}%"
 
 # ============================================================================ the Table object
@@ -124,10 +125,12 @@ def stats(values: Iterable[float]) -> tuple[float, float, int]:
 
 
 def fmt(x: float, digits: int = 2) -> str:
+    """A number with ``digits`` decimals; :data:`MISSING` for None, NaN or inf."""
     return MISSING if x is None or not np.isfinite(x) else f"{x:.{digits}f}"
 
 
 def ours_text(mean: float, std: float, n: int, star: bool, digits: int) -> str:
+    """Our cell as shown: ``mean ± std`` (the std from >= 2 seeds), ``*`` when OA is not better."""
     if n == 0:
         return MISSING
     text = fmt(mean, digits)
@@ -137,10 +140,12 @@ def ours_text(mean: float, std: float, n: int, star: bool, digits: int) -> str:
 
 
 def paper_text(value: float, star: bool, digits: int) -> str:
+    """The paper's cell as shown, with its own (*)."""
     return MISSING if not np.isfinite(value) else fmt(value, digits) + ("*" if star else "")
 
 
 def no_oa_label(label: str) -> str | None:
+    """The no-OA row of an ``X+OA`` row (``DML+OA`` -> ``DML``); None for a row without OA."""
     return label[:-3] if label.endswith("+OA") else None
 
 
@@ -214,6 +219,7 @@ def reference_records(df: StoreIndex, *, columns: list[tuple[str, str]], where: 
 def display_frame(long: pd.DataFrame, *, rows: list[str], columns: list[str], groups: list[str] | None = None,
                   group_title: str | None = None, row_title: str = "Method",
                   row_names: Mapping[str, str] | None = None) -> pd.DataFrame:
+    """The wide frame for reading: row-name columns, then ``<column> paper`` / ``<column> ours`` per column."""
     idx = {(r.group, r.row, r.column): r for r in long.itertuples(index=False)}
     recs = []
     for g in groups or [""]:
@@ -231,6 +237,7 @@ def display_frame(long: pd.DataFrame, *, rows: list[str], columns: list[str], gr
 
 
 def seed_note(long: pd.DataFrame, used: list[pd.DataFrame]) -> str:
+    """The caption's note on seeds, cells in the store, videos and frames (and the reference rows' note)."""
     refs = long[long["reference"]] if "reference" in long.columns else long.iloc[0:0]
     long = long[~long["reference"]] if "reference" in long.columns else long
     note = _seed_note_methods(long, used)
