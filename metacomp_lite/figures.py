@@ -1,4 +1,4 @@
-"""The paper's figures as matplotlib :class:`~matplotlib.figure.Figure` objects, and the ``paper_figures`` README.
+"""The paper's figures as matplotlib :class:`~matplotlib.figure.Figure` objects.
 
 - :func:`figure_4` — qualitative depth maps (Image, L_f, L_f+OA, BML+OA, DML+OA), one colour scale per row.
 - :func:`figure_5` — RMSE (mm) vs adaptation step on a short video, four panels (a)-(d) as the paper.
@@ -6,11 +6,12 @@
   Both draw the reference rows (nearest sparse point, classical fill, CoarseNet only; issue 12) as horizontal
   lines at their mean RMSE over the frames of the plotted video (:func:`reference_frames_from_store`).
 - :func:`figure_network`, :func:`figure_dml`, :func:`figure_online` — the schematics of Figs. 1-3, drawn with
-  patches (no image files).
-- :func:`save_figure` — PNG + PDF, atomically; :func:`write_readme` — ``paper_figures/README.md``.
+  patches (no image files; :mod:`metacomp_lite.schematics`, re-exported here).
+- :func:`save_figure` — PNG + PDF, atomically (the ``paper_figures/README.md`` is written by
+  :func:`metacomp_lite.report.write_readme`).
 
 Figures are built with ``matplotlib.figure.Figure`` directly: no pyplot, no global backend state, nothing
-left open. Per-frame tables come from the result store (:func:`frames_from_store`).
+left open. Per-frame tables come from the result store (:func:`frames_from_store`, :func:`metacomp_lite.store.select`).
 """
 
 from __future__ import annotations
@@ -23,15 +24,18 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from matplotlib.patches import FancyArrowPatch, FancyBboxPatch
 
 from . import atomic
+from .schematics import figure_dml, figure_network, figure_online  # noqa: F401 - Figs. 1-3
+from .defaults import TRAIN_DENSITY
+from .paper_numbers import FIG4_LABELS
+from .store import ANY, REFERENCE_SOURCE, index_store, select
+from .table import FILL_REFERENCE_ROWS
 
 __all__ = ["FIG4_LABELS", "CURVE_LABELS", "REFERENCE_LINES", "FIGURE_TEXT", "figure_4", "figure_5", "figure_6",
            "figure_network", "figure_dml", "figure_online", "save_figure", "frames_from_store",
-           "reference_frames_from_store", "reference_level", "write_readme"]
+           "reference_frames_from_store", "reference_level"]
 
-FIG4_LABELS = ("L_f", "L_f+OA", "BML+OA", "DML+OA")
 CURVE_LABELS = ("L_f", "L_f+OA", "DML", "DML+OA")
 _METHOD_COLOURS = {"L_f": "tab:blue", "BML": "tab:green", "DML": "tab:red"}
 #: The reference rows drawn as horizontal lines in Figs. 5 and 6 (store labels, metacomp_lite.report).
@@ -345,129 +349,6 @@ def figure_6(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *,
     return fig
 
 
-# ============================================================================ schematics
-
-def _canvas(size: tuple[float, float], xlim: tuple[float, float], ylim: tuple[float, float]) -> tuple[Figure, Any]:
-    fig = Figure(figsize=size)
-    ax = fig.add_axes((0.01, 0.01, 0.98, 0.98))
-    ax.set_xlim(*xlim)
-    ax.set_ylim(*ylim)
-    ax.set_aspect("equal")
-    ax.axis("off")
-    return fig, ax
-
-
-def _box(ax: Any, x: float, y: float, w: float, h: float, text: str, colour: str = "#dbe8f6",
-         fontsize: float = 9) -> dict[str, tuple[float, float]]:
-    """A rounded box with centred text; returns its anchor points (l, r, t, b, c)."""
-    ax.add_patch(FancyBboxPatch((x, y), w, h, boxstyle="round,pad=0.02,rounding_size=0.12", fc=colour, ec="0.25",
-                                lw=1.0))
-    ax.text(x + w / 2, y + h / 2, text, ha="center", va="center", fontsize=fontsize)
-    return {"l": (x, y + h / 2), "r": (x + w, y + h / 2), "t": (x + w / 2, y + h), "b": (x + w / 2, y),
-            "c": (x + w / 2, y + h / 2)}
-
-
-def _arrow(ax: Any, p0: tuple[float, float], p1: tuple[float, float], text: str | None = None, *,
-           colour: str = "0.2", rad: float = 0.0, ls: str = "-", fontsize: float = 8,
-           offset: tuple[float, float] = (0.0, 0.12)) -> None:
-    ax.add_patch(FancyArrowPatch(p0, p1, arrowstyle="-|>", mutation_scale=11, color=colour, lw=1.1, linestyle=ls,
-                                 connectionstyle=f"arc3,rad={rad}", shrinkA=2, shrinkB=2))
-    if text:
-        ax.text((p0[0] + p1[0]) / 2 + offset[0], (p0[1] + p1[1]) / 2 + offset[1], text, ha="center", va="bottom",
-                fontsize=fontsize, color=colour)
-
-
-def figure_network() -> Figure:
-    """The self-supervised framework of the paper's Fig. 1 (CoarseNet, DepthNet, PoseNet, warp, losses).
-
-    Returns:
-        A Figure with 1 axis (a drawing; no data).
-    """
-    fig, ax = _canvas((10.0, 5.0), (0, 13), (0, 6.8))
-    s = _box(ax, 0.2, 4.4, 1.8, 0.9, "sparse depth\n$S_t$", "#f3f3f3")
-    it = _box(ax, 0.2, 2.7, 1.8, 0.9, "image $I_t$", "#f3f3f3")
-    ip = _box(ax, 0.2, 0.6, 1.8, 0.9, "image $I_{t-1}$", "#f3f3f3")
-    cn = _box(ax, 3.0, 4.4, 2.0, 0.9, "CoarseNet\n(normalized conv.)", "#fde2c8")
-    dn = _box(ax, 6.0, 3.3, 2.0, 0.9, "DepthNet", "#d8ecd2")
-    pn = _box(ax, 3.0, 0.6, 2.0, 0.9, "PoseNet", "#e5daf1")
-    wp = _box(ax, 8.6, 0.6, 1.7, 0.9, "warp\n$\\hat I_t(P_t, I_{t-1}, T)$", "#f3f3f3", fontsize=8)
-    pt = _box(ax, 8.6, 3.3, 1.7, 0.9, "final depth\n$P_t$", "#f3f3f3")
-    lf = _box(ax, 11.0, 2.0, 1.9, 2.2, "$\\mathcal{L}_f$:\n$w_{sd}\\mathcal{L}_{sd}(P_t,S_t)$\n"
-              "$w_{ph}\\mathcal{L}_{ph}(\\hat I_t, I_t)$\n$w_{sm}\\mathcal{L}_{sm}(P_t)$", "#fbe3e3", fontsize=7.5)
-    lc = _box(ax, 11.0, 4.6, 1.9, 1.2, "$\\mathcal{L}_c$:\n$\\mathcal{L}_{sd}(C_t,S_t)$,\n"
-              "$\\mathcal{L}_{ph}(\\hat I_t(C_t), I_t)$", "#fbe3e3", fontsize=7.5)
-    _arrow(ax, s["r"], cn["l"])
-    _arrow(ax, cn["r"], dn["t"], "coarse $C_t$", rad=-0.25, offset=(1.0, 0.05))
-    _arrow(ax, it["r"], dn["l"])
-    _arrow(ax, it["r"], pn["t"], rad=0.2)
-    _arrow(ax, ip["r"], pn["l"])
-    _arrow(ax, dn["r"], pt["l"])
-    _arrow(ax, pn["r"], wp["l"], "$T_{t\\rightarrow t-1}$")
-    _arrow(ax, pt["b"], wp["t"])
-    _arrow(ax, ip["b"], (wp["b"][0], wp["b"][1]), rad=0.12, ls="--")
-    _arrow(ax, pt["r"], lf["l"])
-    _arrow(ax, wp["r"], lf["l"])
-    _arrow(ax, cn["t"], lc["l"], rad=-0.15, ls="--")
-    ax.text(6.5, 6.45, "Self-supervised framework (paper Fig. 1)", ha="center", fontsize=10, weight="bold")
-    return fig
-
-
-def figure_dml() -> Figure:
-    """Disentangled meta-learning, the paper's Fig. 2 / Alg. 2: two inner steps, one outer step.
-
-    Returns:
-        A Figure with 1 axis.
-    """
-    fig, ax = _canvas((10.0, 3.6), (0, 13), (0, 4.7))
-    th = _box(ax, 0.2, 2.0, 1.6, 1.0, "$\\theta = \\{\\theta^c, \\theta^d, \\theta^p\\}$", "#f3f3f3")
-    s1 = _box(ax, 2.6, 2.0, 2.6, 1.0, "inner step 1: $\\mathcal{L}_c$ on $\\mathcal{D}_t$\n"
-              "$\\theta^c_{t+1} = \\theta^c_t - \\alpha\\nabla\\mathcal{L}_c$", "#fde2c8", fontsize=8)
-    s2 = _box(ax, 6.0, 2.0, 2.9, 1.0, "inner step 2: $\\mathcal{L}_f(\\theta^c_{t+1})$ on $\\mathcal{D}_t$\n"
-              "$\\theta^{d,p}_{t+1} = \\theta^{d,p}_t - \\alpha\\nabla\\mathcal{L}_f$", "#d8ecd2", fontsize=8)
-    out = _box(ax, 9.8, 2.0, 3.0, 1.0, "outer: $\\mathcal{L}_f(\\theta_{t+1})$ on $\\mathcal{D}_{t+1}$",
-               "#fbe3e3", fontsize=8)
-    _arrow(ax, th["r"], s1["l"], "$\\theta_t$")
-    _arrow(ax, s1["r"], s2["l"], "$\\theta^c_{t+1}$")
-    _arrow(ax, s2["r"], out["l"], "$\\theta_{t+1}$")
-    _arrow(ax, out["b"], th["b"], "$\\theta \\leftarrow \\theta - \\beta\\nabla_\\theta\\mathcal{L}_{out}$ (Adam)",
-           rad=-0.35, colour="tab:red", offset=(0.0, -1.55))
-    ax.text(5.75, 3.45, "inner loop (SGD, $\\alpha$): meta-training on $\\mathcal{D}_t=\\{I_{t-1}, I_t, S_t\\}$",
-            ha="center", fontsize=9)
-    ax.text(11.3, 3.45, "outer loop (meta-testing)", ha="center", fontsize=9)
-    ax.text(6.5, 4.2, "Disentangled meta-learning, DML (paper Fig. 2)", ha="center", fontsize=10, weight="bold")
-    return fig
-
-
-def figure_online(n_frames: int = 3) -> Figure:
-    """Online adaptation on a target video, the paper's Fig. 3 / Eq. 7 (score, then adapt, frame by frame).
-
-    Args:
-        n_frames: frames drawn (>= 2).
-    Returns:
-        A Figure with 1 axis.
-    """
-    if n_frames < 2:
-        raise ValueError(f"figure_online: n_frames must be >= 2, got {n_frames}")
-    width = 4.2 * n_frames - 0.6
-    fig, ax = _canvas((min(2.9 * n_frames + 1.5, 14.0), 4.0), (0, width), (0, 5.6))
-    prev = None
-    for k in range(n_frames):
-        x = 0.4 + 4.2 * k
-        t = "t" if k == 0 else f"t+{k}"
-        fr = _box(ax, x, 3.8, 2.8, 0.8, f"frame ${t}$: $I_{{{t}}}, S_{{{t}}}$", "#f3f3f3", fontsize=8)
-        st = _box(ax, x, 0.4, 2.8, 2.6, f"1. score $P_{{{t}}}$ (then adapt)\n2. PoseNet: $T_{{{t}}}$\n"
-                  f"3. $\\theta^c \\leftarrow \\theta^c - \\gamma\\nabla\\mathcal{{L}}_c$\n"
-                  f"4. $\\theta^{{d,p}} \\leftarrow \\theta^{{d,p}} - \\gamma\\nabla\\mathcal{{L}}_f$",
-                  "#d8ecd2", fontsize=8)
-        _arrow(ax, fr["b"], st["t"])
-        if prev is not None:
-            _arrow(ax, prev["r"], st["l"], f"$\\theta_{{{k}}}$")
-        prev = st
-    ax.text(width / 2, 5.1, "Online adaptation on a target video (paper Fig. 3); the model is reset to the "
-            "pre-trained $\\theta_0$ for every video", ha="center", fontsize=9, weight="bold")
-    return fig
-
-
 # ============================================================================ files
 
 def save_figure(fig: Figure, path_stem: str | os.PathLike, *, dpi: int = 150,
@@ -504,7 +385,8 @@ def _metadata(ext: str) -> dict[str, Any] | None:
 
 
 def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
-                      labels: Sequence[str] = CURVE_LABELS, source: str = "vkitti2", train_density: float = 0.05,
+                      labels: Sequence[str] = CURVE_LABELS, source: str = "vkitti2",
+                      train_density: float = TRAIN_DENSITY,
                       target: str = "kitti", test_density: float | None = None, condition: str = "",
                       seed: int | None = None) -> dict[str, pd.DataFrame]:
     """The per-frame tables of one store cell per label (the inputs of :func:`figure_5` / :func:`figure_6`).
@@ -514,22 +396,18 @@ def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
         results_dir: the results folder the store's ``frames_csv`` paths are relative to.
         labels: row labels wanted; a label not in the store is left out of the result.
         source, train_density, target, test_density, condition: the cell (defaults: Table I's;
-            ``train_density=report._ANY`` matches any, as the source-free reference fills need).
+            ``train_density=store.ANY`` matches any, as the source-free reference fills need).
         seed: which seed; None = the smallest seed of each cell.
     Returns:
         ``{label: DataFrame}`` with columns video, frame, index, mae, rmse, imae, irmse, loss, skipped, seconds.
     Raises:
         FileNotFoundError: a per-frame table named by the store is missing.
     """
-    from .report import _index, _pick
-
-    df = _index(store)
+    df = index_store(store)
     out: dict[str, pd.DataFrame] = {}
     for lab in labels:
-        rows = _pick(df, lab, source=source, target=target, train_density=train_density, test_density=test_density,
-                     condition=condition)
-        if seed is not None:
-            rows = rows[rows["seed"] == seed]
+        rows = select(df, lab, source=source, target=target, train_density=train_density, test_density=test_density,
+                      condition=condition, seed=ANY if seed is None else seed)
         if rows.empty:
             continue
         row = rows.sort_values("seed").iloc[0]
@@ -542,7 +420,7 @@ def frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
 
 def reference_frames_from_store(store: pd.DataFrame, results_dir: str | os.PathLike, *,
                                 labels: Sequence[str] = REFERENCE_LINES, source: str = "vkitti2",
-                                train_density: float | None = 0.05, target: str = "kitti",
+                                train_density: float | None = TRAIN_DENSITY, target: str = "kitti",
                                 test_density: float | None = None, condition: str = "",
                                 seed: int | None = None) -> dict[str, pd.DataFrame]:
     """The per-frame tables of the reference rows of one table's selection (the ``references`` of Figs. 5, 6).
@@ -554,100 +432,13 @@ def reference_frames_from_store(store: pd.DataFrame, results_dir: str | os.PathL
     Returns:
         ``{label: DataFrame}`` (columns as :func:`frames_from_store`).
     """
-    from .report import _ANY, FILL_REFERENCE_ROWS, REFERENCE_SOURCE
-
     out: dict[str, pd.DataFrame] = {}
     fills = [lab for lab in labels if lab in FILL_REFERENCE_ROWS]
     others = [lab for lab in labels if lab not in FILL_REFERENCE_ROWS]
     if fills:
-        out.update(frames_from_store(store, results_dir, labels=fills, source=REFERENCE_SOURCE, train_density=_ANY,
+        out.update(frames_from_store(store, results_dir, labels=fills, source=REFERENCE_SOURCE, train_density=ANY,
                                      target=target, test_density=test_density, condition=condition))
     if others:
         out.update(frames_from_store(store, results_dir, labels=others, source=source, train_density=train_density,
                                      target=target, test_density=test_density, condition=condition, seed=seed))
     return {lab: out[lab] for lab in labels if lab in out}
-
-
-def _provenance_line(provenance: Mapping[str, Any] | str | None) -> str:
-    if provenance is None:
-        return "Provenance: not given."
-    if isinstance(provenance, str):
-        return f"Provenance: {provenance}"
-    parts = []
-    for k, v in provenance.items():
-        if isinstance(v, float):
-            v = f"{v:.0f}" if k.endswith("seconds") and math.isfinite(v) else f"{v:g}"
-        parts.append(f"{k} = {v}")
-    return "Provenance: " + ", ".join(parts) + "."
-
-
-def _verdict(x: Any) -> str:
-    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else ("holds" if x else "fails")
-
-
-def write_readme(out_dir: str | os.PathLike, tables: Mapping[str, Any], claims: Sequence[Mapping[str, Any]],
-                 figures: Mapping[str, Any], provenance: Mapping[str, Any] | str | None = None, *,
-                 title: str = "MetaComp-lite: the paper's tables and figures, reproduced") -> Path:
-    """Write ``<out_dir>/README.md``: every table inline, every figure linked, the claims, the provenance.
-
-    Args:
-        out_dir: the figures folder (``paper_figures``); links are relative to it.
-        tables: ``{name: Table}`` (:class:`metacomp_lite.report.Table`: ``title``, ``caption``, ``summary``,
-            ``to_markdown()``); its files are expected as ``<name>.csv`` / ``.tex`` beside the README.
-        claims: the list of :func:`metacomp_lite.report.claims`.
-        figures: ``{name: path}`` (the PNG or the stem written by :func:`save_figure`) or
-            ``{name: {"path": ..., "text": ...}}``; without a text the paper's figure text of
-            :data:`FIGURE_TEXT` is used.
-        provenance: ``{"profile", "commit", "date", "seconds", ...}`` or a line of text.
-        title: the page title.
-    Returns:
-        The README path.
-    """
-    out = Path(out_dir)
-    lines = [f"# {title}", "", _provenance_line(provenance), ""]
-    if claims:
-        n = len(claims)
-        verdicts = [c.get("verdict") or _verdict(c.get("holds")) for c in claims]
-        count = {v: verdicts.count(v) for v in ("holds", "fails", "tie", "n/a")}
-        paper = sum(c.get("paper_holds") is True for c in claims)
-        lacking = f", {count['n/a']} lack cells" if count["n/a"] else ""
-        lines += ["## Claims of Sec. IV", "",
-                  f"On our numbers **{count['holds']} of {n} claims hold, {count['fails']} fail and {count['tie']} "
-                  f"tie**{lacking}: each claim is decided by "
-                  "paired differences with a 95 % bootstrap CI over (video, seed) (holds: below 0; fails: above 0; "
-                  "tie: the CI contains 0; a rank is decided the same way). On the paper's own numbers (strict "
-                  f"comparisons, no CI) {paper} of {n} hold.", "",
-                  "| id | claim | table | ours | evidence (ours: difference [95 % CI]) | paper |",
-                  "|---|---|---|---|---|---|"]
-        for c, v in zip(claims, verdicts):
-            cells = [str(c.get("id", "")), str(c.get("claim", "")), str(c.get("table", "")), v,
-                     str(c.get("evidence", "")), _verdict(c.get("paper_holds"))]
-            lines.append("| " + " | ".join(x.replace("|", "/") for x in cells) + " |")
-        lines.append("")
-    lines += ["## Tables", ""]
-    for name, t in tables.items():
-        lines += [f"### {getattr(t, 'title', name)} (`{name}`)", "", getattr(t, "caption", ""), "",
-                  getattr(t, "summary", ""), "", t.to_markdown(), "",
-                  f"Files: [{name}.csv]({name}.csv) (numbers, long form) · [{name}.md]({name}.md) · "
-                  f"[{name}.tex]({name}.tex)", ""]
-    lines += ["## Figures", ""]
-    for name, spec in figures.items():
-        if isinstance(spec, Mapping):
-            path, text = spec.get("path"), spec.get("text")
-        else:
-            path, text = spec, None
-        if path is None:
-            raise ValueError(f"write_readme: figure {name!r} has no path")
-        p = Path(path)
-        png = p if p.suffix.lower() == ".png" else p.with_name(p.name + ".png") if p.suffix == "" else p
-        try:
-            rel = Path(os.path.relpath(png, out))
-        except ValueError:  # another drive (Windows)
-            rel = png
-        pdf = rel.with_suffix(".pdf")
-        text = text or FIGURE_TEXT.get(name, "")
-        lines += [f"### {name}", "", f"![{name}]({rel.as_posix()})", "", text, "",
-                  f"Files: [{rel.name}]({rel.as_posix()}) · [{pdf.name}]({pdf.as_posix()})", ""]
-    path = out / "README.md"
-    atomic.write_text(path, "\n".join(lines).rstrip() + "\n")
-    return path
