@@ -10,7 +10,7 @@ online steps), timed round-robin in one run, this measures the **parts**:
 - ``adam``: one Adam step over the model's parameters;
 - ``double_backward``: the extra cost of differentiating through an inner gradient: (create_graph gradient of
   L_{f+c}, then the gradient of <g, v>) minus one forward + backward of L_{f+c};
-- ``inference``: CoarseNet then DepthNet under no_grad, one frame (``online._predict``);
+- ``inference``: CoarseNet then DepthNet under no_grad, one frame (``online.predict``);
 
 and the **steps**: the L_f step (:func:`metacomp_lite.train.baseline_step`), the BML / DML meta steps second and first
 order (the profile's inner rule and rate), and one adapted frame of :func:`metacomp_lite.online.adapt_online` per
@@ -120,7 +120,7 @@ def _parts(model: torch.nn.Module, batch: dict[str, Any], frame: dict[str, Any],
 
     def inference() -> None:
         with torch.no_grad():
-            online._predict(eval_net, cur)
+            online.predict(eval_net, cur)
     parts["inference"] = inference
     return parts
 
@@ -190,7 +190,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     fps = {m: 1.0 / med[f"online_{m}_frame"] for m in ("lf", "bml", "dml")}
     fps["inference"] = 1.0 / med["inference"]
     for m, v in fps.items():
-        what = "online._predict, no_grad" if m == "inference" else f"adapt_online {m}, adapted frame"
+        what = "online.predict, no_grad" if m == "inference" else f"adapt_online {m}, adapted frame"
         measurements[f"fps_{m}"] = common.quantity(v, "frames/s", what=f"{what}, {sz['height']}x{sz['width']}")
     settings = {"seed": seed, **sz, "frames": frames, "online_lr": lr,
                 "model": common.model_config(prof, model_width=model_width)}

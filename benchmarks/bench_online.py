@@ -4,7 +4,7 @@ The adapted frame is timed as :func:`metacomp_lite.online.adapt_online` itself t
 ``seconds`` column: batching, the pre-update prediction, the adaptation step(s), scoring) on an in-memory
 video of identical synthetic frames at the profile's resolution, with the profile's online learning rate and
 steps per frame; frame 0 of each video is not adapted and is left out. Inference is
-``metacomp_lite.online._predict`` (CoarseNet then DepthNet, no PoseNet) under ``torch.no_grad`` in eval mode
+``metacomp_lite.online.predict`` (CoarseNet then DepthNet, no PoseNet) under ``torch.no_grad`` in eval mode
 on the same frame. ``none``-mode frames of ``adapt_online`` (inference plus scoring) are reported for
 information. The contenders run round-robin, one video each per round; a ratio is the median over rounds
 of the ratio of the round's median frame times. Goals: dml frame <= 3.5 x inference, lf frame <= 3.0 x
@@ -76,7 +76,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
             with torch.no_grad():
                 common.synchronize(dev)
                 t0 = time.perf_counter()
-                online._predict(net, cur)
+                online.predict(net, cur)
                 common.synchronize(dev)
             out.append(time.perf_counter() - t0)
         return out
@@ -86,7 +86,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     samples = common.interleaved(fns, repeats=repeats, warmup=warmup, device=dev)
     measurements = {
         "inference": common.timing(samples["inference"], "s/frame",
-                                   what="online._predict under no_grad, eval mode"),
+                                   what="online.predict under no_grad, eval mode"),
         "dml_frame": common.timing(samples["dml"], "s/frame", what="adapt_online mode dml, adapted frame"),
         "lf_frame": common.timing(samples["lf"], "s/frame", what="adapt_online mode lf, adapted frame"),
         "none_frame": common.timing(samples["none"], "s/frame",

@@ -61,13 +61,13 @@ def online_displacement(model: torch.nn.Module, D: dict[str, Any], mode: str, lr
         p.requires_grad_(True)
     before = {k: v.detach().clone() for k, v in net.named_parameters()}
     opt = torch.optim.Adam(params, lr=lr, foreach=True)
-    guard, guard_c = online._Guard(None), online._Guard(None)
+    guard, guard_c = online.StepGuard(None), online.StepGuard(None)
     if mode == "dml":
-        online._dml_frame(net, opt, D, guard_c, guard, {}, {}, score=False)
+        online.dml_frame_step(net, opt, D, guard_c, guard, {}, {}, score=False)
     else:
         out = net(D)
         loss = loss_fc(out, D) if mode == "bml" else loss_f(out, D)
-        if not online._step(opt, loss, params, guard):
+        if not online.guarded_step(opt, loss, params, guard):
             raise FloatingPointError(f"online {mode} step refused: non-finite loss {float(loss)}")
     res = relative_displacement(model, before, dict(net.named_parameters()))
     if D_next is not None:

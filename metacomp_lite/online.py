@@ -76,17 +76,17 @@ def _batch1(item: dict[str, Any], dev: torch.device) -> dict[str, Any]:
     return {k: (v.unsqueeze(0).to(dev) if torch.is_tensor(v) else v) for k, v in item.items()}
 
 
-def _score(depth: torch.Tensor, gt: torch.Tensor, preset: dict[str, Any]) -> dict[str, float]:
+def score_frame(depth: torch.Tensor, gt: torch.Tensor, preset: dict[str, Any]) -> dict[str, float]:
     pred = depth.detach().clamp(preset["pred_min"], preset["pred_max"])
     return depth_metrics(pred, gt, min_depth=preset["min_depth"], max_depth=preset["max_depth"])
 
 
-def _gt_pixels(gt: torch.Tensor, preset: dict[str, Any]) -> int:
-    """The number of ground-truth pixels :func:`_score` scores (0: the frame's metrics are NaN)."""
+def gt_pixels(gt: torch.Tensor, preset: dict[str, Any]) -> int:
+    """The number of ground-truth pixels :func:`score_frame` scores (0: the frame's metrics are NaN)."""
     return count_valid_gt(gt, min_depth=preset["min_depth"], max_depth=preset["max_depth"])
 
 
-class _Guard:
+class StepGuard:
     """Decides whether an adaptation loss is acceptable (finite, not exploding) and remembers accepted ones."""
 
     def __init__(self, explode_ratio: float | None) -> None:
@@ -106,8 +106,8 @@ class _Guard:
         return True
 
 
-def _step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, params: list[torch.nn.Parameter],
-          guard: _Guard, *, retain_graph: bool = False) -> bool:
+def guarded_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor, params: list[torch.nn.Parameter],
+                 guard: StepGuard, *, retain_graph: bool = False) -> bool:
     """Backward ``loss`` into ``params`` only and take an Adam step on them, unless the guard refuses."""
     optimizer.zero_grad(set_to_none=True)
     grads = torch.autograd.grad(loss, params, retain_graph=retain_graph, allow_unused=True)
@@ -176,8 +176,8 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         p.requires_grad_(mode != "none")
     # foreach: one multi-tensor Adam step instead of one per tensor (~2x faster on CPU for ~160 tensors)
     optimizer = torch.optim.Adam(params, lr=lr, foreach=True) if mode != "none" else None
-    guard = _Guard(explode_ratio)  # L_f / L_{f+c} losses (and DML's step 2)
-    guard_c = _Guard(explode_ratio)  # DML's step 1 (L_c has its own scale)
+    guard = StepGuard(explode_ratio)  # L_f / L_{f+c} losses (and DML's step 2)
+    guard_c = StepGuard(explode_ratio)  # DML's step 1 (L_c has its own scale)
     n = len(sequence) if max_frames is None else min(len(sequence), max_frames)
     rows: list[dict[str, Any]] = []
     kept: dict[int, torch.Tensor] = {}
@@ -190,14 +190,14 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         adapt = mode != "none" and prev is not None
         if not adapt:
             with torch.no_grad():
-                depth = _predict(net, cur, output)
-            scores = _score(depth, cur["gt"], pre)
+                depth = predict(net, cur, output)
+            scores = score_frame(depth, cur["gt"], pre)
         else:
             D = {"image_prev": prev["image"], "image": cur["image"], "sparse": cur["sparse"], "K": cur["K"]}
             depth = None
             for k in range(steps_per_frame):
                 if mode == "dml":
-                    d, loss = _dml_frame(net, optimizer, D, guard_c, guard, f_kw, c_kw, score=(k == 0),
+                    d, loss = dml_frame_step(net, optimizer, D, guard_c, guard, f_kw, c_kw, score=(k == 0),
                                          output=output)
                     skipped += loss[1]
                     loss_value = loss[0]
@@ -209,23 +209,23 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
                     else:
                         l = loss_f(out, D, **f_kw)
                     loss_value = float(l.detach())
-                    skipped += 0 if _step(optimizer, l, params, guard) else 1
+                    skipped += 0 if guarded_step(optimizer, l, params, guard) else 1
                 if k == 0:
                     depth = d.detach()
-            scores = _score(depth, cur["gt"], pre)
+            scores = score_frame(depth, cur["gt"], pre)
         if i in keep:
             kept[i] = depth.detach().squeeze(0).cpu()
         status = "not_adapted" if not adapt else ("update_skipped" if skipped else "adapted")
         rows.append({"video": sequence.name, "frame": item.get("frame", i), "index": i, **scores,
                      "loss": loss_value, "skipped": skipped, "seconds": round(time.perf_counter() - t0, 5),
-                     "status": status, "gt_pixels": _gt_pixels(cur["gt"], pre)})
+                     "status": status, "gt_pixels": gt_pixels(cur["gt"], pre)})
         prev = cur
         if on_frame is not None:
             on_frame(1)
     return rows, kept
 
 
-def _predict(net: torch.nn.Module, cur: dict[str, Any], output: str = "depth") -> torch.Tensor:
+def predict(net: torch.nn.Module, cur: dict[str, Any], output: str = "depth") -> torch.Tensor:
     """Final depth (or, with ``output="coarse"``, the coarse map) of the current weights without PoseNet."""
     if output == "coarse":
         return net.forward_coarse(cur["sparse"])[0]
@@ -235,7 +235,7 @@ def _predict(net: torch.nn.Module, cur: dict[str, Any], output: str = "depth") -
     return net.forward_depth(cur["image"], depth_in, cur["sparse"])
 
 
-def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool, output: str = "depth"):
+def dml_frame_step(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool, output: str = "depth"):
     """Eq. (7) on one frame. Returns (pre-update depth or coarse map, (L_f value, refused updates))."""
     T, vec = net.forward_pose(D["image_prev"], D["image"])  # the pose first, shared by both steps
     coarse, conf = net.forward_coarse(D["sparse"])
@@ -247,13 +247,13 @@ def _dml_frame(net, optimizer, D, guard_c, guard_f, f_kw, c_kw, *, score: bool, 
             depth_before = net.forward_depth(D["image"], coarse.detach(), D["sparse"])
     out_c = {"coarse": coarse, "confidence": conf, "T_t_to_s": T, "pose_vec": vec, "depth": None}
     l_c = loss_c(out_c, D, **c_kw)
-    refused = 0 if _step(optimizer, l_c, _group_params(net, "coarse"), guard_c, retain_graph=True) else 1
+    refused = 0 if guarded_step(optimizer, l_c, _group_params(net, "coarse"), guard_c, retain_graph=True) else 1
     with torch.no_grad():  # step 2 adapts DepthNet and PoseNet only: the adapted coarse map is an input
         coarse_new = net.forward_coarse(D["sparse"])[0]
     out_f = {"depth": net.forward_depth(D["image"], coarse_new, D["sparse"]), "coarse": coarse_new, "T_t_to_s": T,
              "pose_vec": vec}
     l_f = loss_f(out_f, D, **f_kw)
-    refused += 0 if _step(optimizer, l_f, _group_params(net, "depth", "pose"), guard_f) else 1
+    refused += 0 if guarded_step(optimizer, l_f, _group_params(net, "depth", "pose"), guard_f) else 1
     return depth_before, (float(l_f.detach()), refused)
 
 

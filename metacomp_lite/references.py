@@ -9,7 +9,7 @@ what interpolation alone achieves on the same frames:
   dilate with a diamond, close, fill holes with larger dilations, extend the top values upwards, median blur,
   Gaussian (or bilateral) blur, invert back.
 * :func:`evaluate_reference` — the evaluation tool for a reference: the same frames, the same per-frame scoring
-  (:func:`metacomp_lite.online._score`: the preset's ground-truth range and prediction clamp) and the same
+  (:func:`metacomp_lite.online.score_frame`: the preset's ground-truth range and prediction clamp) and the same
   frame -> video -> overall averaging (:func:`metacomp_lite.metrics.video_means` / ``overall_means``) as
   :func:`metacomp_lite.online.evaluate`, with the same output. ``method="coarse"`` scores a model's CoarseNet
   map through :func:`metacomp_lite.online.evaluate` itself (``output="coarse"``).
@@ -207,7 +207,7 @@ def evaluate_reference(sequences: list[Any], method: str, preset: str | dict[str
     """The evaluation tool for a reference row; the same frames, scoring and output as :func:`online.evaluate`.
 
     Every frame of every video (the first ``max_frames`` of each, as the model rows) is filled from its own
-    sparse input (metres) and scored by :func:`metacomp_lite.online._score` with the preset's range and clamp;
+    sparse input (metres) and scored by :func:`metacomp_lite.online.score_frame` with the preset's range and clamp;
     frames -> per-video means -> mean over videos as :func:`metacomp_lite.metrics.overall_means`. A fill sees
     one frame at a time: there is nothing to adapt, so ``loss`` is NaN and ``skipped`` 0.
 
@@ -257,12 +257,12 @@ def evaluate_reference(sequences: list[Any], method: str, preset: str | dict[str
             t0 = time.perf_counter()
             item = seq[i]
             dense = torch.from_numpy(fill(method, item["sparse"], **fill_kwargs))[None]  # (1,H,W) metres
-            scores = online._score(dense[None], item["gt"][None], pre)
+            scores = online.score_frame(dense[None], item["gt"][None], pre)
             if i in keep:
                 predictions.setdefault(seq.name, {})[i] = dense
             rows.append({"video": seq.name, "frame": item.get("frame", i), "index": i, **scores,
                          "loss": float("nan"), "skipped": 0, "seconds": round(time.perf_counter() - t0, 5),
-                         "status": "not_adapted", "gt_pixels": online._gt_pixels(item["gt"], pre)})
+                         "status": "not_adapted", "gt_pixels": online.gt_pixels(item["gt"], pre)})
     result = online.tabulate(rows, sequences, predictions)
     if out_dir is not None:
         online.write_evaluation(out_dir, result, settings={"reference": method, "preset": preset,

@@ -216,7 +216,7 @@ def final_losses(runs: dict[str, Path], *, last: int = 20) -> dict[str, float]:
 @torch.no_grad()
 def show_predictions(ctx: Context, runs: dict[str, Path], *, domain: str = "vkitti2", n: int = 3) -> Figure:
     """A few frames of ``domain``: image, ground truth and each run's prediction (one colour scale per row)."""
-    from .online import _predict  # noqa: PLC0415 - the same prediction path the evaluation scores
+    from .online import predict  # noqa: PLC0415 - the same prediction path the evaluation scores
     from .train import load_trained  # noqa: PLC0415
 
     opts = {"conditions": ["clone"]} if domain == "vkitti2" else {"split": "val" if domain == "kitti" else "test"}
@@ -232,7 +232,7 @@ def show_predictions(ctx: Context, runs: dict[str, Path], *, domain: str = "vkit
         axes[r, 0].set_axis_off()
         _depth_panel(axes[r, 1], item["gt"], vmax)
         for c, (label, model) in enumerate(models.items(), 2):
-            im = _depth_panel(axes[r, c], _predict(model, item).clamp(min=0), vmax)
+            im = _depth_panel(axes[r, c], predict(model, item).clamp(min=0), vmax)
             if r == 0:
                 axes[r, c].set_title(label, fontsize=9)
         if r == 0:

@@ -59,7 +59,7 @@ def test_none_is_inference_only(model, videos):
     with torch.no_grad():
         for r in rows:
             item = videos[0][r["index"]]
-            pred = online._predict(model, {k: (v.unsqueeze(0) if torch.is_tensor(v) else v) for k, v in item.items()})
+            pred = online.predict(model, {k: (v.unsqueeze(0) if torch.is_tensor(v) else v) for k, v in item.items()})
             assert r["rmse"] == pytest.approx(_score(pred, item["gt"])["rmse"], rel=1e-6)
             assert math.isnan(r["loss"])
 
@@ -69,7 +69,7 @@ class Spy:
 
     def __init__(self, monkeypatch):
         self.steps = []
-        real = online._step
+        real = online.guarded_step
 
         def spy(optimizer, loss, params, guard, **kw):
             net = self.net
@@ -79,7 +79,7 @@ class Spy:
             self.steps.append({net.group_of(k) for k in before if not torch.equal(before[k], after[k])})
             return ok
 
-        monkeypatch.setattr(online, "_step", spy)
+        monkeypatch.setattr(online, "guarded_step", spy)
         real_copy = copy.deepcopy
 
         def grab(obj, *a, **k):
@@ -122,7 +122,7 @@ def test_score_first_then_adapt(model, videos, mode):
         loss_f(net(D), D).backward()
         opt.step()
         with torch.no_grad():
-            pred = online._predict(net, {k: b(v) for k, v in f2.items() if torch.is_tensor(v)})
+            pred = online.predict(net, {k: b(v) for k, v in f2.items() if torch.is_tensor(v)})
         assert rows[2]["rmse"] == pytest.approx(_score(pred, f2["gt"])["rmse"], rel=1e-6)
 
 
