@@ -52,11 +52,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch  # noqa: E402
 
 import common  # noqa: E402
-from metacomp_lite.losses import check_image_range  # noqa: E402
+from metacomp_lite.losses import require_unit_range  # noqa: E402
 from metacomp_lite.train import baseline_step  # noqa: E402
 
 NAME = "bench_throughput"
-RANGE_CHECK_CALLS = 20  # calls of check_image_range per timed sample (one call is ~0.1 ms)
+RANGE_CHECK_CALLS = 20  # calls of require_unit_range per timed sample (one call is ~0.1 ms)
 
 
 # ------------------------------------------------------------------------------------------------ helpers
@@ -360,7 +360,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
         def range_check() -> list[float]:
             t0 = time.perf_counter()
             for _ in range(RANGE_CHECK_CALLS):
-                check_image_range(D, "bench")
+                require_unit_range(D, "bench")
             return [(time.perf_counter() - t0) / RANGE_CHECK_CALLS]
 
         fns["image_range_check"] = range_check

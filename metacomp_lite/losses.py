@@ -21,7 +21,7 @@ from metacomp_lite import defaults
 from metacomp_lite.geometry import resize_intrinsics, warp
 
 __all__ = ["ssim", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc", "photometric_term",
-           "split_loss_kwargs", "check_image_range", "F_WEIGHTS", "C_WEIGHTS", "SHARED_OPTIONS"]
+           "split_loss_kwargs", "require_unit_range", "F_WEIGHTS", "C_WEIGHTS", "SHARED_OPTIONS"]
 
 #: The weights of :func:`loss_f` (Eq. 4) and of :func:`loss_c` (Eq. 5), and the options both take.
 F_WEIGHTS = ("w_sd", "w_ph", "w_sm")
@@ -248,7 +248,7 @@ def _check_pair(out: dict, D: dict, fn: str) -> None:
         raise ValueError(f"{fn}: model output is missing key 'T_t_to_s'")
 
 
-def check_image_range(D: dict, fn: str, tol: float = 1e-3) -> None:
+def require_unit_range(D: dict, fn: str, tol: float = 1e-3) -> None:
     for key in ("image_prev", "image"):
         img = D[key]
         lo, hi = float(img.detach().min()), float(img.detach().max())
@@ -329,7 +329,7 @@ def loss_f(
     """
     _check_pair(out, D, "loss_f")
     if check_image_range:
-        check_image_range(D, "loss_f")
+        require_unit_range(D, "loss_f")
     P = out["depth"]
     _check_4d(P, "loss_f: out['depth']", 1)
     sd = loss_sd(P, D["sparse"], reduction=reduction)
@@ -373,7 +373,7 @@ def loss_c(
     if C is None:
         raise ValueError("loss_c: out['coarse'] is None (model without CoarseNet); use loss_f instead")
     if check_image_range:
-        check_image_range(D, "loss_c")
+        require_unit_range(D, "loss_c")
     _check_4d(C, "loss_c: out['coarse']", 1)
     csd = loss_sd(C, D["sparse"], reduction=reduction)
     cph = photometric_term(
@@ -419,7 +419,7 @@ def loss_fc(
         raise ValueError("loss_fc: out['coarse'] is None (model without CoarseNet); use loss_f instead")
     if check_image_range:
         _check_pair(out, D, "loss_fc")
-        check_image_range(D, "loss_fc")
+        require_unit_range(D, "loss_fc")
     lf, tf = loss_f(out, D, w_sd=w_sd, w_ph=w_ph, w_sm=w_sm, check_image_range=False, **common)
     lc, tc = loss_c(out, D, w_csd=w_csd, w_cph=w_cph, check_image_range=False, **common)
     total = lf + lam * lc
