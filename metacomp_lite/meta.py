@@ -98,7 +98,8 @@ def _check_rule(rule: str) -> None:
 def sgd_update(params: Params, loss: torch.Tensor, names: list[str], *, alpha: float,
                first_order: bool, grad_reduce: GradReduce | None = None, rule: str = "paper",
                group_of: Callable[[str], str] | None = None, floor: float = INNER_FLOOR) -> Params:
-    """One differentiable inner step on the parameters ``names`` (the single place the inner step is taken).
+    """One differentiable inner step on the parameters ``names`` (every inner step goes through it or, with its
+    gradients already taken, through :func:`apply_inner_step`).
 
     ``rule="paper"``: SGD, theta' = theta - alpha * d loss / d theta.
     ``rule="matched"``: for every parameter group G (``group_of(name)``; one group when None),
