@@ -25,7 +25,7 @@ from .model import build_model
 from .online import evaluate
 from .references import evaluate_reference
 
-__all__ = ["kept_steps", "learning_curve", "reference_levels", "plot_learning_curve", "save_figure"]
+__all__ = ["NO_COARSE_ROW", "kept_steps", "learning_curve", "reference_levels", "plot_learning_curve", "save_figure"]
 
 _STEP = re.compile(r"^step-(\d+)$")
 _METRICS = ("rmse", "mae", "irmse", "imae")
@@ -43,9 +43,13 @@ def _rows(result: dict[str, Any], **tags: Any) -> dict[str, Any]:
     return {**tags, **{m: result["overall"][m] for m in _METRICS}, "frames": result["overall"].get("n_frames")}
 
 
+#: the row label of a run without CoarseNet (the "(-)" models) when its curve is drawn beside the L_f run's
+NO_COARSE_ROW = "final, no CoarseNet (-)"
+
+
 def learning_curve(run_dir: str | os.PathLike, sets: dict[str, tuple[list[Any], str | dict[str, Any]]], *,
                    steps: list[int] | None = None, max_frames: int | None = None,
-                   device: str = "cpu") -> pd.DataFrame:
+                   device: str = "cpu", label: str = "final") -> pd.DataFrame:
     """Score the kept checkpoints of a run on each evaluation set, without adaptation.
 
     Args:
@@ -54,9 +58,10 @@ def learning_curve(run_dir: str | os.PathLike, sets: dict[str, tuple[list[Any], 
         steps: which kept steps (default: all of :func:`kept_steps`).
         max_frames: only the first frames of each video.
         device: ``cpu`` / ``cuda`` / ``auto``.
+        label: the ``row`` of the final depth (:data:`NO_COARSE_ROW` for the "(-)" run drawn beside the L_f run).
 
     Returns:
-        one row per (step, set, output): ``step``, ``set``, ``row`` (``"final"`` or ``"CoarseNet only"``),
+        one row per (step, set, output): ``step``, ``set``, ``row`` (``label`` or ``"CoarseNet only"``),
         ``rmse``, ``mae`` (mm), ``irmse``, ``imae`` (1/km), ``frames``.
     """
     run = Path(run_dir)
@@ -71,7 +76,7 @@ def learning_curve(run_dir: str | os.PathLike, sets: dict[str, tuple[list[Any], 
         model.eval()
         for name, (seqs, preset) in sets.items():
             kw = dict(mode="none", preset=preset, max_frames=max_frames, device=device)
-            rows.append(_rows(evaluate(model, seqs, **kw), step=int(step), set=name, row="final"))
+            rows.append(_rows(evaluate(model, seqs, **kw), step=int(step), set=name, row=label))
             if getattr(model, "coarse_net", None) is not None:
                 rows.append(_rows(evaluate(model, seqs, output="coarse", **kw), step=int(step), set=name,
                                   row="CoarseNet only"))
@@ -91,7 +96,8 @@ def plot_learning_curve(curve: pd.DataFrame, levels: pd.DataFrame | None = None,
     sets = list(dict.fromkeys(curve["set"]))
     fig = Figure(figsize=(4.2 * len(sets), 3.0 * len(metrics)), constrained_layout=True)
     axes = fig.subplots(len(metrics), len(sets), squeeze=False)
-    styles = {"final": dict(color="C0", marker="o"), "CoarseNet only": dict(color="C1", marker="s")}
+    styles = {"final": dict(color="C0", marker="o"), "CoarseNet only": dict(color="C1", marker="s"),
+              NO_COARSE_ROW: dict(color="C4", marker="^")}
     for j, name in enumerate(sets):
         for i, metric in enumerate(metrics):
             ax = axes[i, j]
@@ -100,6 +106,9 @@ def plot_learning_curve(curve: pd.DataFrame, levels: pd.DataFrame | None = None,
             if levels is not None:
                 for k, (_, ref) in enumerate(levels[levels["set"] == name].iterrows()):
                     ax.axhline(ref[metric], color=f"C{k + 2}", linestyle="--", label=ref["row"])
+            shown = [v for line in ax.get_lines() for v in line.get_ydata() if v > 0]
+            if shown and max(shown) > 3 * min(shown):  # e.g. a "(-)" run 4x above the rest: keep both readable
+                ax.set_yscale("log")
             ax.set_title(f"{name}: {metric.upper()} (mm)")
             ax.set_xlabel("training step")
             ax.grid(alpha=0.3)

@@ -68,12 +68,21 @@ fig_loss = viz.plot_loss_curves(runs)
 # adaptation on *training* data only: a source scene and the target's train videos (never the reported val
 # videos, so nothing read off this curve is chosen on them). Beside the final depth: the run's own CoarseNet
 # map ("CoarseNet only") and the nearest sparse point (dashed), the references a learned completion must beat.
+#
+# The L_f(-) run (no CoarseNet) is scored the same way. Its DepthNet sees the sparse depth itself, so it can
+# lower $\mathcal{L}_{sd}$ by copying its input points, whatever it predicts between them; whether its error
+# falls with training is read off this curve (docs/decisions.md, "Models without CoarseNet").
 
 # %%
+import pandas as pd
+
 from metacomp_lite import curves
 
 curve_sets = X.curve_sets(ctx)
-curve = curves.learning_curve(runs["L_f"], curve_sets, max_frames=ctx.profile["curve"]["max_frames"])
+curve = pd.concat([
+    curves.learning_curve(runs["L_f"], curve_sets, max_frames=ctx.profile["curve"]["max_frames"]),
+    curves.learning_curve(runs["L_f(-)"], curve_sets, max_frames=ctx.profile["curve"]["max_frames"],
+                          label=curves.NO_COARSE_ROW)], ignore_index=True)
 levels = curves.reference_levels(curve_sets, max_frames=ctx.profile["curve"]["max_frames"])
 fig_curve = curves.plot_learning_curve(curve, levels)
 curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)

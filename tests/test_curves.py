@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pandas as pd
 import pytest
 import torch
 
@@ -91,3 +92,18 @@ def test_learning_curve_scores_each_kept_checkpoint_as_the_evaluation_tool_does(
     assert len(fig.axes) == 2
     with pytest.raises(FileNotFoundError, match="step 3"):
         learning_curve(run, sets, steps=[3])
+
+
+def test_a_no_coarse_run_drawn_beside_the_baseline_gets_its_own_line_and_a_log_axis_when_far_above():
+    from metacomp_lite.curves import NO_COARSE_ROW
+
+    base = pd.DataFrame({"step": [50, 100] * 2, "set": "target", "row": ["final"] * 2 + ["CoarseNet only"] * 2,
+                         "rmse": [2700.0, 2650.0, 2800.0, 2790.0], "mae": [1000.0, 990.0, 1100.0, 1090.0]})
+    near = plot_learning_curve(base)
+    assert near.axes[0].get_yscale() == "linear" and len(near.axes[0].get_lines()) == 2
+    far = base.iloc[:2].assign(row=NO_COARSE_ROW, rmse=[7500.0, 11900.0], mae=[5000.0, 7900.0])
+    fig = plot_learning_curve(pd.concat([base, far], ignore_index=True))
+    lines = fig.axes[0].get_lines()
+    assert [ln.get_label() for ln in lines] == ["final", "CoarseNet only", NO_COARSE_ROW]
+    assert list(lines[2].get_ydata()) == [7500.0, 11900.0]
+    assert fig.axes[0].get_yscale() == "log"  # 11900 > 3 x 2650: both runs stay readable
