@@ -235,8 +235,9 @@ def checkpoint_provenance(run_dir: str | Path) -> dict[str, Any]:
 def cmd_adapt(args: argparse.Namespace) -> int:
     from . import distributed
     from .data import load_sequences
-    from .online import check_output_dir, evaluate, evaluation_identity
-    from .train import load_trained
+    from .evaluation_io import check_output_dir, evaluation_identity
+    from .online import evaluate
+    from .runs import load_trained
 
     plan = adapt_plan(args)
     data = plan["data"]

@@ -233,7 +233,7 @@ def evaluate_reference(sequences: list[Any], method: str, preset: str | dict[str
     """
     from tqdm.auto import tqdm
 
-    from . import online
+    from . import evaluation_io, online
 
     if method not in REFERENCE_METHODS:
         raise ValueError(f"unknown reference {method!r}; expected one of {REFERENCE_METHODS}")
@@ -263,8 +263,8 @@ def evaluate_reference(sequences: list[Any], method: str, preset: str | dict[str
             rows.append({"video": seq.name, "frame": item.get("frame", i), "index": i, **scores,
                          "loss": float("nan"), "skipped": 0, "seconds": round(time.perf_counter() - t0, 5),
                          "status": "not_adapted", "gt_pixels": online.gt_pixels(item["gt"], pre)})
-    result = online.tabulate(rows, sequences, predictions)
+    result = evaluation_io.tabulate(rows, sequences, predictions)
     if out_dir is not None:
-        online.write_evaluation(out_dir, result, settings={"reference": method, "preset": preset,
-                                                           "max_frames": max_frames, **fill_kwargs})
+        evaluation_io.write_evaluation(out_dir, result, settings={"reference": method, "preset": preset,
+                                                                  "max_frames": max_frames, **fill_kwargs})
     return result

@@ -21,9 +21,10 @@ from . import atomic
 from .data import load_sequences
 from .defaults import TRAIN_DENSITY
 from .online import evaluate
+from .runs import load_trained
 from .specs import Context, cell_spec, require_data, run_spec
 from .store import check_store_profile, nan_if_none, profile_name, read_store, save_predictions, write_store
-from .train import load_trained, train
+from .train import train
 
 
 def _is_done(out_dir: str) -> bool:

@@ -19,8 +19,6 @@ gradients too, differentiably), and only rank 0 writes the run folder and shows 
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import os
 import time
@@ -40,6 +38,9 @@ from .geometry import pose_vec_to_mat
 from .losses import loss_f, split_loss_kwargs
 from .meta import INNER_RULES, GradReduce, bml_step, dml_step, reduce_param_grads
 from .model import build_model
+# config_differences, load_trained and TrainingInterrupted are re-exported: notebooks and scripts import them from here
+from .runs import (StopOnInterrupt, TrainingInterrupted, append_loss, check_same_run,  # noqa: F401
+                   config_differences, load_trained, truncate_losses)
 from .utils import resolve_device, seed_everything, to_device
 
 METHODS = ("lf", "bml", "dml")
@@ -290,7 +291,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         if scaler is not None and "scaler" in st:
             scaler.load_state_dict(st["scaler"])
     if main:
-        _truncate_losses(out / "losses.csv", start)
+        truncate_losses(out / "losses.csv", start)
 
     has_bn = any(isinstance(m, torch.nn.modules.batchnorm._BatchNorm) for m in model.modules())
     dp: dict[str, Any] = {}
@@ -309,7 +310,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     bar = _progress(total, start, method, enabled=progress and main)
     t0 = time.perf_counter()
     step = start
-    stop = _StopOnInterrupt(enabled=not dist_on)  # Ctrl-C: finish the step, checkpoint it, then stop
+    stop = StopOnInterrupt(enabled=not dist_on)  # Ctrl-C: finish the step, checkpoint it, then stop
     try:
         while step < total:
             epoch, pos = divmod(step, per_epoch)
@@ -328,7 +329,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             if not math.isfinite(info["loss"]):
                 raise FloatingPointError(f"{out}: non-finite training loss at step {step}: {info}")
             if main:
-                _append_loss(out / "losses.csv", {"step": step, "epoch": epoch, **info,
+                append_loss(out / "losses.csv", {"step": step, "epoch": epoch, **info,
                                                   "seconds": round(time.perf_counter() - t0, 4)})
             if on_step is not None:
                 on_step(step, info)
@@ -376,153 +377,8 @@ def _dml(model, optimizer, batch, *, alpha, first_order, kw, inner_rule="paper",
                     loss_kwargs={k: v for k, v in kw.items() if k != "lam"})
 
 
-#: Keys of config.json that do not change the result (never compared) and keys that hold paths (compared resolved).
-_NOT_COMPARED = ("ckpt_every", "keep_steps")
-_PATH_KEYS = ("data.root", "init_from")
-
-
-def _flat(obj: Any, prefix: str = "") -> dict[str, Any]:
-    if isinstance(obj, dict) and obj:
-        out: dict[str, Any] = {}
-        for k, v in obj.items():
-            out.update(_flat(v, f"{prefix}{k}."))
-        return out
-    return {prefix[:-1]: obj}
-
-
-def _same_path(a: Any, b: Any) -> bool:
-    if not (isinstance(a, str) and isinstance(b, str)):
-        return False
-    return a == b or os.path.realpath(os.path.expanduser(a)) == os.path.realpath(os.path.expanduser(b))
-
-
-def config_differences(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
-    """The keys (dotted, e.g. ``data.options.split``) in which two run configurations differ, each with both values.
-
-    Keys that do not change the result (``ckpt_every``, ``keep_steps``) are ignored; roots and ``init_from`` are
-    compared resolved (a trailing slash, a relative or a symlinked spelling of the same folder is the same run);
-    tuples and lists are the same (the JSON round trip).
-    """
-    import json  # noqa: PLC0415
-
-    a = _flat({k: v for k, v in json.loads(json.dumps(old, default=str)).items() if k not in _NOT_COMPARED})
-    b = _flat({k: v for k, v in json.loads(json.dumps(new, default=str)).items() if k not in _NOT_COMPARED})
-    missing = object()
-    diffs = []
-    for key in sorted(set(a) | set(b)):
-        x, y = a.get(key, missing), b.get(key, missing)
-        if x == y or (key in _PATH_KEYS and _same_path(x, y)):
-            continue
-        show = lambda v: "(absent)" if v is missing else repr(v)  # noqa: E731
-        diffs.append(f"{key}: {show(x)} in config.json, {show(y)} now")
-    return diffs
-
-
-def check_same_run(out: Path, config: dict[str, Any]) -> None:
-    """Raise ``ValueError`` naming the differing keys when ``out/config.json`` holds another run than ``config``."""
-    diffs = config_differences(atomic.read_json(out / "config.json"), config)
-    if diffs:
-        raise ValueError(f"{out}: holds a different run (config.json differs in {len(diffs)} key(s): "
-                         f"{'; '.join(diffs)}); choose another out_dir, or delete the folder to start it again")
-
-
-def _refuse_pickles(folder: Path) -> None:
-    found = checkpoint.pickle_files(folder)
-    if found:
-        raise ValueError(f"{found[0]}: a pickle checkpoint was found in {folder} and is refused (weights are read "
-                         "from safetensors files only: pickle checkpoints can run arbitrary code); convert it to "
-                         ".safetensors with a trusted tool, or choose another out_dir")
-
-
-class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C during :func:`train`: the step in progress was finished and checkpointed; calling ``train`` again with
-    the same arguments resumes there (bit-identically on CPU). ``step``: the steps done; ``run``: the folder."""
-
-    def __init__(self, run: Path, step: int, total: int) -> None:
-        super().__init__(f"{run}: interrupted at step {step} of {total}; checkpoint step-{step:07d} is written; "
-                         "run the same command to resume")
-        self.run, self.step, self.total = run, step, total
-
-
-class _StopOnInterrupt:
-    """A SIGINT handler for the training loop: the first Ctrl-C asks the loop to stop after the current step (which
-    is then checkpointed), a second one interrupts at once. Only in the main thread of a single process (under
-    torchrun every rank would stop at another step)."""
-
-    def __init__(self, *, enabled: bool) -> None:
-        import signal  # noqa: PLC0415
-        import threading  # noqa: PLC0415
-
-        self.requested = False
-        self._old = None
-        if enabled and threading.current_thread() is threading.main_thread():
-            try:
-                self._old = signal.signal(signal.SIGINT, self._handle)
-            except (ValueError, OSError):  # not allowed here (e.g. an embedded interpreter)
-                self._old = None
-
-    def _handle(self, signum, frame) -> None:  # noqa: ARG002
-        if self.requested:  # the second Ctrl-C: stop now (the last checkpoint stays intact)
-            self.restore()
-            raise KeyboardInterrupt
-        self.requested = True
-        import sys  # noqa: PLC0415
-
-        print("\ninterrupt: finishing the current step and writing its checkpoint (Ctrl-C again: stop at once)",
-              file=sys.stderr, flush=True)
-
-    def restore(self) -> None:
-        if self._old is not None:
-            import signal  # noqa: PLC0415
-
-            signal.signal(signal.SIGINT, self._old)
-            self._old = None
-
-
 def _progress(total: int, start: int, method: str, *, enabled: bool):
     from tqdm.auto import tqdm
 
     return tqdm(total=total, initial=start, desc=f"train {method}", disable=not enabled, leave=False,
                 dynamic_ncols=True)
-
-
-
-
-def _append_loss(path: Path, row: dict[str, Any]) -> None:
-    new = not path.exists()
-    fields = list(row)
-    with open(path, "a", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=fields, extrasaction="ignore")
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
-
-
-def _truncate_losses(path: Path, step: int) -> None:
-    """Drop loss rows beyond ``step`` (written after the checkpoint a resumed run restarts from)."""
-    if not path.exists():
-        return
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        return
-    keep = [r for r in rows if None not in r.values() and str(r["step"]).isdigit() and int(r["step"]) <= step]
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    writer.writeheader()
-    writer.writerows(keep)
-    atomic.write_text(path, buf.getvalue())
-
-
-def load_trained(run_dir: str | os.PathLike, *, device: str = "auto") -> torch.nn.Module:
-    """The final model of a finished run folder, in eval mode on ``device`` (``map_location`` honoured)."""
-    run = Path(run_dir)
-    if not (run / "final.json").exists():
-        if run.is_dir():
-            _refuse_pickles(run)
-        raise FileNotFoundError(f"{run}: not a finished training run (no final.json); train it first")
-    cfg = atomic.read_json(run / "config.json")
-    dev = resolve_device(device)
-    model = build_model(**cfg["model_config"]).to(dev)
-    model.load_state_dict(checkpoint.load_weights(run / "model.safetensors", map_location=dev), strict=True)
-    return model.eval()

@@ -217,7 +217,7 @@ def final_losses(runs: dict[str, Path], *, last: int = 20) -> dict[str, float]:
 def show_predictions(ctx: Context, runs: dict[str, Path], *, domain: str = "vkitti2", n: int = 3) -> Figure:
     """A few frames of ``domain``: image, ground truth and each run's prediction (one colour scale per row)."""
     from .online import predict  # noqa: PLC0415 - the same prediction path the evaluation scores
-    from .train import load_trained  # noqa: PLC0415
+    from .runs import load_trained  # noqa: PLC0415
 
     opts = {"conditions": ["clone"]} if domain == "vkitti2" else {"split": "val" if domain == "kitti" else "test"}
     seq = load_sequences(domain, ctx.roots[domain], **opts)[0]

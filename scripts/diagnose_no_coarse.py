@@ -23,7 +23,7 @@ from metacomp_lite import specs
 from metacomp_lite.data import load_sequences
 from metacomp_lite.online import EVAL_PRESETS, predict
 from metacomp_lite.references import nearest_fill
-from metacomp_lite.train import load_trained
+from metacomp_lite.runs import load_trained
 
 
 def error_by_support(pred: np.ndarray, gt: np.ndarray, sparse: np.ndarray, preset: dict) -> dict[str, float]:
