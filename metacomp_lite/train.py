@@ -330,7 +330,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
                 raise FloatingPointError(f"{out}: non-finite training loss at step {step}: {info}")
             if main:
                 append_loss(out / "losses.csv", {"step": step, "epoch": epoch, **info,
-                                                  "seconds": round(time.perf_counter() - t0, 4)})
+                                                 "seconds": round(time.perf_counter() - t0, 4)})
             if on_step is not None:
                 on_step(step, info)
             bar.update(1)
