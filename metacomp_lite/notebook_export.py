@@ -1,6 +1,7 @@
 """Executed notebooks for readers: a copy of every notebook ``make reproduce`` ran, with its outputs and figures,
-small enough to commit beside the tables (``paper_figures/notebooks/``), so that a finished run can be stepped
-through on a code host without running it.
+small enough to share or publish with a run's results (``make reproduce`` writes them to ``OUT/notebooks_clean/``,
+beside the results; the repository itself commits no notebook with outputs), so that a finished run can be stepped
+through without running it.
 
 The copy is the executed notebook (``OUT/notebooks/NN_name.ipynb``) cleaned of what only a live kernel needs:
 
@@ -130,7 +131,7 @@ def export_notebook(executed: str | os.PathLike, dest_dir: str | os.PathLike, *,
 
     Args:
         executed: an executed notebook (papermill's output, e.g. ``OUT/notebooks/05_online_adaptation.ipynb``).
-        dest_dir: the readers' folder (``paper_figures/notebooks``); created when missing.
+        dest_dir: the readers' folder (``make reproduce``: ``OUT/notebooks_clean``); created when missing.
         max_total_bytes: the cap on all ``*.ipynb`` of ``dest_dir`` together with this copy (bytes; the copy
             replaces one of the same name).
         max_image_bytes: the size above which an embedded PNG is downscaled (bytes).
@@ -143,7 +144,7 @@ def export_notebook(executed: str | os.PathLike, dest_dir: str | os.PathLike, *,
     src, dest_dir = Path(executed), Path(dest_dir)
     if dest_dir.resolve() == NOTEBOOK_DIR.resolve():
         raise ValueError(f"{dest_dir}: is the notebooks' source folder, which stays without outputs; export the "
-                         "executed copies elsewhere (make reproduce: paper_figures/notebooks)")
+                         "executed copies elsewhere (make reproduce: OUT/notebooks_clean)")
     try:
         nb = json.loads(src.read_text(encoding="utf-8"))
     except (OSError, ValueError) as err:

@@ -24,6 +24,9 @@ from . import atomic
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK_DIR = REPO_ROOT / "notebooks"
+#: the readers' cleaned copies of a run's executed notebooks, inside its results folder (OUT/notebooks holds the
+#: full executed copies); never committed: the repository keeps notebooks without outputs
+EXPORT_SUBDIR = "notebooks_clean"
 NOTEBOOKS = [
     "01_data_preparation",
     "02_baseline_training",
@@ -139,8 +142,8 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
         seed: first seed (the profile lists the seeds of the multi-seed tables).
         notebooks: a subset of :data:`NOTEBOOKS` (default all, in order).
         roots: real dataset roots replacing the stand-ins (``vkitti2``, ``kitti``, ``void``, ``kitti_real``).
-        export_dir: where each finished notebook's cleaned copy goes, for readers (default
-            ``figures_dir/notebooks``; None with ``export=False``). All copies there stay within
+        export_dir: where each finished notebook's cleaned copy goes, for readers (default ``OUT/notebooks_clean``,
+            beside the results: the repository commits no notebook with outputs; None with ``export=False``). All copies there stay within
             :data:`~metacomp_lite.notebook_export.MAX_TOTAL_BYTES`: a copy that would pass the cap is not written, a
             ``warning:`` line on stderr names it and ``OUT/reproduce.json`` records it under ``export_errors``.
         export: write those copies at all.
@@ -157,7 +160,7 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
     timings: dict[str, float] = {}
     exports: dict[str, Any] = {"dir": None, "notebooks": [], "bytes": 0, "errors": {}}
     if export:
-        exports["dir"] = str(Path(export_dir if export_dir is not None else Path(figures_dir) / "notebooks").resolve())
+        exports["dir"] = str(Path(export_dir if export_dir is not None else out / EXPORT_SUBDIR).resolve())
     t_all = time.perf_counter()
     for i, name in enumerate(names, 1):
         t0 = time.perf_counter()

@@ -67,7 +67,7 @@ def test_reproduce_exports_each_executed_notebook_with_outputs_and_leaves_the_so
     assert source.read_bytes() == before  # papermill wrote elsewhere: the source has no outputs
     assert not _outputs(json.loads(before))
     executed = json.loads((tmp_path / "out" / "notebooks" / f"{TINY}.ipynb").read_text())
-    export = figures / "notebooks" / f"{TINY}.ipynb"
+    export = tmp_path / "out" / pipeline.EXPORT_SUBDIR / f"{TINY}.ipynb"  # beside the results, not in figures
     assert summary["exported_notebooks"]["notebooks"] == [export.name]
     assert atomic.read_json(tmp_path / "out" / "reproduce.json")["exported_notebooks"]["bytes"] == export.stat().st_size
     nb = json.loads(export.read_text())
@@ -88,7 +88,8 @@ def test_reproduce_exports_each_executed_notebook_with_outputs_and_leaves_the_so
     assert cv2.imdecode(np.frombuffer(small, np.uint8), cv2.IMREAD_COLOR).shape[0] < 600
     raw = next(o["data"]["image/png"] for o in _outputs(executed) if "image/png" in o.get("data", {}))
     assert len(base64.b64decode(raw)) > NE.MAX_IMAGE_BYTES  # the results folder keeps the full executed copy
-    assert NE.folder_bytes(figures / "notebooks") <= NE.MAX_TOTAL_BYTES
+    assert NE.folder_bytes(export.parent) <= NE.MAX_TOTAL_BYTES
+    assert not (figures / "notebooks").exists()
 
 
 def _executed(path: Path, side: int, seed: int = 0) -> Path:
@@ -135,29 +136,3 @@ def test_nothing_writes_outputs_into_the_source_notebooks():
         pipeline.run_notebook(pipeline.NOTEBOOKS[0], out_dir=pipeline.REPO_ROOT, parameters={},
                               executed_dir=pipeline.NOTEBOOK_DIR)
 
-
-PUBLISHED = pipeline.REPO_ROOT / "paper_figures" / "notebooks"
-
-
-def _code_sources(nb: dict) -> list[str]:
-    """The code cells of a notebook, without the cell papermill injects for the parameters."""
-    return ["".join(c["source"]) if isinstance(c["source"], list) else c["source"] for c in nb["cells"]
-            if c["cell_type"] == "code" and "injected-parameters" not in c.get("metadata", {}).get("tags", [])]
-
-
-@pytest.mark.parametrize("name", pipeline.NOTEBOOKS)
-def test_the_published_executed_notebooks_are_of_the_current_sources_and_within_the_cap(name):
-    """paper_figures/notebooks/ (committed, issue 15 item 14): every notebook with its outputs, cleaned, of the code
-    that is in notebooks/ now, and all of them within the 5 MiB cap."""
-    path = PUBLISHED / f"{name}.ipynb"
-    assert path.exists(), f"{path}: missing; `make reproduce` writes it"
-    nb = json.loads(path.read_text())
-    source = json.loads((pipeline.NOTEBOOK_DIR / f"{name}.ipynb").read_text())
-    assert _code_sources(nb) == _code_sources(source), \
-        f"{path} was executed from other code than notebooks/{name}.ipynb: regenerate it with `make reproduce`"
-    outputs = _outputs(nb)
-    assert any(o.get("output_type") in ("execute_result", "display_data", "stream") for o in outputs)
-    assert not any(set(o.get("data", {})) & set(NE.WIDGET_MIMES) for o in outputs)
-    assert "widgets" not in nb["metadata"] and "input_path" not in nb["metadata"].get("papermill", {})
-    assert not any(o.get("output_type") == "error" for o in outputs), f"{path} records a failed cell"
-    assert NE.folder_bytes(PUBLISHED) <= NE.MAX_TOTAL_BYTES
