@@ -45,7 +45,6 @@ def main() -> None:
     ap.add_argument("--profile", default="quick")
     ap.add_argument("--max-frames", type=int, default=24, help="first frames of each train video")
     args = ap.parse_args()
-    torch.manual_seed(0)
     ctx = specs.context(args.profile, args.results)
     spec, preset_name = specs.target_spec(ctx, "kitti")
     seqs = load_sequences(spec["kind"], spec["root"], **{**spec["options"], "split": "train"},

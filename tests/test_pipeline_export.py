@@ -135,4 +135,3 @@ def test_nothing_writes_outputs_into_the_source_notebooks():
     with pytest.raises(ValueError, match="would overwrite the source notebook"):
         pipeline.run_notebook(pipeline.NOTEBOOKS[0], out_dir=pipeline.REPO_ROOT, parameters={},
                               executed_dir=pipeline.NOTEBOOK_DIR)
-
