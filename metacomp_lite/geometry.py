@@ -214,6 +214,19 @@ def project(points: torch.Tensor, K: torch.Tensor, *, eps: float = 1e-6):
     return uv, z
 
 
+def _snap_to_border(x: torch.Tensor, hi: float, tol: float) -> torch.Tensor:
+    """``x`` (pixels) with the values within ``tol`` outside ``[0, hi]`` moved onto the border; others unchanged.
+
+    The move is a detached offset: the value is the border's, the gradient w.r.t. ``x`` is the identity."""
+    if tol <= 0:
+        return x
+    with torch.no_grad():
+        clamped = x.clamp(0.0, hi)
+        near = (x != clamped) & ((x - clamped).abs() <= tol)
+        offset = torch.where(near, clamped - x, torch.zeros_like(x))
+    return x + offset
+
+
 def warp(
     src_image: torch.Tensor,
     tgt_depth: torch.Tensor,
@@ -223,6 +236,7 @@ def warp(
     padding_mode: str = "zeros",
     min_depth: float = 1e-3,
     mode: str = "bilinear",
+    border_tol: float = 1e-3,
 ):
     """Inverse-warp a source image into the target view (the paper's ``I_hat_t(P_t, I_{t-1}, T_{t->t-1})``).
 
@@ -242,11 +256,16 @@ def warp(
             (metres); also the clamp of the perspective division.
         mode: ``grid_sample`` interpolation (``"bilinear"``; ``"nearest"`` is not differentiable in the
             coordinates).
+        border_tol: how far (pixels) a sample may fall outside ``[0, W-1] x [0, H-1]`` and still count as inside.
+            A sample that lands on the border exactly in exact arithmetic lands a round-off either side of it
+            (~1e-5 px in float32, and which side depends on the CPU's kernels); the tolerance makes that decision
+            the same on every machine. Such a sample is moved onto the border (its value is the border pixel's;
+            the gradient w.r.t. the coordinate passes through unchanged), so no zero padding leaks into it.
 
     Returns:
         ``(warped, valid)``: ``warped`` ``(B,C,H,W)``; ``valid`` ``(B,1,H,W)`` float in {0, 1}, 1 where the
         projected ``z > min_depth``, ``tgt_depth > 0`` and the sample lies inside the source image
-        (``0 <= u <= W-1``, ``0 <= v <= H-1``). ``valid`` carries no gradient.
+        (``-tol <= u <= W-1+tol``, ``-tol <= v <= H-1+tol``, ``tol = border_tol``). ``valid`` carries no gradient.
     """
     if not torch.is_tensor(src_image) or src_image.dim() != 4:
         raise ValueError(f"warp: expected src_image (B,C,H,W), got {getattr(src_image, 'shape', None)}")
@@ -269,8 +288,8 @@ def warp(
     pts_t = backproject(tgt_depth, K)  # (B,3,N)
     pts_s = T[:, :3, :3] @ pts_t + T[:, :3, 3:]
     uv, z = project(pts_s, K, eps=min_depth)
-    u = uv[:, 0].reshape(b, h, w)
-    v = uv[:, 1].reshape(b, h, w)
+    u = _snap_to_border(uv[:, 0].reshape(b, h, w), w - 1, border_tol)
+    v = _snap_to_border(uv[:, 1].reshape(b, h, w), h - 1, border_tol)
     grid = torch.stack([2.0 * u / (w - 1) - 1.0, 2.0 * v / (h - 1) - 1.0], dim=-1)  # (B,H,W,2)
     warped = F.grid_sample(
         src_image, grid.to(src_image.dtype), mode=mode, padding_mode=padding_mode, align_corners=True
@@ -279,10 +298,10 @@ def warp(
         valid = (
             (z.reshape(b, 1, h, w) > min_depth)
             & (tgt_depth > 0)
-            & (u >= 0)[:, None]
-            & (u <= w - 1)[:, None]
-            & (v >= 0)[:, None]
-            & (v <= h - 1)[:, None]
+            & (u >= -border_tol)[:, None]
+            & (u <= w - 1 + border_tol)[:, None]
+            & (v >= -border_tol)[:, None]
+            & (v <= h - 1 + border_tol)[:, None]
         ).to(src_image.dtype)
     return warped, valid
 

@@ -210,12 +210,15 @@ def test_ctrl_c_finishes_and_checkpoints_the_step_and_the_same_command_resumes_b
               model_config={**TINY_MODEL, "use_coarse": False}, steps=4, batch_size=2, lr=1e-3, seed=0,
               progress=False, ckpt_every=10, device="cpu")
     whole = train_mod.train(out_dir=tmp_path / "whole", **kw)
+    # the handler this process started with: default_int_handler from an interactive shell, SIG_IGN in a shell's
+    # background job (which ignores SIGINT); train installs its own while it runs and must put this one back
+    before = signal.getsignal(signal.SIGINT)
     with pytest.raises(KeyboardInterrupt) as err:
         train_mod.train(out_dir=tmp_path / "cut", on_step=_sigint_at(1), **kw)
     assert isinstance(err.value, train_mod.TrainingInterrupted) and err.value.step == 1
     assert "interrupted at step 1" in str(err.value) and "run the same command to resume" in str(err.value)
     assert checkpoint.latest_checkpoint(tmp_path / "cut").name == "step-0000001"  # between ckpt_every checkpoints
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is put back
     train_mod.train(out_dir=tmp_path / "cut", **kw)
     a, b = (checkpoint.load_weights(r / "model.safetensors") for r in (whole, tmp_path / "cut"))
     assert all(torch.equal(a[k], b[k]) for k in a)

@@ -146,8 +146,27 @@ def test_integer_pixel_shift_checks_align_corners():
     T[0, 0, 3] = Z / fx
     warped, valid = warp(src, torch.full((1, 1, 6, 8), Z, dtype=DT), T, _K(fx=fx))
     torch.testing.assert_close(warped[..., :-1], src[..., 1:], atol=1e-10, rtol=0)
-    # column W-2 lands on u = W-1 exactly, which round-off may put either side of the border
-    assert valid[..., :-2].eq(1).all() and valid[..., -1].eq(0).all()
+    # column W-2 lands on u = W-1 and row 0 on v = 0 exactly: round-off puts them a hair either side of the border
+    # (which side depends on the CPU's kernels); the border tolerance keeps them inside on every machine
+    assert valid[..., :-1].eq(1).all() and valid[..., -1].eq(0).all()
+
+
+def test_border_decision_survives_round_off():
+    # samples a round-off outside the image are inside; a sample a whole pixel outside is not, at any tolerance
+    src = torch.rand(1, 1, 4, 5, dtype=DT, generator=torch.Generator().manual_seed(6))
+    Z, fx = 2.0, 40.0
+    for off in (-1e-6, 0.0, 1e-6):  # tiny shifts of the whole image: every pixel stays inside
+        T = torch.eye(4, dtype=DT)[None].clone()
+        T[0, 0, 3] = off * Z / fx
+        T[0, 1, 3] = off * Z / fx
+        _, valid = warp(src, torch.full((1, 1, 4, 5), Z, dtype=DT), T, _K(fx=fx, fy=fx))
+        assert valid.eq(1).all(), off
+    T = torch.eye(4, dtype=DT)[None].clone()
+    T[0, 1, 3] = -1.0 * Z / fx  # one row up: the top row samples v = -1
+    _, valid = warp(src, torch.full((1, 1, 4, 5), Z, dtype=DT), T, _K(fx=fx, fy=fx))
+    assert valid[..., 0, :].eq(0).all() and valid[..., 1:, :].eq(1).all()
+    _, strict = warp(src, torch.full((1, 1, 4, 5), Z, dtype=DT), T, _K(fx=fx, fy=fx), border_tol=0.0)
+    assert (strict <= valid).all()  # without the tolerance, row 1 (v = 0 up to round-off) may fall either side
 
 
 def _texture(x, y):
@@ -228,10 +247,14 @@ def test_crop_with_adjusted_K_equals_crop_of_full_warp():
     full, full_valid = warp(src, depth, T, K)
     sl = (slice(None), slice(None), slice(top, top + h), slice(left, left + w))
     cw, cvalid = warp(src[sl], depth[sl], T, crop_intrinsics(K, top, left))
-    m = cvalid.bool().expand_as(cw)
+    _, inside = warp(src[sl], depth[sl], T, crop_intrinsics(K, top, left), border_tol=0.0)
     assert cvalid.mean() > 0.5
     assert full_valid[sl][cvalid.bool()].eq(1).all()
+    m = inside.bool().expand_as(cw)  # strictly inside the crop: the same bilinear sample as the full image's
     torch.testing.assert_close(cw[m], full[sl][m], atol=1e-10, rtol=0)
+    # within the border tolerance of the crop's edge, the sample is the edge pixel's: off by <= tol x its gradient
+    m = cvalid.bool().expand_as(cw)
+    torch.testing.assert_close(cw[m], full[sl][m], atol=1e-3, rtol=0)
 
 
 def _blob_centroid(img):
