@@ -33,3 +33,7 @@ CONDITIONS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
 # the profiles use "adam", Adam's first step at the online rate, linear below the INNER_FLOOR quantile of |g| per group.
 INNER_RULE = "adam"
 INNER_FLOOR = 0.5
+# The noise-floor control (docs/decisions.md, "Noise-floor control"): L_f continued from the meta runs' checkpoint with
+# every weight multiplied by (1 + NULL_JITTER * z), z ~ N(0, 1): a perturbation far below any learning signal (one
+# Adam step at 1e-3 moves a weight of 0.1 by ~1e-2 relative), so its difference to the control is pure training noise.
+NULL_JITTER = 1e-7

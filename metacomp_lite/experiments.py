@@ -22,7 +22,7 @@ from .paper_numbers import FIG4_LABELS
 from .scheduler import evaluate_cell, evaluate_cells, train_model, train_models, train_named  # noqa: F401
 from .specs import (REAL_KITTI_SAMPLE, REPO_ROOT, VARIANT_TAGS,  # noqa: F401
                     Context, cell_spec, context, reference_label, reference_spec, require_data, row_label, run_spec,
-                    source_spec, target_spec, train_arguments, variant_overrides, warm_start_step)
+                    source_spec, target_spec, train_arguments, variant_methods, variant_overrides, warm_start_step)
 from .store import (FILL_REFERENCES, REFERENCE_SOURCE, STORE_COLUMNS, frames_of, load_predictions,  # noqa: F401
                     profile_name, read_store)
 
@@ -146,13 +146,15 @@ def cells_table_5(ctx: Context, *, seeds: list[int] | None = None,
 
 def cells_supplementary(ctx: Context, *, seeds: list[int] | None = None,
                         variants: list[str] | None = None) -> list[dict[str, Any]]:
-    """The supplementary table (issue 13 item 3): the profile's ``supplementary`` variants of BML and DML (``fo``:
-    first order; ``paper``: the paper's SGD inner step at 1e-7), with and without OA, in Table I's setting (source
-    vkitti2 at 5 %, the kitti-like videos), every seed of Table I; the L_f, BML and DML rows are Table I's cells."""
+    """The supplementary table: the profile's ``supplementary`` variants (``fo``: first-order BML and DML;
+    ``paper``: their paper's SGD inner step at 1e-7; ``null``: the noise-floor control, L_f continued with a 1e-7
+    weight jitter), with and without OA, in Table I's setting (source vkitti2 at 5 %, the kitti-like videos), every
+    seed of Table I; the L_f, BML and DML rows are Table I's cells."""
     names = list(variants if variants is not None else ctx.profile.get("supplementary", []))
     return [dict(method=m, use_coarse=True, oa=oa, source="vkitti2", train_density=TRAIN_DENSITY, target="kitti",
                  seed=seed, variant=v)
-            for seed in _seeds(ctx, seeds) for v in names for m in ("bml", "dml") for oa in (False, True)]
+            for seed in _seeds(ctx, seeds) for v in names for m in variant_methods(ctx.profile, v)
+            for oa in (False, True)]
 
 
 def run_supplementary(ctx: Context, **kw: Any) -> pd.DataFrame:

@@ -15,7 +15,7 @@ import pandas as pd
 from . import claims as C
 from . import paper_numbers as P
 from .table import CONDITION_TITLES, MEAN_COL, METRIC_TITLES, MISSING, STD_COL, Table, UnitGetter, fmt, unit_getter
-from .tables import build_tables
+from .tables import build_tables, noise_floor
 
 __all__ = ["claims", "claims_from_tables", "claims_frame", "verdict_text", "NOT_ENOUGH_CELLS"]
 
@@ -24,6 +24,30 @@ NOT_ENOUGH_CELLS = "n/a (not enough cells)"
 
 
 Getter = Callable[[str, str, str], float]
+#: (row a, row b, column, b's units) -> the noise floor of that comparison (absolute) or None (same trained model)
+FloorFn = Callable[[str, str, str, pd.Series], "float | None"]
+
+
+def _model(row: str) -> str:
+    """The trained model of a row: the row without ``+OA`` (X and X+OA are one model, adapted or not)."""
+    return row[:-3] if row.endswith("+OA") else row
+
+
+def _no_floor(a: str, b: str, column: str, level: pd.Series) -> None:  # noqa: ARG001
+    return None
+
+
+def floor_fn(rel: Mapping[str, float]) -> FloorFn:
+    """The noise floor of a comparison of two different trained models: the null row's relative floor (per metric
+    column; other columns, Table III's densities and Table V's conditions, are RMSE) times the mean of b's units.
+    Comparisons within one model (X against X+OA: training noise shared) have no floor."""
+    def floor(a: str, b: str, column: str, level: pd.Series) -> float | None:
+        if _model(a) == _model(b):
+            return None
+        r = rel.get(column, rel.get("RMSE", math.nan))
+        lv = float(level.mean()) if len(level) else math.nan
+        return r * lv if np.isfinite(r) and np.isfinite(lv) else None
+    return floor
 
 
 def _lt(a: float, b: float) -> bool | None:
@@ -141,25 +165,29 @@ def _claim_lowest_mean(get: Getter) -> tuple[bool | None, str]:
                                                           for x in P.TABLE_5_ROWS) + f" ({text})"
 
 
-def _ci_pairs(u: UnitGetter, pairs: list[tuple[str, str]], column: str = "RMSE") -> tuple[str, str]:
+def _ci_pairs(u: UnitGetter, pairs: list[tuple[str, str]], column: str = "RMSE",
+              floor: FloorFn = _no_floor) -> tuple[str, str]:
     """Each pair (a, b): "b lower than a" (b = a+OA, or a with CoarseNet); verdict of all and the evidence."""
-    res = [C.compare(u(b, column, ""), u(a, column, ""), name_a=b, name_b=a) for a, b in pairs]
+    res = [C.compare(u(b, column, ""), u(a, column, ""), name_a=b, name_b=a,
+                     floor=floor(b, a, column, u(a, column, ""))) for a, b in pairs]
     return C.combine(r["verdict"] for r in res), f"{column}: " + "; ".join(r["text"] for r in res)
 
 
-def _ci_meta_gains_more(u: UnitGetter) -> tuple[str, str]:
+def _ci_meta_gains_more(u: UnitGetter, floor: FloorFn = _no_floor) -> tuple[str, str]:
     def drop(a: str) -> pd.Series:
         x, y = u(a, "RMSE", ""), u(a + "+OA", "RMSE", "")
         shared = x.index.intersection(y.index) if len(x) and len(y) else []
         return (x.loc[shared] - y.loc[shared]) if len(shared) else pd.Series(dtype=float)
-    res = [C.compare(drop(lf), drop(meta), name_a=f"drop {lf}", name_b=f"drop {meta}")
+    # the floor of a difference of drops: the null's relative floor at the level of the control's adapted RMSE
+    res = [C.compare(drop(lf), drop(meta), name_a=f"drop {lf}", name_b=f"drop {meta}",
+                     floor=floor(lf, meta, "RMSE", u(lf + "+OA", "RMSE", "")))
            for lf, meta in (("L_f(-)", "BML(-)"), ("L_f", "BML"))]
     return C.combine(r["verdict"] for r in res), ("RMSE drop from OA (X - X+OA; the claim: the meta row's drop is "
                                                    "larger): " + "; ".join(r["text"] for r in res))
 
 
 def _ci_lowest(u: UnitGetter, rows: list[str], columns: list[str], focus: str = "DML+OA",
-               groups: list[str] | None = None) -> tuple[str, str]:
+               groups: list[str] | None = None, floor: FloorFn = _no_floor) -> tuple[str, str]:
     """``focus`` lower than every other row, per column (and group): a rank decided by the paired CIs."""
     res, lines = [], []
     for g in groups or [""]:
@@ -167,7 +195,8 @@ def _ci_lowest(u: UnitGetter, rows: list[str], columns: list[str], focus: str = 
             mine = u(focus, c, g)
             if groups is not None and not len(mine):
                 continue  # a density cell this profile does not run
-            part = [C.compare(mine, u(r, c, g), name_a=focus, name_b=r) for r in rows if r != focus]
+            part = [C.compare(mine, u(r, c, g), name_a=focus, name_b=r, floor=floor(focus, r, c, u(r, c, g)))
+                    for r in rows if r != focus]
             res += part
             where = f"{g + ' / ' if g else ''}{c}"
             wins = sum(p["verdict"] == C.HOLDS for p in part)
@@ -205,14 +234,16 @@ def _ci_lowest_std(table: Table, u: UnitGetter, rows: list[str], focus: str = "D
     return C.combine(r["verdict"] for r in res), "; ".join(r["text"] for r in res)
 
 
-def _ci_lowest_mean(table: Table, u: UnitGetter, rows: list[str], focus: str = "DML+OA") -> tuple[str, str]:
+def _ci_lowest_mean(table: Table, u: UnitGetter, rows: list[str], focus: str = "DML+OA",
+                    floor: FloorFn = _no_floor) -> tuple[str, str]:
     conds = _condition_columns(table)
 
     def units(row: str) -> pd.Series:
         parts = [u(row, c, "") for c in conds]
         parts = [p for p in parts if len(p)]
         return pd.concat(parts) if parts else pd.Series(dtype=float)
-    res = [C.compare(units(focus), units(r), name_a=focus, name_b=r, unit="condition") for r in rows if r != focus]
+    res = [C.compare(units(focus), units(r), name_a=focus, name_b=r, unit="condition",
+                     floor=floor(focus, r, "RMSE", units(r))) for r in rows if r != focus]
     return C.combine(r["verdict"] for r in res), "RMSE over conditions: " + "; ".join(r["text"] for r in res)
 
 
@@ -221,12 +252,20 @@ _OA_PAIRS = [("L_f(-)", "L_f(-)+OA"), ("BML(-)", "BML(-)+OA"), ("L_f", "L_f+OA")
 _COARSE_PAIRS = [("L_f(-)", "L_f"), ("L_f(-)+OA", "L_f+OA"), ("BML(-)", "BML"), ("BML(-)+OA", "BML+OA")]
 
 
+def noise_floors(tables: Mapping[str, Table]) -> dict[str, dict[str, Any]]:
+    """The noise floor per metric column (:func:`metacomp_lite.tables.noise_floor`) from the supplementary table's
+    null row; empty without that table."""
+    t = tables.get("table_s1")
+    return {} if t is None else {METRIC_TITLES[m]: noise_floor(t, METRIC_TITLES[m]) for m in P.METRICS}
+
+
 def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> list[dict[str, Any]]:
     """The claims of the paper's Sec. IV checked on built tables (see :func:`claims`)."""
     metric_cols = [METRIC_TITLES[m] for m in P.METRICS]
     t3 = tables["table_3"]
     groups = list(dict.fromkeys(t3.numeric["group"]))
     cols3 = list(dict.fromkeys(t3.numeric["column"]))
+    fl = floor_fn({c: nf["rel"] for c, nf in noise_floors(tables).items()})
     Spec = tuple[str, str, str, Callable[[Getter], tuple[bool | None, str]], Callable[[Table], tuple[str, str]]]
     specs: list[Spec] = []
     t1_names = ["table_1"] + (["table_1_real"] if real and "table_1_real" in tables else [])
@@ -234,30 +273,33 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> lis
         suffix = "" if tname == "table_1" else "r"
         specs += [
             ("1" + suffix, "Online adaptation lowers RMSE for every method (X+OA < X, five pairs)", tname,
-             _claim_oa_helps, lambda t: _ci_pairs(unit_getter(t), _OA_PAIRS)),
+             _claim_oa_helps, lambda t: _ci_pairs(unit_getter(t), _OA_PAIRS, floor=fl)),
             ("2" + suffix, "Meta-learning gains more from OA than L_f: RMSE drop (c)-(d) > (a)-(b) and "
-                           "(g)-(h) > (e)-(f)", tname, _claim_meta_gains_more, lambda t: _ci_meta_gains_more(unit_getter(t))),
+                           "(g)-(h) > (e)-(f)", tname, _claim_meta_gains_more,
+             lambda t: _ci_meta_gains_more(unit_getter(t), floor=fl)),
             ("3" + suffix, "CoarseNet helps: (e)-(h) have lower RMSE than (a)-(d), pairwise", tname,
-             _claim_coarse_helps, lambda t: _ci_pairs(unit_getter(t), _COARSE_PAIRS)),
+             _claim_coarse_helps, lambda t: _ci_pairs(unit_getter(t), _COARSE_PAIRS, floor=fl)),
             ("4" + suffix, "DML+OA has the lowest RMSE in Table I", tname,
-             lambda g: _claim_best(g, P.TABLE_1_ROWS, ["RMSE"]), lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, ["RMSE"])),
+             lambda g: _claim_best(g, P.TABLE_1_ROWS, ["RMSE"]),
+             lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, ["RMSE"], floor=fl)),
             ("4b" + suffix, "DML+OA is lowest in Table I on all four metrics (RMSE, MAE, iRMSE, iMAE)", tname,
              lambda g: _claim_best(g, P.TABLE_1_ROWS, metric_cols),
-             lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, metric_cols)),
+             lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, metric_cols, floor=fl)),
         ]
     specs += [
         ("5", "DML+OA has the lowest RMSE in Table II (VOID -> KITTI)", "table_2",
-         lambda g: _claim_best(g, P.TABLE_2_ROWS, ["RMSE"]), lambda t: _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, ["RMSE"])),
+         lambda g: _claim_best(g, P.TABLE_2_ROWS, ["RMSE"]),
+         lambda t: _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, ["RMSE"], floor=fl)),
         ("5b", "DML+OA is lowest in Table II on all four metrics", "table_2",
          lambda g: _claim_best(g, P.TABLE_2_ROWS, metric_cols),
-         lambda t: _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, metric_cols)),
+         lambda t: _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, metric_cols, floor=fl)),
         ("6", "DML+OA has the lowest RMSE at every (training, test) density of Table III", "table_3",
          lambda g: _claim_best_every_density(g, groups, cols3),
-         lambda t: _ci_lowest(unit_getter(t), P.TABLE_3_ROWS, cols3, groups=groups)),
+         lambda t: _ci_lowest(unit_getter(t), P.TABLE_3_ROWS, cols3, groups=groups, floor=fl)),
         ("7", "DML+OA has the lowest across-condition standard deviation among the OA rows of Table V", "table_5",
          _claim_lowest_std, lambda t: _ci_lowest_std(t, unit_getter(t), ["L_f+OA", "BML+OA", "DML+OA"])),
         ("7b", "DML+OA has the lowest mean RMSE over the conditions of Table V", "table_5", _claim_lowest_mean,
-         lambda t: _ci_lowest_mean(t, unit_getter(t), P.TABLE_5_ROWS)),
+         lambda t: _ci_lowest_mean(t, unit_getter(t), P.TABLE_5_ROWS, floor=fl)),
     ]
     out = []
     for cid, text, tname, paper_fn, ours_fn in specs:

@@ -55,8 +55,11 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
     With ``warm_start``, meta-training *continues* the L_f run's checkpoint (``init_continue``: its Adam state, its
     step count, hence the same batches and augmentation draws as L_f's steps N + 1 ... N + steps_meta), so the L_f
     row is the control of BML/DML: same warm start, optimiser state, batches and number of updates.
-    ``variants``: supplementary meta-training runs (:func:`metacomp_lite.experiments.run_spec`'s ``variant``),
-    each a set of overrides of the BML/DML hyper-parameters: ``fo`` first order, ``paper`` the paper's inner rule.
+    ``variants``: supplementary runs (:func:`metacomp_lite.experiments.run_spec`'s ``variant``), each a set of
+    overrides of the method's hyper-parameters: ``fo`` first order, ``paper`` the paper's inner rule (BML/DML);
+    ``null`` the noise-floor control (L_f continued from the meta runs' checkpoint with its weights jittered by
+    1e-7, relative: docs/decisions.md, "Noise-floor control"). A variant's ``methods`` (default BML and DML) are
+    the methods it applies to.
     """
     total_lf = steps_lf + (steps_meta if warm_start else 0)
     lf = {"steps": total_lf, "epochs": epochs_lf, "batch_size": batch, "lr": lr, "ckpt_every": ckpt_every}
@@ -70,7 +73,12 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
             "inner_floor": inner_floor}
     if augment:
         lf["augment"] = meta["augment"] = dict(augment)
-    variants = {"fo": {"first_order": True}, "paper": {"inner_rule": "paper", "alpha": D.META_ALPHA}}
+    variants = {"fo": {"first_order": True}, "paper": {"inner_rule": "paper", "alpha": D.META_ALPHA},
+                # the noise-floor control: L_f itself, from the meta runs' start (or from scratch without a warm
+                # start), its initial weights jittered by NULL_JITTER (relative); "methods": whom a variant applies to
+                "null": {"methods": ["lf"], "init_jitter": D.NULL_JITTER,
+                         **({"init_from_lf": True, "init_step": warm_start, "init_continue": True,
+                             "steps": steps_meta, "keep_steps": []} if warm_start else {})}}
     return {"lf": lf, "bml": dict(meta), "dml": dict(meta), "variants": variants}
 
 
@@ -92,7 +100,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "curve": {"max_frames": 4},
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": 6},
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
-        "supplementary": ["fo"],
+        "supplementary": ["fo", "null"],
     },
     "quick": {
         # seeds of Table I and the supplementary table (the meta-learning claims); "grid.seeds": Tables II-V
@@ -126,7 +134,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         # and a mismatched test density both ways), to pay for Table I's three seeds within 45 minutes (issue 13 item 5:
         # the 10 % training column cost ~5 min of 48); the full profile keeps the paper's grid
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
-        "supplementary": ["fo"],  # first-order BML / DML beside Table I (every seed)
+        # first-order BML / DML and the noise-floor control beside Table I (every seed)
+        "supplementary": ["fo", "null"],
     },
     "full": {
         "seeds": [0, 1, 2],
@@ -146,7 +155,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],
                  "seeds": [0, 1, 2]},
-        "supplementary": ["fo", "paper"],
+        "supplementary": ["fo", "paper", "null"],
     },
     "paper": {
         "seeds": [0, 1, 2],
@@ -162,7 +171,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "online": {"lr": D.ONLINE_LR, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],
                  "seeds": [0, 1, 2]},
-        "supplementary": ["fo", "paper"],
+        "supplementary": ["fo", "paper", "null"],
     },
 }
 

@@ -30,7 +30,9 @@ REAL_KITTI_SAMPLE = REPO_ROOT / "data" / "kitti_snippet"
 
 
 #: Row-name suffixes of the supplementary variants (profile ``train.variants``): ``BML-FO``, ``DML-SGD+OA`` ...
-VARIANT_TAGS = {"fo": "FO", "paper": "SGD"}
+VARIANT_TAGS = {"fo": "FO", "paper": "SGD", "null": "NULL"}
+#: the methods a variant applies to when the profile's variant does not say (``methods``)
+VARIANT_METHODS = ("bml", "dml")
 
 
 def row_label(method: str, use_coarse: bool, oa: bool, variant: str = "") -> str:
@@ -172,7 +174,7 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
     if source != "vkitti2":
         train_density = None
     hp = {**ctx.profile["train"][method], **variant_overrides(ctx.profile, method, variant)}
-    warm = hp.pop("init_from_lf", False) and method != "lf"
+    warm = hp.pop("init_from_lf", False) and (method != "lf" or bool(variant))
     init_step = hp.pop("init_step", None)
     if hp.get("inner_rule", "paper") == "paper":  # the default stays out of the key: old run hashes unchanged
         hp.pop("inner_rule", None)
@@ -196,22 +198,27 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
     return {"out_dir": out_dir, "kwargs": kwargs, "init": init}
 
 
+def variant_methods(profile: dict[str, Any], variant: str) -> tuple[str, ...]:
+    """The methods that supplementary variant ``variant`` applies to (its ``methods``; default BML and DML)."""
+    return tuple(profile["train"].get("variants", {}).get(variant, {}).get("methods", VARIANT_METHODS))
+
+
 def variant_overrides(profile: dict[str, Any], method: str, variant: str) -> dict[str, Any]:
-    """The hyper-parameter overrides of supplementary variant ``variant`` ("" = none) of BML/DML."""
+    """The hyper-parameter overrides of supplementary variant ``variant`` ("" = none) of ``method``."""
     if not variant:
         return {}
     variants = profile["train"].get("variants", {})
-    if method == "lf" or variant not in variants:
-        raise ValueError(f"variant {variant!r} of {method!r}: the profile's train.variants are {sorted(variants)} "
-                         "(for bml / dml)")
-    return dict(variants[variant])
+    if variant not in variants or method not in variant_methods(profile, variant):
+        raise ValueError(f"variant {variant!r} of {method!r}: the profile's train.variants are "
+                         + ", ".join(f"{v} (for {' / '.join(variant_methods(profile, v))})" for v in sorted(variants)))
+    return {k: v for k, v in variants[variant].items() if k != "methods"}
 
 
-def warm_start_step(profile: dict[str, Any], method: str) -> int | None | bool:
-    """False when ``method`` trains from scratch under ``profile``; else the step of the L_f run it starts from
-    (None: the L_f run's final weights)."""
-    hp = profile["train"][method]
-    if method == "lf" or not hp.get("init_from_lf", False):
+def warm_start_step(profile: dict[str, Any], method: str, variant: str = "") -> int | None | bool:
+    """False when ``method`` (with supplementary ``variant``) trains from scratch under ``profile``; else the step
+    of the L_f run it starts from (None: the L_f run's final weights)."""
+    hp = {**profile["train"][method], **variant_overrides(profile, method, variant)}
+    if not hp.get("init_from_lf", False) or (method == "lf" and not variant):
         return False
     return hp.get("init_step")
 
@@ -231,7 +238,7 @@ def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[st
     """
     prof = get_profile(profile) if isinstance(profile, str) else profile
     hp = {**prof["train"][method], **variant_overrides(prof, method, variant)}
-    warm = warm_start_step(prof, method) if warm_start else False
+    warm = warm_start_step(prof, method, variant) if warm_start else False
     init_from = None
     if warm is not False:
         if lf_run is None:
@@ -247,7 +254,8 @@ def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[st
                 **({"inner_rule": hp["inner_rule"]} if hp.get("inner_rule", "paper") != "paper" else {}),
                 **({"inner_floor": float(hp["inner_floor"])} if hp.get("inner_rule") == "adam" and "inner_floor" in hp
                    else {}),
-                **({"init_continue": True} if (warm not in (False, None) and hp.get("init_continue")) else {}))
+                **({"init_continue": True} if (warm not in (False, None) and hp.get("init_continue")) else {}),
+                **({"init_jitter": float(hp["init_jitter"])} if hp.get("init_jitter") else {}))
 
 
 def _portable(ctx: Context, data: dict[str, Any]) -> dict[str, Any]:

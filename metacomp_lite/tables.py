@@ -24,7 +24,7 @@ from .table import (CONDITION_TITLES, MARKS, MEAN_COL, METRIC_TITLES, REFERENCE_
                     reference_where, seed_note, stats, summary_text, unit_getter)
 
 __all__ = ["table_1", "table_2", "table_3", "table_4", "table_5", "table_supplementary", "build_tables",
-           "SUPPLEMENTARY_BASE", "SUPPLEMENTARY_VARIANTS", "CONTROL_ROW"]
+           "SUPPLEMENTARY_BASE", "SUPPLEMENTARY_VARIANTS", "CONTROL_ROW", "NULL_ROW", "noise_floor"]
 
 
 def _metric_table(store: pd.DataFrame, *, rows: list[str], paper: dict[str, dict[str, float]],
@@ -268,9 +268,29 @@ def table_5(store: pd.DataFrame, *, source: str = "kitti", target: str = "vkitti
 #: Rows of the supplementary table: Table I's methods, then the variants (experiments.VARIANT_TAGS: -FO first order,
 #: -SGD the paper's inner rule); a variant row is shown when the store has it.
 SUPPLEMENTARY_BASE = ["L_f", "L_f+OA", "BML", "BML+OA", "DML", "DML+OA"]
-SUPPLEMENTARY_VARIANTS = ["BML-FO", "BML-FO+OA", "DML-FO", "DML-FO+OA", "BML-SGD", "BML-SGD+OA", "DML-SGD",
+SUPPLEMENTARY_VARIANTS = ["L_f-NULL", "L_f-NULL+OA", "BML-FO", "BML-FO+OA", "DML-FO", "DML-FO+OA", "BML-SGD", "BML-SGD+OA", "DML-SGD",
                           "DML-SGD+OA"]
 CONTROL_ROW = "L_f+OA"
+#: the noise-floor control adapted as every row: L_f continued with a 1e-7 weight jitter (docs/decisions.md,
+#: "Noise-floor control")
+NULL_ROW = "L_f-NULL+OA"
+
+
+def noise_floor(table: Table, column: str = "RMSE") -> dict[str, Any]:
+    """The noise floor of a table with the null row (the supplementary table): the paired comparison
+    ``L_f-NULL+OA - L_f+OA`` (:func:`metacomp_lite.claims.compare`) and the floor it gives, the largest |difference|
+    its interval admits, ``max(|lo|, |hi|)``, absolute (units of ``column``) and relative to the control's mean
+    (``rel``, a fraction). Empty values (NaN) when the table has no null row."""
+    u = unit_getter(table)
+    null, control = u(NULL_ROW, column, ""), u(CONTROL_ROW, column, "")
+    cmp = C.compare(null, control, name_a=NULL_ROW, name_b=CONTROL_ROW)
+    floor = max(abs(cmp["lo"]), abs(cmp["hi"])) if np.isfinite(cmp["lo"]) and np.isfinite(cmp["hi"]) else math.nan
+    shared = null.index.intersection(control.index) if len(null) and len(control) else []
+    level = float(control.loc[shared].mean()) if len(shared) else math.nan
+    rel = floor / level if np.isfinite(floor) and level else math.nan
+    return {"floor": floor, "rel": rel, "column": column, "comparison": cmp,
+            "text": (f"noise floor ({column}): {cmp['text']} -> floor {floor:.1f} ({rel * 100:.2f} % of the control)"
+                     if np.isfinite(floor) else f"noise floor ({column}): {C.NA} (no {NULL_ROW} row)")}
 
 
 def table_supplementary(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitti",
@@ -299,18 +319,23 @@ def table_supplementary(store: pd.DataFrame, *, source: str = "vkitti2", target:
     table = Table(name="table_s1", title="Supplementary table S1", cells=cells_of(recs), numeric=long, display=display,
                   caption="")
     u = unit_getter(table)
-    lines = [C.compare(u(r, "RMSE", ""), u(CONTROL_ROW, "RMSE", ""), name_a=r, name_b=CONTROL_ROW)["text"]
+    nf = noise_floor(table)
+    floor = nf["floor"] if np.isfinite(nf["floor"]) else None
+    lines = [C.compare(u(r, "RMSE", ""), u(CONTROL_ROW, "RMSE", ""), name_a=r, name_b=CONTROL_ROW,
+                       floor=None if r == NULL_ROW else floor)["text"]
              for r in rows if r.endswith("+OA") and r != CONTROL_ROW]
     table.caption = (f"Supplementary table S1 — the meta-learning variants on Table I's setting (`{source}` at "
                      f"{pct(train_density)} -> `{target}`, native test density): -FO = first-order BML / DML (the "
                      "outer gradient at the adapted weights, no second-order term), -SGD = the paper's inner rule "
-                     "(SGD at alpha = 1e-7; the main rows use the adam rule, docs/decisions.md). On the CPU profiles L_f is the "
-                     "control: "
+                     "(SGD at alpha = 1e-7; the main rows use the adam rule, docs/decisions.md), -NULL = the noise-floor "
+                     "control (L_f continued from the same checkpoint with its weights jittered by 1e-7, relative: "
+                     "a difference to L_f made of training noise alone). On the CPU profiles L_f is the control: "
                      "meta-training continues its checkpoint (weights, Adam state, batches), so every row made the "
                      "same number of updates from the same start. RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
                      + seed_note(long, used))
-    table.summary = ("RMSE of each OA row against the control L_f+OA, paired over (video, seed), 95 % bootstrap CI "
-                     "(holds = lower than the control): " + "; ".join(lines) + ".") if lines else ""
+    table.summary = ("RMSE of each OA row against the control L_f+OA, paired over (video, seed), 95 % interval over "
+                     "the seeds (the trained models; holds = lower than the control by more than the noise floor, the "
+                     "largest difference the null row's interval admits): " + "; ".join(lines) + ".") if lines else ""
     return table
 
 

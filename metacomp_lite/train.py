@@ -160,6 +160,17 @@ def _run_config(**kw: Any) -> dict[str, Any]:
     return cfg
 
 
+def jitter_weights(model: torch.nn.Module, scale: float, *, seed: int) -> None:
+    """Add ``p * scale * z`` to every parameter ``p`` of ``model`` in place, z ~ N(0, 1) per element, drawn on the
+    CPU from a generator seeded by ``seed`` alone (the same draws on every device and rank); zeros stay zero. In
+    float32 a relative change of 1e-7 is about one unit in the last place: the smallest perturbation there is."""
+    gen = torch.Generator().manual_seed(int(seed) + 7919)
+    with torch.no_grad():
+        for p in model.parameters():
+            z = torch.randn(p.shape, generator=gen, dtype=torch.float32)
+            p.add_(p * (float(scale) * z.to(device=p.device, dtype=p.dtype)))
+
+
 def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, model_config: dict[str, Any],
           steps: int | None = None, epochs: int | None = None, batch_size: int = 4,
           lr: float = DEF.BASELINE_LR, alpha: float = DEF.META_ALPHA, first_order: bool = False,
@@ -168,7 +179,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
           loss_kwargs: dict[str, Any] | None = None, progress: bool = True,
           stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None,
           amp: bool | str = False, augment: dict[str, float] | None = None,
-          inner_rule: str = "paper", inner_floor: float = DEF.INNER_FLOOR, init_continue: bool = False) -> Path:
+          inner_rule: str = "paper", inner_floor: float = DEF.INNER_FLOOR, init_continue: bool = False,
+          init_jitter: float = 0.0) -> Path:
     """Train one model and return its run folder.
 
     Args:
@@ -203,6 +215,10 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             of the run it came from, and the run ends at step N + ``steps``. Meta-training warm-started this way
             is compared with the L_f run itself on the same batches and optimiser state (docs/decisions.md, "Fair
             controls"). In ``config.json`` only when on.
+        init_jitter: multiply every initial weight (after ``init_from`` / ``init_continue``, or the seeded
+            initialisation) by ``1 + init_jitter * z``, z ~ N(0, 1) drawn from ``seed`` alone: the noise-floor
+            control (docs/decisions.md, "Noise-floor control"; 1e-7, far below one step's change). 0: off, and not
+            in ``config.json``.
         loss_kwargs: loss weights (w_sd, w_ph, w_sm, w_csd, w_cph, lam) overriding the paper's defaults.
         progress: show a tqdm bar with the loss and the ETA.
         stop_after: stop (without finishing) after this many steps of this call — for tests of resume.
@@ -251,6 +267,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         if not init_from:
             raise ValueError("init_continue continues a checkpoint: give init_from=<run>/checkpoints/step-N")
         config["init_continue"] = True
+    if init_jitter:  # likewise only when on
+        config["init_jitter"] = float(init_jitter)
     if augment:  # likewise only when on
         config["augment"] = {k: float(v) for k, v in sorted(dict(augment).items())}
     if keep_steps:
@@ -278,6 +296,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             group["lr"] = lr
     elif init_from:
         model.load_state_dict(checkpoint.load_weights(Path(init_from) / "model.safetensors", map_location=dev))
+    if init_jitter:
+        jitter_weights(model, init_jitter, seed=seed)
     model.train()
     total = offset + (steps if steps is not None else (epochs or 1) * per_epoch)
     # fp16 only: a GradScaler starting at 1 (the unscaled gradients are already near fp16's range; it halves

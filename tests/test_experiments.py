@@ -64,7 +64,12 @@ def test_context_shifts_both_seed_lists():
     assert {c["seed"] for c in X.cells_table_1(quick, references=False)} == {5, 6, 7}
     assert {c["seed"] for c in X.cells_table_2(quick, references=False)} == {5}
     assert {c["seed"] for c in X.cells_supplementary(quick)} == {5, 6, 7}
-    assert {c["variant"] for c in X.cells_supplementary(quick)} == {"fo"}
+    assert {c["variant"] for c in X.cells_supplementary(quick)} == {"fo", "null"}
+    # each variant applies to its methods: first order to BML and DML, the noise-floor control to L_f
+    assert {(c["variant"], c["method"]) for c in X.cells_supplementary(quick)} == {
+        ("fo", "bml"), ("fo", "dml"), ("null", "lf")}
+    with pytest.raises(ValueError, match="null .for lf"):
+        X.run_spec(quick, method="bml", variant="null")
 
 
 def test_a_cell_is_cached_only_with_its_frames(tmp_path):

@@ -56,3 +56,34 @@ def test_meta_run_continues_the_adam_state_at_the_meta_rate(smoke_worlds, tmp_pa
     assert {int(s["step"]) for s in opt.state_dict()["state"].values()} == {3}  # 2 of L_f + 1 of DML
     with pytest.raises(ValueError, match="init_continue"):
         train(method="dml", out_dir=tmp_path / "bad", steps=1, init_continue=True, **kw)
+
+
+def test_the_noise_floor_control_is_the_continued_run_with_its_weights_moved_by_one_rounding(smoke_worlds, tmp_path):
+    """The null row: L_f continued from the same checkpoint with ``init_jitter=1e-7``. Its starting weights are
+    the checkpoint's moved by about 1e-7 relative (zeros stay zero); it is a different run (config, hash) that
+    ends near, but not at, the uninterrupted L_f."""
+    from metacomp_lite.train import jitter_weights
+    torch.manual_seed(0)
+    model = build_model(**{**TINY_MODEL, "use_coarse": True})
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    jitter_weights(model, 1e-7, seed=3)
+    after = model.state_dict()
+    rel = max(float(((after[k] - before[k]).abs() / before[k].abs().clamp_min(1e-30)).max()) for k in before
+              if before[k].is_floating_point())
+    assert 0 < rel < 1e-6  # moved, by a few 1e-7 at most (|z| < 5 and float32 rounding)
+    assert all(torch.equal(after[k][before[k] == 0], before[k][before[k] == 0]) for k in before)
+    torch.manual_seed(0)
+    again = build_model(**{**TINY_MODEL, "use_coarse": True})
+    torch.manual_seed(123)  # the global generator plays no part in the draws
+    jitter_weights(again, 1e-7, seed=3)
+    assert all(torch.equal(again.state_dict()[k], after[k]) for k in after)  # drawn from the seed alone
+
+    kw = _kw(smoke_worlds)
+    full = train(method="lf", out_dir=tmp_path / "full", steps=4, keep_steps=(2,), **kw)
+    ckpt = str(full / "checkpoints" / "step-0000002")
+    null = train(method="lf", out_dir=tmp_path / "null", steps=2, init_from=ckpt, init_continue=True, init_jitter=1e-7,
+                 **kw)
+    a, b = _weights(full), _weights(null)
+    assert not all(torch.equal(a[k], b[k]) for k in a)
+    assert max(float((a[k] - b[k]).abs().max()) for k in a) < 1e-3  # a rounding apart, not a different model
+    assert atomic.read_json(null / "config.json")["init_jitter"] == 1e-7

@@ -398,3 +398,32 @@ def test_transcription_matches_the_paper_text():
     ours += [[P.TABLE_5[r][c] for c in P.CONDITIONS] + [P.TABLE_5_MEAN[r], P.TABLE_5_STD[r]] for r in P.TABLE_5_ROWS]
     assert printed == ours
     assert P.frame(3).shape == (16, 3) and P.frame(5).shape == (4, 8)
+
+
+def test_a_lead_within_the_noise_floor_of_the_null_row_is_a_tie():
+    """Three seeds; DML+OA 2 mm below BML+OA (and 6 below DML) on every unit, point intervals below 0: claim 4 holds.
+    Add the noise-floor control (L_f-NULL+OA: L_f continued with a 1e-7 weight jitter) whose per-seed differences
+    to L_f+OA are +3, -3, +1.5 mm: its t interval over the seeds admits 8.3 mm, and claim 4 becomes a tie decided by
+    the noise floor. Comparisons within one model (X+OA against X) keep no floor."""
+    from scipy import stats
+    from metacomp_lite import tables as TB
+    from metacomp_lite.paper_claims import noise_floors
+
+    rows = [row(lab, v, seed=s) for s in range(3) for lab, v in {**T1, "DML": 1484.0, "DML+OA": 1478.0}.items()]
+    c = R.claims(store(rows), real=False)
+    assert claim(c, "4")["verdict"] == "holds" and "noise floor" not in claim(c, "4")["evidence"]
+    null = []
+    for s, off in enumerate((3.0, -3.0, 1.5)):
+        r = row("L_f+OA", 1490.0 + off, seed=s)
+        null.append({**r, "label": TB.NULL_ROW, "key": r["key"] + "-null"})
+    c = R.claims(store(rows + null), real=False)
+    d = np.array([3.0, -3.0, 1.5])
+    half = stats.t.ppf(0.975, 2) * d.std(ddof=1) / np.sqrt(3)
+    floor = max(abs(d.mean() - half), abs(d.mean() + half))
+    nf = noise_floors(TB.build_tables(store(rows + null), real=False))["RMSE"]
+    assert nf["floor"] == pytest.approx(floor) and nf["rel"] == pytest.approx(floor / 1490.0)
+    assert claim(c, "4")["verdict"] == "tie"
+    assert "within the noise floor" in claim(c, "4")["evidence"]
+    assert f"noise floor {floor / 1490.0 * 1480.0:.1f}" in claim(c, "4")["evidence"]  # scaled to BML+OA's level
+    # claim 1 pairs X with X+OA (one model): no floor, the OA gains of 10 mm and more still hold
+    assert claim(c, "1")["verdict"] == "holds" and "noise floor" not in claim(c, "1")["evidence"]
