@@ -1,4 +1,4 @@
-"""The claims of the paper's Sec. IV, checked on the built tables: decided on our numbers by paired bootstrap CIs
+"""The claims of the paper's Sec. IV, checked on the built tables: decided on our numbers by paired intervals
 (the statistics of :mod:`metacomp_lite.claims`) and checked strictly on the paper's printed numbers.
 
 Units as the tables: RMSE and MAE in mm, iRMSE and iMAE in 1/km.
@@ -17,7 +17,8 @@ from . import paper_numbers as P
 from .table import CONDITION_TITLES, MEAN_COL, METRIC_TITLES, MISSING, STD_COL, Table, UnitGetter, fmt, unit_getter
 from .tables import build_tables, noise_floor
 
-__all__ = ["claims", "claims_from_tables", "claims_frame", "verdict_text", "NOT_ENOUGH_CELLS"]
+__all__ = ["claims", "claims_from_tables", "claims_frame", "verdict_text", "noise_floors", "power_analysis",
+           "NOT_ENOUGH_CELLS"]
 
 #: The ``paper`` verdict of :func:`claims_frame` where a claim's cells are missing.
 NOT_ENOUGH_CELLS = "n/a (not enough cells)"
@@ -259,6 +260,46 @@ def noise_floors(tables: Mapping[str, Table]) -> dict[str, dict[str, Any]]:
     return {} if t is None else {METRIC_TITLES[m]: noise_floor(t, METRIC_TITLES[m]) for m in P.METRICS}
 
 
+#: the designs (seeds x videos) for which :func:`power_analysis` states the smallest detectable effect
+POWER_DESIGNS = ((3, 4), (5, 4), (8, 4), (3, 8), (5, 2), (8, 2))
+#: the comparisons of the power analysis: each OA row of the supplementary table against the control
+POWER_ROWS = ("L_f-NULL+OA", "BML+OA", "DML+OA", "BML-FO+OA", "DML-FO+OA")
+
+
+def power_analysis(tables: Mapping[str, Table], *, rows: tuple[str, ...] = POWER_ROWS,
+                   designs: tuple[tuple[int, int], ...] = POWER_DESIGNS, column: str = "RMSE") -> pd.DataFrame:
+    """Variance components of the paired differences ``row - L_f+OA`` on the supplementary table (seed = trained
+    model, video within seed; :func:`metacomp_lite.claims.variance_components`) and, for each design (seeds x
+    videos), the smallest mean difference the seed-level interval detects at 95 % with 80 % power
+    (:func:`metacomp_lite.claims.detectable_effect`), in mm and in % of the control. Frames enter through the video
+    component (a video's value is the mean of its frames). One row per comparison; empty without the table."""
+    from .tables import CONTROL_ROW  # noqa: PLC0415
+    t = tables.get("table_s1")
+    recs = []
+    if t is None:
+        return pd.DataFrame()
+    u = unit_getter(t)
+    control = u(CONTROL_ROW, column, "")
+    for r in rows:
+        a = u(r, column, "")
+        shared = a.index.intersection(control.index) if len(a) and len(control) else []
+        if not len(shared):
+            continue
+        d = a.loc[shared] - control.loc[shared]
+        vc = C.variance_components(d)
+        level = float(control.loc[shared].mean())
+        rec = {"comparison": f"{r} - {CONTROL_ROW}", "diff": float(d.mean()), "seeds": vc["seeds"],
+               "videos": vc["videos"], "sd_seed": math.sqrt(vc["seed"]) if np.isfinite(vc["seed"]) else math.nan,
+               "sd_video": math.sqrt(vc["video"]) if np.isfinite(vc["video"]) else math.nan}
+        for ns, nv in designs:
+            eff = (C.detectable_effect(vc["seed"], vc["video"], n_seeds=ns, n_videos=nv)
+                   if np.isfinite(vc["seed"]) and np.isfinite(vc["video"]) else math.nan)
+            rec[f"detectable {ns}x{nv} (mm)"] = eff
+            rec[f"detectable {ns}x{nv} (%)"] = eff / level * 100 if level else math.nan
+        recs.append(rec)
+    return pd.DataFrame(recs)
+
+
 def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> list[dict[str, Any]]:
     """The claims of the paper's Sec. IV checked on built tables (see :func:`claims`)."""
     metric_cols = [METRIC_TITLES[m] for m in P.METRICS]
@@ -314,7 +355,8 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> lis
 
 
 def claims(store: pd.DataFrame, *, real: bool = True) -> list[dict[str, Any]]:
-    """The paper's Sec. IV conclusions, each decided on our numbers by paired bootstrap CIs, and checked on the
+    """The paper's Sec. IV conclusions, each decided on our numbers by paired intervals over the seeds and the noise
+    floor of the null row (:mod:`metacomp_lite.claims`), and checked on the
     paper's own numbers.
 
     Claims (RMSE unless said): 1 OA helps every method (Table I, five pairs); 2 meta-learning gains more from

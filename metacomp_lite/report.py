@@ -17,7 +17,8 @@ import pandas as pd
 
 from . import atomic
 from . import claims as C
-from .paper_claims import claims, claims_frame, claims_from_tables, verdict_text  # noqa: F401
+from .paper_claims import (claims, claims_frame, claims_from_tables, noise_floors, power_analysis,  # noqa: F401
+                           verdict_text)
 from .store import REFERENCE_SOURCE, normalise_store  # noqa: F401
 from .table import (COARSE_REFERENCE_ROWS, CONDITION_TITLES, FILL_REFERENCE_ROWS, MEAN_COL, METRIC_TITLES,  # noqa: F401
                     MISSING, REFERENCE_NAMES, REFERENCE_ROWS, STD_COL, Table)
@@ -27,6 +28,13 @@ from .tables import (CONTROL_ROW, SUPPLEMENTARY_BASE, SUPPLEMENTARY_VARIANTS, bu
 __all__ = ["MISSING", "REFERENCE_ROWS", "FILL_REFERENCE_ROWS", "COARSE_REFERENCE_ROWS", "Table", "normalise_store",
            "table_1", "table_2", "table_3", "table_4", "table_5", "build_tables", "claims", "claims_from_tables",
            "claims_frame", "write_tables", "write_readme"]
+
+
+#: how a claim is decided, as the claims file and the README say it (metacomp_lite/claims.py)
+CLAIM_RULE = ("paired differences with a 95 % interval over the seeds (the trained models: a Student-t interval of "
+              "the per-seed paired means; one seed: the videos of that one model, which does not cover training "
+              "noise); a comparison of two different trained models must also exceed the noise floor of the null "
+              "row (L_f continued with a 1e-7 weight jitter)")
 
 
 def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike) -> dict[str, Any]:
@@ -56,13 +64,39 @@ def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike) -> dict[str, A
     md = cf[["id", "claim", "table", "ours", "evidence", "paper", "paper_evidence"]].to_markdown(
         index=False, disable_numparse=True)
     n = C.counts(claim_list)
-    head = ("**Claims of Sec. IV**, decided on our numbers by paired differences with 95 % bootstrap CIs over "
-            "(video, seed) (holds: the CI is below 0; fails: above 0; tie: it contains 0; "
+    head = ("**Claims of Sec. IV**, decided on our numbers by " + CLAIM_RULE + " (holds: the interval is below 0 and "
+            "the effect beyond the floor; fails: above 0 and beyond the floor; tie: otherwise, with the smallest detectable effect; "
             f"metacomp_lite/claims.py), and checked strictly on the paper's printed numbers. Ours: {n['holds']} hold, "
             f"{n['fails']} fail, {n['tie']} tie, {n['n/a']} n/a of {len(claim_list)}.\n\n")
+    floors = noise_floors(tables)
+    if floors:
+        head += "Noise floors (the null row against the control): " + "; ".join(
+            nf["text"] for nf in floors.values()) + "\n\n"
     atomic.write_text(out / "claims.md", head + md + "\n")
     files += [out / "claims.csv", out / "claims.md"]
+    power = power_analysis(tables)
+    if len(power):
+        atomic.write_text(out / "power.csv", power.to_csv(index=False))
+        files.append(out / "power.csv")
     return {"tables": tables, "claims": claim_list, "files": files}
+
+
+def _floor_lines(tables: Mapping[str, Any]) -> list[str]:
+    """The README's lines on the noise floor and the power of the design (none without the supplementary table)."""
+    floors = noise_floors(tables) if "table_s1" in tables else {}
+    if not floors or not any(math.isfinite(nf["floor"]) for nf in floors.values()):
+        return []
+    out = ["**Noise floor** (the null row L_f-NULL+OA against the control L_f+OA): "
+           + "; ".join(nf["text"] for nf in floors.values()) + ".", ""]
+    power = power_analysis(tables)
+    if len(power):
+        cols = ["comparison", "diff", "seeds", "videos", "sd_seed", "sd_video"] + [
+            c for c in power.columns if c.endswith("(%)")]
+        out += ["**Power** ([power.csv](power.csv)): the paired differences' standard deviation between trained models "
+                "(`sd_seed`) and between videos of one model (`sd_video`), mm, and the smallest RMSE difference (% of "
+                "the control) that the seed-level interval detects at 95 % with 80 % power, per design (seeds x "
+                "videos):", "", power[cols].to_markdown(index=False, floatfmt=".2f"), ""]
+    return out
 
 
 def _provenance_line(provenance: Mapping[str, Any] | str | None) -> str:
@@ -109,10 +143,12 @@ def write_readme(out_dir: str | os.PathLike, tables: Mapping[str, Any], claims: 
         lacking = f", {count['n/a']} lack cells" if count["n/a"] else ""
         lines += ["## Claims of Sec. IV", "",
                   f"On our numbers **{count['holds']} of {n} claims hold, {count['fails']} fail and {count['tie']} "
-                  f"tie**{lacking}: each claim is decided by "
-                  "paired differences with a 95 % bootstrap CI over (video, seed) (holds: below 0; fails: above 0; "
-                  "tie: the CI contains 0; a rank is decided the same way). On the paper's own numbers (strict "
+                  f"tie**{lacking}: each claim is decided by " + CLAIM_RULE
+                  + " (holds: the interval below 0 and the effect beyond the floor; fails: above 0 and beyond "
+                  "the floor; tie: otherwise; a rank is decided the same way; docs/decisions.md, \"Claims decided by "
+                  "statistics\"). On the paper's own numbers (strict "
                   f"comparisons, no CI) {paper} of {n} hold.", "",
+                  *_floor_lines(tables),
                   "| id | claim | table | ours | evidence (ours: difference [95 % CI]) | paper |",
                   "|---|---|---|---|---|---|"]
         for c, v in zip(claims, verdicts):

@@ -300,7 +300,7 @@ def table_supplementary(store: pd.DataFrame, *, source: str = "vkitti2", target:
     Rows: L_f ... DML+OA (Table I's) and the variants in the store (``-FO``: first-order BML/DML; ``-SGD``: the
     paper's inner rule, SGD at 1e-7). The summary gives, for every OA row, the paired difference to the control
     ``L_f+OA`` (L_f continued on the same batches from the same checkpoint and optimiser state, then adapted the
-    same way) with its 95 % bootstrap CI over (video, seed) (:mod:`metacomp_lite.claims`).
+    same way) with its 95 % interval over the seeds, and the noise-floor control ``L_f-NULL`` (:func:`noise_floor`).
     """
     df = index_store(store)
     where = dict(source=source, target=target, train_density=train_density, test_density=None, condition="")

@@ -75,7 +75,8 @@ t1_real.display
 #
 # BML and DML continue the L_f run's checkpoint (its weights, Adam state and batches), so the L_f row made the same
 # number of updates from the same start: it is their control. The supplementary table adds first-order BML / DML;
-# its summary gives each OA row's paired difference to L_f+OA with a 95 % bootstrap CI over (video, seed).
+# its summary gives each OA row's paired difference to L_f+OA with a 95 % interval over the seeds (the trained models),
+# beside the noise-floor control L_f-NULL (L_f continued with a 1e-7 weight jitter: training noise alone).
 
 # %%
 supplementary = report.table_supplementary(X.read_store(ctx))

@@ -427,3 +427,26 @@ def test_a_lead_within_the_noise_floor_of_the_null_row_is_a_tie():
     assert f"noise floor {floor / 1490.0 * 1480.0:.1f}" in claim(c, "4")["evidence"]  # scaled to BML+OA's level
     # claim 1 pairs X with X+OA (one model): no floor, the OA gains of 10 mm and more still hold
     assert claim(c, "1")["verdict"] == "holds" and "noise floor" not in claim(c, "1")["evidence"]
+
+
+def test_the_noise_floor_and_the_power_of_the_design_are_written_beside_the_claims(tmp_path):
+    from metacomp_lite import tables as TB
+
+    rows = [row(lab, v, seed=s) for s in range(3) for lab, v in {**T1, "DML+OA": 1460.0}.items()]
+    for s, off in enumerate((3.0, -3.0, 1.5)):
+        r = row("L_f+OA", 1490.0 + off, seed=s)
+        rows.append({**r, "label": TB.NULL_ROW, "key": r["key"] + "-null"})
+        r = row("L_f+OA", 1480.0 - s, seed=s)  # BML+OA of the supplementary table: 10, 11, 12 mm below
+        rows.append({**r, "label": "BML+OA", "method": "bml", "key": r["key"] + "-bml"})
+    st = store(rows)
+    R.write_tables(st, tmp_path)
+    assert "Noise floors (the null row against the control)" in (tmp_path / "claims.md").read_text()
+    power = pd.read_csv(tmp_path / "power.csv")
+    null = power.set_index("comparison").loc[f"{TB.NULL_ROW} - L_f+OA"]
+    # every video of a seed carries (almost: the videos' values differ by <= 0.3 %) the same offset here: the
+    # variance is between the models
+    assert null["sd_seed"] == pytest.approx(np.std([3.0, -3.0, 1.5], ddof=1), rel=1e-2)
+    assert null["sd_video"] < 0.01
+    assert null["detectable 8x4 (mm)"] < null["detectable 3x8 (mm)"]  # seeds buy resolution, videos do not
+    readme = R.write_readme(tmp_path, TB.build_tables(st, real=False), R.claims(st, real=False), {}).read_text()
+    assert "**Noise floor**" in readme and "**Power**" in readme and "detectable 3x4 (%)" in readme
