@@ -12,10 +12,12 @@ OUT     ?= results/$(PROFILE)
 # Tests run single-threaded-deterministic; keep BLAS from oversubscribing the 2 cores.
 export PYTHONHASHSEED := 0
 
-.PHONY: setup test test-fast reproduce notebooks bench lock clean help
+.PHONY: setup test test-fast reproduce meta-budget rerun-check notebooks bench lock clean help
 
 help:
 	@echo "make reproduce   - set up .venv, run notebooks 01-09 at PROFILE=$(PROFILE), regenerate paper_figures/"
+	@echo "make meta-budget - after make reproduce: notebook 10 (meta-training's share), then 09 again"
+	@echo "make rerun-check - PROFILE twice, the default CPU kernels against RERUN_ENV's; which verdicts change"
 	@echo "make test        - set up .venv, run the unit tests and the papermill smoke runs"
 	@echo "make test-fast   - unit tests only (no notebooks)"
 	@echo "make bench       - speed/memory benchmarks -> benchmarks/results/*.json"
@@ -40,6 +42,21 @@ test-fast: setup
 
 reproduce: setup
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(OUT) --figures paper_figures
+
+meta-budget: setup
+	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(OUT) --figures paper_figures \
+		--notebooks 10_meta_budget 09_paper_tables_and_figures
+
+# Another machine's round-off on this one: torch's kernels below the CPU's best (on an AVX-512 CPU use
+# RERUN_ENV="ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2"); the fast tests run under it too.
+RERUN_ENV ?= ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41
+rerun-check: setup
+	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a \
+		--figures results/$(PROFILE)-kernels-a/paper_figures
+	env $(RERUN_ENV) $(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-b \
+		--figures results/$(PROFILE)-kernels-b/paper_figures
+	env $(RERUN_ENV) $(PY) -m pytest -q -m "not notebooks"
+	$(PY) scripts/rerun_check.py results/$(PROFILE)-kernels-a results/$(PROFILE)-kernels-b --out results/rerun_check
 
 notebooks: setup
 	$(VENV)/bin/jupytext --update --to ipynb notebooks/[0-9]*.py

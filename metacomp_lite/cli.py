@@ -15,7 +15,7 @@ imports ``data_prep`` (the renderer and converter are not part of the model pack
 One resolver, one protocol: ``train`` resolves (profile, method, data, seed) to the arguments of ``train()`` with
 :func:`metacomp_lite.experiments.train_arguments` and reads the data as the grid does
 (:func:`~metacomp_lite.experiments.source_spec`: the kitti and void *train* splits, vkitti2 at ``--density``), so
-``metacomp train --method dml --profile quick`` is the notebooks' DML (warm-started from step 260 of an L_f run).
+``metacomp train --method dml --profile quick`` is the notebooks' DML (warm-started from step 180 of an L_f run).
 ``adapt --target`` reads the target videos as the tables do (:func:`~metacomp_lite.experiments.target_spec`).
 
 ``train`` and ``adapt`` also run under torchrun (docs/distributed.md), e.g.

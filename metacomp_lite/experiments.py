@@ -157,6 +157,31 @@ def cells_supplementary(ctx: Context, *, seeds: list[int] | None = None,
             for oa in (False, True)]
 
 
+#: the meta-budget curve's variants, in order of meta-training's share of the updates ("" = the profile's own share)
+META_BUDGET_VARIANTS = ("share13", "", "share100")
+
+
+def meta_share(ctx: Context, variant: str = "") -> float:
+    """The fraction of a run's updates that meta-training makes under ``variant`` ("" = the profile's BML/DML)."""
+    hp = {**ctx.profile["train"]["bml"], **variant_overrides(ctx.profile, "bml", variant)}
+    total = ctx.profile["train"]["lf"]["steps"]
+    if not hp.get("init_from_lf") or not total:
+        return 1.0
+    return float(hp["steps"]) / float(total)
+
+
+def cells_meta_budget(ctx: Context, *, seeds: list[int] | None = None,
+                      variants: tuple[str, ...] = META_BUDGET_VARIANTS) -> list[dict[str, Any]]:
+    """The meta-budget curve (notebook 10): BML+OA and DML+OA with meta-training making each share of the updates
+    (``variants``, :data:`META_BUDGET_VARIANTS`: 13 %, the profile's share, 100 %), and their control L_f+OA, in
+    Table I's setting at every seed of Table I. Every share continues the same L_f run (or, at 100 %, trains from
+    scratch for as many updates), so L_f+OA is the control of each."""
+    where = dict(use_coarse=True, oa=True, source="vkitti2", train_density=TRAIN_DENSITY, target="kitti")
+    seeds = _seeds(ctx, seeds)
+    return ([dict(method="lf", seed=s, **where) for s in seeds]
+            + [dict(method=m, seed=s, variant=v, **where) for s in seeds for v in variants for m in ("bml", "dml")])
+
+
 def run_supplementary(ctx: Context, **kw: Any) -> pd.DataFrame:
     """Evaluate every cell of the supplementary table; see :func:`cells_supplementary`."""
     return evaluate_cells(ctx, cells_supplementary(ctx, **kw))

@@ -56,6 +56,11 @@ FIGURE_TEXT = {
     "figure_online": "Online adaptation on a target video (paper Fig. 3, Eq. 7): each frame is scored first, then "
                      "PoseNet gives T_t, CoarseNet is updated by L_c and DepthNet and PoseNet by L_f (gamma); the "
                      "model is reset to the pre-trained weights at the start of every video.",
+    "figure_meta_budget": "Meta-learning's budget (notebook 10, not in the paper): BML+OA - L_f+OA and DML+OA - L_f+OA "
+                          "in RMSE (mm) at three shares of the same updates made by meta-training (13 %, the "
+                          "profile's, 100 %), with the interval over the seeds; the grey band is the noise floor of "
+                          "the null row. Below 0: better than the control ([figure_meta_budget.csv]"
+                          "(figure_meta_budget.csv)).",
     "figure_4": "Qualitative comparison (paper Fig. 4): RGB image and the depth predicted by L_f, L_f+OA, BML+OA "
                 "and DML+OA on the same frames; one colour scale per row (metres).",
     "figure_5": "RMSE (mm) against the adaptation step on a short target video (paper Fig. 5): (a) L_f with and "

@@ -38,6 +38,10 @@ NOTEBOOKS = [
     "08_appearance",
     "09_paper_tables_and_figures",
 ]
+#: notebooks outside ``make reproduce`` (their cost is in the README): ``make meta-budget`` runs 10 after the main job,
+#: then 09 again so that the README shows its figure
+EXTRA_NOTEBOOKS = ["10_meta_budget"]
+ALL_NOTEBOOKS = NOTEBOOKS + EXTRA_NOTEBOOKS
 
 
 class NotebookFailed(RuntimeError):

@@ -40,7 +40,7 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
            epochs_lf: int | None = None, epochs_meta: int | None = None, ckpt_every: int = 50,
            warm_start: int | None = None, curve_every: int | None = None,
            augment: dict[str, float] | None = None, inner_rule: str = D.INNER_RULE,
-           inner_floor: float = D.INNER_FLOOR) -> dict[str, Any]:
+           inner_floor: float = D.INNER_FLOOR, budget: dict[str, int | None] | None = None) -> dict[str, Any]:
     """Training hyper-parameters of the three methods (baseline L_f, BML, DML).
 
     ``warm_start=N``: meta-training starts from step N of the L_f run of the same cell, and the L_f run lasts
@@ -55,6 +55,9 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
     With ``warm_start``, meta-training *continues* the L_f run's checkpoint (``init_continue``: its Adam state, its
     step count, hence the same batches and augmentation draws as L_f's steps N + 1 ... N + steps_meta), so the L_f
     row is the control of BML/DML: same warm start, optimiser state, batches and number of updates.
+    ``budget``: the meta-budget variants (notebook 10's curve), ``{name: N}``: BML/DML continue the L_f run's step
+    N for the rest of its steps (N = None: meta-training from scratch for all of them), against the same control;
+    the L_f run keeps those checkpoints too.
     ``variants``: supplementary runs (:func:`metacomp_lite.experiments.run_spec`'s ``variant``), each a set of
     overrides of the method's hyper-parameters: ``fo`` first order, ``paper`` the paper's inner rule (BML/DML);
     ``null`` the noise-floor control (L_f continued from the meta runs' checkpoint with its weights jittered by
@@ -65,6 +68,7 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
     lf = {"steps": total_lf, "epochs": epochs_lf, "batch_size": batch, "lr": lr, "ckpt_every": ckpt_every}
     keep = set([warm_start] if warm_start else []) | set(range(curve_every, total_lf + 1, curve_every)
                                                           if curve_every else [])
+    keep |= {n for n in (budget or {}).values() if n}
     if keep:
         lf["keep_steps"] = sorted(keep)
     meta = {"steps": steps_meta, "epochs": epochs_meta, "batch_size": batch, "lr": meta_lr, "alpha": alpha,
@@ -79,6 +83,9 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
                 "null": {"methods": ["lf"], "init_jitter": D.NULL_JITTER,
                          **({"init_from_lf": True, "init_step": warm_start, "init_continue": True,
                              "steps": steps_meta, "keep_steps": []} if warm_start else {})}}
+    for name, n in (budget or {}).items():  # the meta-budget curve: another share of the same 300 updates
+        variants[name] = ({"init_step": n, "steps": total_lf - n} if n else
+                          {"init_from_lf": False, "init_continue": False, "init_step": None, "steps": total_lf})
     return {"lf": lf, "bml": dict(meta), "dml": dict(meta), "variants": variants}
 
 
@@ -96,7 +103,7 @@ PROFILES: dict[str, dict[str, Any]] = {
             "kitti_real_downscale": 2,  # the committed 64x224 real sample read at 32x112
         },
         "train": _train(2, 2, 2, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=2, warm_start=2, curve_every=2,
-                        augment=_AUGMENT),
+                        augment=_AUGMENT, budget={"share13": 3, "share100": None}),
         "curve": {"max_frames": 4},
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": 6},
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
@@ -121,9 +128,11 @@ PROFILES: dict[str, dict[str, Any]] = {
         },
         # alpha = gamma = 1e-3: the "adam" inner rule takes the online step (docs/decisions.md, "Inner update rule");
         # lr = beta = 1e-3 (the paper's ratio beta = baseline lr, at the rate that trains in 300 steps).
-        # 260 + 40: every method makes 300 updates; BML/DML continue L_f's step 260 (optimiser state and batches).
-        "train": _train(260, 40, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, warm_start=260, curve_every=50,
-                        augment=_AUGMENT),
+        # 180 + 120: every method makes 300 updates; BML/DML continue L_f's step 180 (optimiser state and batches), so
+        # meta-training makes 40 % of them (the paper: 10 meta epochs beside 15 baseline ones; docs/decisions.md,
+        # "Meta-learning's share"); the meta-budget curve adds 13 % (step 260) and 100 % (from scratch)
+        "train": _train(180, 120, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, warm_start=180, curve_every=50,
+                        augment=_AUGMENT, budget={"share13": 260, "share100": None}),
         "curve": {"max_frames": 24},  # notebook 02's learning curve: frames per video scored at each kept step
         # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md). Re-measured with
         # the competent model of issue 12: RMSE / MAE 2661 / 1062 mm without OA; 2661 / 1062, 2661 / 1061,
@@ -134,8 +143,9 @@ PROFILES: dict[str, dict[str, Any]] = {
         # and a mismatched test density both ways), to pay for Table I's three seeds within 45 minutes (issue 13 item 5:
         # the 10 % training column cost ~5 min of 48); the full profile keeps the paper's grid
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
-        # first-order BML / DML and the noise-floor control beside Table I (every seed)
-        "supplementary": ["fo", "null"],
+        # the noise-floor control beside Table I (every seed); the first-order variants run in the full profile: their
+        # 2 x 3 runs and 12 cells paid for meta-training's larger share (docs/decisions.md, "Meta-learning's share")
+        "supplementary": ["null"],
     },
     "full": {
         "seeds": [0, 1, 2],
@@ -149,8 +159,8 @@ PROFILES: dict[str, dict[str, Any]] = {
             "void": {"height": 96, "width": 128, "sequences": {"train": [100] * 4, "test": [60, 60]}},
             "kitti_real_downscale": 1,
         },
-        "train": _train(3000, 500, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=3000,
-                        curve_every=500, augment=_AUGMENT),
+        "train": _train(2100, 1400, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=2100,
+                        curve_every=500, augment=_AUGMENT, budget={"share13": 3045, "share100": None}),
         "curve": {"max_frames": 40},
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],

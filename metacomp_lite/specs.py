@@ -30,7 +30,7 @@ REAL_KITTI_SAMPLE = REPO_ROOT / "data" / "kitti_snippet"
 
 
 #: Row-name suffixes of the supplementary variants (profile ``train.variants``): ``BML-FO``, ``DML-SGD+OA`` ...
-VARIANT_TAGS = {"fo": "FO", "paper": "SGD", "null": "NULL"}
+VARIANT_TAGS = {"fo": "FO", "paper": "SGD", "null": "NULL", "share13": "13%", "share100": "100%"}
 #: the methods a variant applies to when the profile's variant does not say (``methods``)
 VARIANT_METHODS = ("bml", "dml")
 

@@ -383,6 +383,9 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
             paths[name] = str(out / name)
             if show:
                 show_figure(fig)
+    from .meta_budget import FIGURE_NAME  # noqa: PLC0415 - written by notebook 10 (make meta-budget), kept if there
+    if (out / f"{FIGURE_NAME}.png").exists():
+        paths[FIGURE_NAME] = str(out / FIGURE_NAME)
     return paths
 
 

@@ -26,7 +26,7 @@
 # the update online adaptation takes on a frame, rehearsed during meta-training, as MAML assumes. The paper's
 # literal SGD step at $\alpha=10^{-7}$ is the variant `"paper"`: at that rate it moves the model ~$10^4$ times less
 # than one online step (notebook 04 and `benchmarks/bench_inner_step.py` measure both; `docs/decisions.md`, "Inner
-# update rule"). The CPU profiles *continue* the $\mathcal{L}_f$ run of notebook 02 from its step 260 (weights, Adam
+# update rule"). The CPU profiles *continue* the $\mathcal{L}_f$ run of notebook 02 from its step 180 (weights, Adam
 # state and batches), so $\mathcal{L}_f$ is the control of BML and DML ("Fair controls").
 
 # %% tags=["parameters"]

@@ -84,9 +84,9 @@ def test_cli_train_resolves_exactly_the_grids_run(tmp_path, profile, method, coa
     assert strip(lf) == strip(spec["init"]["kwargs"]) and lf["keep_steps"] == spec["init"]["kwargs"]["keep_steps"]
     assert Path(meta["init_from"]).relative_to(lf["out_dir"]) == \
         Path(spec["kwargs"]["init_from"]).relative_to(spec["init"]["out_dir"])
-    if profile == "quick":  # the case: 260 L_f steps, then 40 DML steps
-        assert lf["steps"] == 300 and 260 in lf["keep_steps"] and meta["steps"] == 40
-        assert meta["init_from"].endswith("checkpoints/step-0000260")
+    if profile == "quick":  # 180 L_f steps, then 120 DML steps: meta-training makes 40 % of the 300 updates
+        assert lf["steps"] == 300 and 180 in lf["keep_steps"] and meta["steps"] == 120
+        assert meta["init_from"].endswith("checkpoints/step-0000180")
     # --from-scratch and --init-from opt out of the warm start
     # (the continued warm start, init_continue, goes with them: a final weights file has no optimiser state)
     assert meta["init_continue"] is True

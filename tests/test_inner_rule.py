@@ -240,7 +240,7 @@ def test_profiles_use_the_adam_rule_at_the_online_rate():
     kw = X.train_arguments("quick", method="bml", data={"kind": "vkitti2", "root": "/x"}, out_dir="/y",
                            use_coarse=True, seed=0, device="cpu", lf_run="/z")
     assert (kw["inner_rule"], kw["inner_floor"], kw["alpha"], kw["init_continue"]) == ("adam", 0.5, 1e-3, True)
-    assert kw["init_from"] == "/z/checkpoints/step-0000260"
+    assert kw["init_from"] == "/z/checkpoints/step-0000180"
     kw = X.train_arguments("quick", method="bml", data={"kind": "vkitti2", "root": "/x"}, out_dir="/y",
                            use_coarse=True, seed=0, device="cpu", lf_run="/z", variant="paper")
     assert "inner_rule" not in kw and kw["alpha"] == 1e-7  # "paper" is train()'s default: config.json as before

@@ -12,7 +12,7 @@ import pandas as pd
 import pytest
 
 from metacomp_lite import paper_numbers as P
-from metacomp_lite.pipeline import NOTEBOOK_DIR, NOTEBOOKS, NotebookFailed, run_notebook
+from metacomp_lite.pipeline import ALL_NOTEBOOKS, NOTEBOOK_DIR, NotebookFailed, run_notebook
 from metacomp_lite.profiles import get_profile
 
 PARAMETERS = {"PROFILE": "smoke", "DEVICE": "cpu", "SEED": 0}
@@ -20,7 +20,7 @@ MISSING = "—"  # what the tables print for a cell that is not in the store
 METRICS = ("mae", "rmse", "imae", "irmse")
 
 
-@pytest.mark.parametrize("name", NOTEBOOKS)
+@pytest.mark.parametrize("name", ALL_NOTEBOOKS)
 def test_ipynb_matches_its_py_twin_and_has_no_outputs(name):
     text = jupytext.read(NOTEBOOK_DIR / f"{name}.py")
     nb = json.loads((NOTEBOOK_DIR / f"{name}.ipynb").read_text())
@@ -37,7 +37,7 @@ def test_ipynb_matches_its_py_twin_and_has_no_outputs(name):
 def test_parameters_cells_hold_literals_only():
     import ast
 
-    for name in NOTEBOOKS:
+    for name in ALL_NOTEBOOKS:
         cell = next(c for c in jupytext.read(NOTEBOOK_DIR / f"{name}.py").cells if c.cell_type == "code")
         for node in ast.parse(cell.source).body:
             assert isinstance(node, ast.Assign), f"{name}: parameters cell may only assign literals"
@@ -50,7 +50,7 @@ def smoke_run(tmp_path_factory):
 
 
 @pytest.mark.notebooks
-@pytest.mark.parametrize("name", NOTEBOOKS)
+@pytest.mark.parametrize("name", ALL_NOTEBOOKS)
 def test_notebook_runs_at_smoke_profile(smoke_run, name):
     if smoke_run["failed"]:
         pytest.skip(f"an earlier notebook failed: {smoke_run['failed']}")
@@ -90,6 +90,13 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
         for table in ("table_1", "table_1_real", "table_2", "table_3", "table_4", "table_5"):
             _check_table(pd.read_csv(figs / f"{table}.csv", keep_default_na=False), table)
         _check_claims(pd.read_csv(figs / "claims.csv", keep_default_na=False))
+    elif name == "10_meta_budget":
+        figs = out / "paper_figures"
+        curve = pd.read_csv(figs / "figure_meta_budget.csv")
+        # BML and DML at each share, from 25 % (smoke: step 3 of 4) over the profile's 50 % to 100 %, all scored
+        assert sorted(curve["share"].unique()) == [0.25, 0.5, 1.0]
+        assert set(curve["method"]) == {"BML", "DML"} and _finite(curve["diff"])
+        assert (figs / "figure_meta_budget.png").stat().st_size > 0
     else:
         assert (out / "outputs" / name).is_dir()
 

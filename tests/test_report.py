@@ -450,3 +450,20 @@ def test_the_noise_floor_and_the_power_of_the_design_are_written_beside_the_clai
     assert null["detectable 8x4 (mm)"] < null["detectable 3x8 (mm)"]  # seeds buy resolution, videos do not
     readme = R.write_readme(tmp_path, TB.build_tables(st, real=False), R.claims(st, real=False), {}).read_text()
     assert "**Noise floor**" in readme and "**Power**" in readme and "detectable 3x4 (%)" in readme
+
+
+def test_the_rerun_check_counts_changed_verdicts_and_cell_moves():
+    from metacomp_lite.rerun import compare_runs
+
+    base = _full_store_rows()
+    same = compare_runs(store(base), store(base))
+    assert same["summary"]["changed"] == 0 and (same["cells"]["rel"] == 0).all()
+    assert same["summary"]["claims"] == len(R.claims(store(base)))
+    moved = [(_revideo({**r, "rmse": 1506.0}) if (r["label"] == "BML+OA" and r["target"] == "kitti"
+                                                  and r["source"] == "vkitti2" and math.isnan(r["test_density"]))
+              else r) for r in base]
+    res = compare_runs(store(base), store(moved))
+    assert "1" in res["summary"]["changed_ids"]  # BML+OA no longer improves on BML: claim 1 fails
+    cell = res["cells"].set_index(["table", "row", "column"]).loc[("table_1", "BML+OA", "RMSE")]
+    assert cell["rel"] == pytest.approx(1506.0 / 1480.0 - 1)
+    assert res["summary"]["rmse_moves"]["table_1"]["max"] == pytest.approx(1506.0 / 1480.0 - 1)

@@ -1,0 +1,57 @@
+"""Compare two runs of the same profile verdict by verdict and cell by cell (metacomp_lite.rerun.compare_runs).
+
+    .venv/bin/python scripts/rerun_check.py results/quick-default results/quick-avx2 --out results/rerun_check
+
+Each argument is a results folder (its ``store/results.csv``). Prints the verdicts that changed and, per table, the
+median and largest relative move of its RMSE cells; with ``--out``, writes ``verdicts.csv``, ``cells.csv`` and
+``summary.json`` there. ``make rerun-check`` makes the two folders: the quick profile under the machine's default
+kernels and under ``ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41`` (another machine's round-off), and runs
+the fast test suite under the second setting too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from metacomp_lite import atomic
+from metacomp_lite.rerun import compare_runs
+from metacomp_lite.store import read_store
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("a", help="results folder of the first run")
+    ap.add_argument("b", help="results folder of the second run")
+    ap.add_argument("--out", help="folder for verdicts.csv, cells.csv, summary.json")
+    args = ap.parse_args(argv)
+    stores = []
+    for folder in (args.a, args.b):
+        path = Path(folder) / "store" / "results.csv"
+        if not path.exists():
+            print(f"error: {path}: no result store (expected a results folder of `make reproduce`)", file=sys.stderr)
+            return 2
+        stores.append(read_store(path))
+    res = compare_runs(*stores)
+    s = res["summary"]
+    print(f"{s['changed']} of {s['claims']} verdicts changed" + (f": {', '.join(s['changed_ids'])}" if s["changed"]
+                                                                 else ""))
+    changed = res["verdicts"][res["verdicts"]["changed"]]
+    if len(changed):
+        print(changed[["id", "a", "b", "claim"]].to_string(index=False))
+    for name, m in s["rmse_moves"].items():
+        print(f"{name}: RMSE cells moved by a median {m['median'] * 100:.3f} %, at most {m['max'] * 100:.3f} % "
+              f"({m['cells']} cells)")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic.write_text(out / "verdicts.csv", res["verdicts"].to_csv(index=False))
+        atomic.write_text(out / "cells.csv", res["cells"].to_csv(index=False))
+        atomic.write_text(out / "summary.json", json.dumps({**s, "a": args.a, "b": args.b}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
