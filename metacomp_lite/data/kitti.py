@@ -7,6 +7,10 @@
 * ``split="val_selection_cropped"``: KITTI's ``depth_selection/val_selection_cropped`` (images already
   1216x352, one 9-number intrinsics file per frame), grouped into sequences by drive, camera and consecutive
   frame id (camera 3 frames get the suffix ``_image_03``).
+* Poses: a drive whose ``raw/<date>/<drive>/oxts/data`` holds the OXTS packets, with
+  ``raw/<date>/calib_imu_to_velo.txt``, gives each item a ``pose``: the ``image_02`` camera's camera-to-world
+  pose (metres), the world being the camera of the drive's first frame read (:mod:`metacomp_lite.data.oxts`,
+  KITTI devkit convention). A drive without OXTS has no pose.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import numpy as np
 
 from .base import FrameOptions, FrameRecord, Sequence, layout_error, sequences_from_runs, split_consecutive
 from .io import BadFileError, calib_array, load_matrix_txt, read_calib_file, read_depth_png
+from .oxts import drive_camera_poses
 
 __all__ = ["load_kitti", "KITTI_TOP_LEVEL", "read_kitti_K"]
 
@@ -108,13 +113,27 @@ def load_kitti(root: Path, *, split: str, options: FrameOptions, sequences: set[
         if date not in calib_cache:
             calib_cache[date] = read_kitti_K(root / "raw" / date / "calib_cam_to_cam.txt")
         K = calib_cache[date]
-        records = {i: FrameRecord(frame=i, image=img_files[i], sparse=sparse_files[i], gt=gt_files.get(i), K=K)
+        poses = _drive_poses(root / "raw" / date, root / "raw" / date / drive, sorted(sparse_files))
+        records = {i: FrameRecord(frame=i, image=img_files[i], sparse=sparse_files[i], gt=gt_files.get(i), K=K,
+                                  pose=poses.get(i))
                    for i in sorted(sparse_files) if i not in bad}
         out += sequences_from_runs(drive, "kitti", records, split_consecutive(sorted(sparse_files)), bad,
                                    options=options, read_depths=reader, skip=skip, n_total=len(sparse_files),
+                                   has_pose=bool(poses),
                                    sequences=sequences, max_frames=max_frames,
                                    meta=lambda recs: {"date": date, "drive": drive, "split": split})
     return out
+
+
+def _drive_poses(date_dir: Path, drive_dir: Path, frames: list[int]) -> dict[int, np.ndarray]:
+    """Camera poses of a converted drive from its OXTS packets (every frame needs one), or {} without OXTS."""
+    if not (drive_dir / "oxts" / "data").is_dir():
+        return {}
+    if not (date_dir / "calib_imu_to_velo.txt").is_file():
+        raise FileNotFoundError(f"{date_dir / 'calib_imu_to_velo.txt'}: calibration file not found; the OXTS packets "
+                                f"of {drive_dir / 'oxts'} need it for the camera poses")
+    ids, poses = drive_camera_poses(date_dir, drive_dir, frames)
+    return dict(zip(ids, poses))
 
 
 def _load_selection(root: Path, *, options: FrameOptions, sequences: set[str] | None, max_frames: int | None,
