@@ -39,6 +39,7 @@ import numpy as np
 
 from metacomp_lite import atomic
 from metacomp_lite.data.io import (
+    BadFileError,
     calib_array,
     check_finite,
     read_calib_file,
@@ -46,6 +47,7 @@ from metacomp_lite.data.io import (
     write_calib_file,
     write_depth_png,
 )
+from metacomp_lite.data.oxts import drive_camera_poses, read_timestamps, velo_to_camera
 from metacomp_lite.geometry import crop_intrinsics, resize_intrinsics
 from metacomp_lite.sparsify import ring_ids_from_scan_order
 
@@ -58,7 +60,15 @@ __all__ = [
     "zbuffer",
     "parallax_outliers",
     "crop_resize_matrix",
+    "consistent_with_scan",
+    "transform_points",
+    "ACCUMULATE_DEFAULTS",
 ]
+
+#: The multi-scan ground truth's settings, in one place (docs/decisions.md, "Ground truth from several scans"):
+#: ``k`` neighbours on each side (0: the frame's own scan only), the consistency window (rows, cols, full
+#: resolution) and margins (relative, metres) against the frame's own scan.
+ACCUMULATE_DEFAULTS: dict[str, Any] = {"k": 1, "window": (9, 5), "rel": 0.05, "abs_m": 0.3}
 
 _DATE_RE = re.compile(r"^\d{4}_\d{2}_\d{2}$")
 _DRIVE_RE = re.compile(r"^(?P<date>\d{4}_\d{2}_\d{2})_drive_\d{4}_sync$")
@@ -199,6 +209,46 @@ def parallax_outliers(depth_image: np.ndarray, *, window: tuple[int, int] = (9, 
     return valid & (near < d - margin)
 
 
+def transform_points(points: np.ndarray, T: np.ndarray) -> np.ndarray:
+    """Apply a (4,4) rigid transform to the ``x, y, z`` columns of ``(N, >=3)`` points (metres); other columns
+    (reflectance) are kept. Returns float64."""
+    out = np.array(points, dtype=np.float64, copy=True)
+    out[:, :3] = out[:, :3] @ T[:3, :3].T + T[:3, 3]
+    return out
+
+
+def consistent_with_scan(u: np.ndarray, v: np.ndarray, depth: np.ndarray, own_depth: np.ndarray, *,
+                         window: tuple[int, int] = (9, 5), rel: float = 0.05, abs_m: float = 0.3) -> np.ndarray:
+    """Which points of a neighbouring scan, moved into frame t, agree with frame t's own scan.
+
+    A point at pixel ``(u, v)`` with depth ``d`` agrees when frame t's own z-buffered scan has points in the
+    ``window`` (rows, cols) around the pixel and ``d`` lies in ``[min - m, max + m]`` of their depths, with
+    ``m = max(rel * d, abs_m)``. Between two laser rings of the own scan (4-6 rows apart at full resolution) a
+    static surface lies between the rings' depths; a moving object seen elsewhere in the neighbour, or the
+    background it uncovered, does not, and is dropped. A pixel with no own point nearby gives no evidence and
+    drops the point.
+
+    Args:
+        u, v: ``(N,)`` integer pixel columns / rows inside ``own_depth``.
+        depth: ``(N,)`` depths of the moved points, metres.
+        own_depth: ``(H,W)`` z-buffered depth of frame t's own scan, metres, 0 = none.
+        window: odd ``(rows, cols)`` window, pixels.
+        rel, abs_m: margins (fraction of ``d``; metres).
+
+    Returns:
+        ``(N,)`` bool, True where the point agrees.
+    """
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    valid = own_depth > 0
+    lo = minimum_filter(np.where(valid, own_depth, np.inf).astype(np.float64), size=window, mode="constant",
+                        cval=np.inf)
+    hi = maximum_filter(np.where(valid, own_depth, 0.0).astype(np.float64), size=window, mode="constant", cval=0.0)
+    lo, hi = lo[v, u], hi[v, u]
+    m = np.maximum(rel * depth, abs_m)
+    return (hi > 0) & (depth >= lo - m) & (depth <= hi + m)
+
+
 # ---------------------------------------------------------------------------------------------- converter
 def _find_drive(raw_root: Path, date: str | None, drive: str | None) -> tuple[Path, Path]:
     if not raw_root.is_dir():
@@ -242,6 +292,45 @@ def _frame_ids(drive_dir: Path) -> list[int]:
     return sorted(imgs)
 
 
+def _has_poses(date_dir: Path, drive_dir: Path) -> bool:
+    return (drive_dir / "oxts" / "data").is_dir() and (date_dir / "calib_imu_to_velo.txt").is_file()
+
+
+def _copy_timestamps(src: Path, dst: Path, last_id: int) -> None:
+    """Copy a ``timestamps.txt`` up to line ``last_id`` (line i = frame i), checking that it has that many lines."""
+    lines = [ln for ln in src.read_text().splitlines() if ln.strip()]
+    if len(lines) <= last_id:
+        raise BadFileError(f"{src}: {len(lines)} timestamps, expected at least {last_id + 1} (one line per frame, "
+                           f"frames 0..{last_id})")
+    read_timestamps(src)  # every line parses
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_text("\n".join(lines[:last_id + 1]) + "\n")
+
+
+def _merge_calibration(path: Path, entries: list[tuple[str, Any]]) -> list[tuple[str, Any]]:
+    """The entries to write into a date's calibration file that another drive of the same date may already have
+    written: keys in both must agree (numbers to 1e-9 relative), keys only in the old file are kept (appended)."""
+    if not path.is_file():
+        return entries
+    old = read_calib_file(path)
+    new_keys = {k for k, _ in entries}
+    for key, value in entries:
+        if key not in old:
+            continue
+        a = (np.asarray(value, dtype=np.float64).ravel() if not isinstance(value, str)
+             else np.array(value.split()))
+        b = np.array(old[key].split())
+        try:
+            same = a.shape == b.shape and np.allclose(np.asarray(a, dtype=np.float64), b.astype(np.float64),
+                                                      rtol=1e-9, atol=1e-12)
+        except ValueError:  # text (calib_time)
+            same = list(a) == list(b)
+        if not same:
+            raise ValueError(f"{path}: calibration key {key!r} differs from the one another drive of this date wrote "
+                             f"({old[key]!r}); a date folder holds one calibration. Convert into another out_root")
+    return entries + [(k, v) for k, v in old.items() if k not in new_keys]
+
+
 def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str | None = None,
                       drive: str | None = None, split: str = "val",
                       crop: tuple[int, int] | None = (352, 1232), downscale: float = 5.5,
@@ -249,13 +338,18 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
                       outlier_window: tuple[int, int] = (9, 9), outlier_rel: float = 0.3,
                       outlier_abs_m: float = 1.0, filter_sparse: bool = False,
                       frames: list[int] | None = None, seam_azimuth_deg: float = 0.0,
-                      wrap_jump_deg: float = 10.0,
+                      wrap_jump_deg: float = 10.0, accumulate: int | None = None,
+                      accumulate_window: tuple[int, int] = ACCUMULATE_DEFAULTS["window"],
+                      accumulate_rel: float = ACCUMULATE_DEFAULTS["rel"],
+                      accumulate_abs_m: float = ACCUMULATE_DEFAULTS["abs_m"],
                       summary_name: str | None = "conversion_summary.json") -> dict[str, Any]:
     """Convert one KITTI raw drive into the KITTI depth-completion layout (see the module docstring).
 
     Args:
-        raw_root: KITTI raw root holding ``<date>/calib_*.txt`` and ``<date>/<drive>/{image_02,velodyne_points}``.
-        out_root: output root (created); files already there are overwritten.
+        raw_root: KITTI raw root holding ``<date>/calib_*.txt`` and ``<date>/<drive>/{image_02,velodyne_points}``
+            (and, for poses, ``<drive>/oxts`` and ``<date>/calib_imu_to_velo.txt``).
+        out_root: output root (created); files already there are overwritten, except a date's calibration, which
+            another drive of the same date may share: its keys must agree (else an error) and are merged.
         date: date folder (default: the only one under ``raw_root``).
         drive: drive folder (default: the only one under the date).
         split: output split, ``"val"`` or ``"train"``.
@@ -270,13 +364,25 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
         filter_sparse: also remove the parallax outliers from the sparse input (KITTI's velodyne_raw keeps them).
         frames: frame ids to convert (default: all).
         seam_azimuth_deg, wrap_jump_deg: ring recovery (:func:`~metacomp_lite.sparsify.ring_ids_from_scan_order`).
+        accumulate: ground truth from the scans of the ``k`` neighbouring frames on each side (``2k + 1`` scans,
+            fewer at the ends of the drive), moved into frame t with the OXTS camera poses
+            (:func:`metacomp_lite.data.oxts.drive_camera_poses`), each neighbour's points kept only where they agree
+            with frame t's own scan (:func:`consistent_with_scan`), then the parallax-outlier rule on the union.
+            0: the frame's own scan only. None: ``ACCUMULATE_DEFAULTS["k"]`` when the drive has OXTS packets and
+            ``calib_imu_to_velo.txt``, else 0 (the summary records the k used). The sparse input is always the
+            frame's own scan.
+        accumulate_window, accumulate_rel, accumulate_abs_m: the consistency check (:func:`consistent_with_scan`;
+            full-resolution pixels, fraction, metres).
         summary_name: file name (under ``out_root``) of the JSON summary; None writes none.
 
     Returns:
         A summary dict (also written as JSON): ``K`` (3x3 of the output), ``size`` (H, W), ``crop_offsets``
-        (top, left), ``totals`` and ``frames``: one dict per frame with point counts (``points``, ``in_image``,
-        ``zbuffered``, ``outliers``, ``rings``), ``gt_density``/``sparse_density`` (fractions of output pixels),
-        the gt depth range in metres and ``partial_sweep`` (fewer rings than the drive's median).
+        (top, left), ``accumulate`` (k and the consistency rule), ``totals`` and ``frames``: one dict per frame
+        with point counts (``points``, ``in_image``, ``zbuffered``, ``outliers``, ``rings``; with k > 0
+        ``scans``, ``neighbour_points``, ``neighbour_kept``), ``gt_density``/``sparse_density`` (fractions of
+        output pixels), the gt depth range in metres, ``partial_sweep`` (fewer rings than the drive's median) and,
+        with k > 0, ``gt_single_density`` and ``single_vs_accumulated_rmse_m`` (the single-scan ground truth
+        against the accumulated one on the pixels both have).
     """
     raw_root, out_root = Path(raw_root), Path(out_root)
     if split not in ("train", "val"):
@@ -285,12 +391,26 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
     date_name, drive_name = date_dir.name, drive_dir.name
     calib = load_raw_calibration(date_dir)
     w0, h0 = (int(round(x)) for x in calib["S_rect_02"])
-    ids = _frame_ids(drive_dir)
+    all_ids = _frame_ids(drive_dir)
+    ids = all_ids
     if frames is not None:
         missing = sorted(set(frames) - set(ids))
         if missing:
             raise ValueError(f"{drive_dir}: frames {missing[:5]} not found")
         ids = sorted(set(frames))
+    has_poses = _has_poses(date_dir, drive_dir)
+    k_acc = (int(ACCUMULATE_DEFAULTS["k"]) if has_poses else 0) if accumulate is None else int(accumulate)
+    if k_acc < 0:
+        raise ValueError(f"accumulate must be >= 0, got {accumulate}")
+    if k_acc and not has_poses:
+        raise FileNotFoundError(f"{drive_dir}: accumulate={k_acc} needs the OXTS packets ({drive_dir / 'oxts' / 'data'}) "
+                                f"and {date_dir / 'calib_imu_to_velo.txt'}; use accumulate=0 for single-scan ground "
+                                f"truth")
+    if has_poses:
+        pose_ids, poses = drive_camera_poses(date_dir, drive_dir, all_ids)
+        pose_of = dict(zip(pose_ids, poses))
+        V = velo_to_camera(date_dir)
+        V_inv = np.linalg.inv(V)
 
     ch, cw = (h0, w0) if crop is None else (int(crop[0]), int(crop[1]))
     if ch > h0 or cw > w0:
@@ -314,15 +434,22 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
         "gt": out_root / "data_depth_annotated" / split / drive_name / "proj_depth" / "groundtruth" / "image_02",
     }
     img_out_dir = out_root / "raw" / date_name / drive_name / "image_02" / "data"
+    velo_path = lambda fid: drive_dir / "velodyne_points" / "data" / f"{fid:010d}.bin"  # noqa: E731
+    scans: dict[int, np.ndarray] = {}
+
+    def scan(fid: int) -> np.ndarray:
+        if fid not in scans:
+            scans[fid] = read_velodyne_bin(velo_path(fid))
+        return scans[fid]
+
     stats = []
     for fid in ids:
         name = f"{fid:010d}"
         img_path = drive_dir / "image_02" / "data" / f"{name}.png"
-        velo_path = drive_dir / "velodyne_points" / "data" / f"{name}.bin"
         img = read_image_file(img_path)
         if img.shape[:2] != (h0, w0):
             raise ValueError(f"{img_path}: image is {img.shape[0]}x{img.shape[1]} but S_rect_02 says {h0}x{w0}")
-        pts = read_velodyne_bin(velo_path)
+        pts = scan(fid)
         rings = ring_ids_from_scan_order(pts, seam_azimuth_deg=seam_azimuth_deg, wrap_jump_deg=wrap_jump_deg)
 
         # Full resolution: projection, z-buffer, parallax outliers.
@@ -330,7 +457,35 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
         zimg, win = zbuffer(u, v, d, h0, w0)
         out_mask = parallax_outliers(zimg, window=outlier_window, rel=outlier_rel, abs_m=outlier_abs_m)
         is_outlier = out_mask[v[win], u[win]]
-        gt_idx = idx[win[~is_outlier]]
+        gt_single = pts[idx[win[~is_outlier]]]
+        extra: dict[str, Any] = {}
+        if k_acc:
+            # Neighbouring scans moved into this frame's Velodyne frame, checked against its own scan.
+            T_t = np.linalg.inv(pose_of[fid])
+            pool, pu, pv, pd = [pts[idx]], [u], [v], [d]
+            n_nb = n_kept = used = 0
+            for s in range(fid - k_acc, fid + k_acc + 1):
+                if s == fid or s not in pose_of:
+                    continue
+                q = transform_points(scan(s), V_inv @ T_t @ pose_of[s] @ V)
+                j, qu, qv, qd = project_points(q, M_full, h0, w0)
+                ok = consistent_with_scan(qu, qv, qd, zimg, window=accumulate_window, rel=accumulate_rel,
+                                          abs_m=accumulate_abs_m)
+                used += 1
+                n_nb += len(j)
+                n_kept += int(ok.sum())
+                pool.append(q[j[ok]])
+                pu.append(qu[ok]), pv.append(qv[ok]), pd.append(qd[ok])
+            all_pts = np.concatenate(pool)
+            au, av, ad = np.concatenate(pu), np.concatenate(pv), np.concatenate(pd)
+            zacc, awin = zbuffer(au, av, ad, h0, w0)
+            acc_out = parallax_outliers(zacc, window=outlier_window, rel=outlier_rel, abs_m=outlier_abs_m)
+            acc_outlier = acc_out[av[awin], au[awin]]
+            gt_pts = all_pts[awin[~acc_outlier]]
+            extra = {"scans": used + 1, "neighbour_points": int(n_nb), "neighbour_kept": int(n_kept),
+                     "zbuffered_accumulated": int(len(awin)), "outliers_accumulated": int(acc_outlier.sum())}
+        else:
+            gt_pts = gt_single
         ring_keep = (rings[idx] % int(sparse_rings_every)) == int(ring_offset)
         if filter_sparse:
             keep = np.zeros(len(idx), dtype=bool)
@@ -340,10 +495,17 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
 
         # Output resolution: re-project the kept points with the adjusted matrix and z-buffer them.
         maps = {}
-        for key, sel in (("gt", gt_idx), ("sparse", sparse_idx)):
-            j, uo, vo, do = project_points(pts[sel], M_out, ho, wo)
+        for key, sel in (("gt", gt_pts), ("sparse", pts[sparse_idx])):
+            j, uo, vo, do = project_points(sel, M_out, ho, wo)
             maps[key], _ = zbuffer(uo, vo, do, ho, wo)
             write_depth_png(depth_dirs[key] / f"{name}.png", maps[key], scale=256.0)
+        if k_acc:
+            j, uo, vo, do = project_points(gt_single, M_out, ho, wo)
+            single, _ = zbuffer(uo, vo, do, ho, wo)
+            both = (single > 0) & (maps["gt"] > 0)
+            extra["gt_single_density"] = float((single > 0).mean())
+            extra["single_vs_accumulated_rmse_m"] = (float(np.sqrt(np.mean((single[both] - maps["gt"][both]) ** 2)))
+                                                     if both.any() else 0.0)
 
         crop_img = img[top:top + ch, left:left + cw]
         small = crop_img if (ho, wo) == (ch, cw) else cv2.resize(crop_img, (wo, ho), interpolation=cv2.INTER_AREA)
@@ -355,11 +517,13 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
         stats.append({
             "frame": fid, "points": int(len(pts)), "rings": int(rings.max() + 1) if len(rings) else 0,
             "in_image": int(len(idx)), "zbuffered": int(len(win)), "outliers": int(is_outlier.sum()),
-            "gt_points": int(len(gt_idx)), "sparse_points": int(len(sparse_idx)),
+            "gt_points": int(len(gt_pts)), "sparse_points": int(len(sparse_idx)),
             "gt_density": float((gt > 0).mean()), "sparse_density": float((maps["sparse"] > 0).mean()),
             "gt_min_m": float(gt[gt > 0].min()) if (gt > 0).any() else 0.0,
-            "gt_max_m": float(gt.max()),
+            "gt_max_m": float(gt.max()), **extra,
         })
+        for old in [s for s in scans if s < fid - k_acc]:  # keep only the scans later frames still need
+            del scans[old]
 
     # A partial sweep (fewer rings than the drive's usual count, e.g. the snippet's last frame) still converts;
     # it is flagged so that a reader of the summary knows why its lower image part is empty.
@@ -367,7 +531,7 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
     for s in stats:
         s["partial_sweep"] = bool(s["rings"] < usual)
 
-    # Calibration: P_rect_02 / S_rect_02 adjusted, the other keys copied.
+    # Calibration: P_rect_02 / S_rect_02 adjusted, the other keys copied (merged with another drive's of the date).
     out_date = out_root / "raw" / date_name
     entries = []
     for key, text in calib["cam_to_cam"].items():
@@ -377,14 +541,44 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
             entries.append((key, np.array([wo, ho], dtype=np.float64)))
         else:
             entries.append((key, text))
-    write_calib_file(out_date / "calib_cam_to_cam.txt", entries)
-    shutil.copyfile(date_dir / "calib_velo_to_cam.txt", out_date / "calib_velo_to_cam.txt")
+    c2c_out = out_date / "calib_cam_to_cam.txt"
+    write_calib_file(c2c_out, _merge_calibration(c2c_out, entries))
+    v2c_out = out_date / "calib_velo_to_cam.txt"
+    write_calib_file(v2c_out, _merge_calibration(v2c_out, list(read_calib_file(date_dir / "calib_velo_to_cam.txt")
+                                                           .items())))
+    timing: dict[str, Any] = {}
+    if has_poses:
+        # The poses' sources travel with the frames (KITTI raw layout), so that readers can rebuild the poses.
+        i2v_out = out_date / "calib_imu_to_velo.txt"
+        write_calib_file(i2v_out, _merge_calibration(i2v_out, list(read_calib_file(date_dir / "calib_imu_to_velo.txt")
+                                                               .items())))
+        oxts_out = out_root / "raw" / date_name / drive_name / "oxts"
+        (oxts_out / "data").mkdir(parents=True, exist_ok=True)
+        for fid in ids:
+            shutil.copyfile(drive_dir / "oxts" / "data" / f"{fid:010d}.txt", oxts_out / "data" / f"{fid:010d}.txt")
+        if (drive_dir / "oxts" / "dataformat.txt").is_file():
+            shutil.copyfile(drive_dir / "oxts" / "dataformat.txt", oxts_out / "dataformat.txt")
+    for sub, stamp in (("oxts", "timestamps.txt"), ("image_02", "timestamps.txt"),
+                       ("velodyne_points", "timestamps.txt"), ("velodyne_points", "timestamps_start.txt"),
+                       ("velodyne_points", "timestamps_end.txt")):
+        src = drive_dir / sub / stamp
+        if src.is_file() and (sub != "oxts" or has_poses):
+            _copy_timestamps(src, out_root / "raw" / date_name / drive_name / sub / stamp, max(ids))
+    if has_poses and (drive_dir / "image_02" / "timestamps.txt").is_file() \
+            and (drive_dir / "oxts" / "timestamps.txt").is_file():
+        dt = _stamp_offsets_ms(drive_dir / "oxts" / "timestamps.txt", drive_dir / "image_02" / "timestamps.txt", ids)
+        timing = {"oxts_minus_image_ms": {"min": float(dt.min()), "mean": float(dt.mean()), "max": float(dt.max())}}
+    acc_frames = [s for s in stats if "single_vs_accumulated_rmse_m" in s]
     summary = {
         "date": date_name, "drive": drive_name, "split": split, "size": [ho, wo], "crop": [ch, cw],
         "crop_offsets": [top, left], "downscale": f, "K": P_out[:, :3].tolist(), "P_rect_02": P_out.tolist(),
         "sparse_rings_every": int(sparse_rings_every), "ring_offset": int(ring_offset),
         "outlier_rule": {"window": list(outlier_window), "rel": float(outlier_rel), "abs_m": float(outlier_abs_m),
                          "filter_sparse": bool(filter_sparse)},
+        "accumulate": {"k": k_acc, "poses": "oxts" if has_poses else None, "window": list(accumulate_window),
+                       "rel": float(accumulate_rel), "abs_m": float(accumulate_abs_m)},
+        "calibration_keys": [k for k, _ in entries],
+        **({"timing": timing} if timing else {}),
         "totals": {
             "frames": len(stats),
             "zbuffered": int(sum(s["zbuffered"] for s in stats)),
@@ -393,12 +587,26 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
             "gt_density_mean": float(np.mean([s["gt_density"] for s in stats])),
             "sparse_density_mean": float(np.mean([s["sparse_density"] for s in stats])),
             "partial_sweeps": [s["frame"] for s in stats if s["partial_sweep"]],
+            **({"gt_single_density_mean": float(np.mean([s["gt_single_density"] for s in acc_frames])),
+                "single_vs_accumulated_rmse_m_mean": float(np.mean([s["single_vs_accumulated_rmse_m"]
+                                                                    for s in acc_frames])),
+                "neighbour_kept_fraction": float(sum(s["neighbour_kept"] for s in acc_frames)
+                                                 / max(1, sum(s["neighbour_points"] for s in acc_frames)))}
+               if acc_frames else {}),
         },
         "frames": stats,
     }
     if summary_name:
         atomic.write_json(out_root / summary_name, summary)
     return summary
+
+
+def _stamp_offsets_ms(a: Path, b: Path, ids: list[int]) -> np.ndarray:
+    """Per-frame ``a - b`` of two timestamps files (line i = frame i), milliseconds."""
+    def parse(p: Path) -> np.ndarray:
+        lines = [ln.strip() for ln in p.read_text().splitlines() if ln.strip()]
+        return np.array([np.datetime64(lines[i].replace(" ", "T"), "ns") for i in ids])
+    return (parse(a) - parse(b)).astype(np.int64) * 1e-6
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -416,11 +624,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--downscale", type=float, default=5.5)
     ap.add_argument("--sparse-rings-every", type=int, default=2)
     ap.add_argument("--ring-offset", type=int, default=0)
+    ap.add_argument("--accumulate", type=int, default=None,
+                    help="ground truth from the scans of k neighbours on each side (default: "
+                         f"{ACCUMULATE_DEFAULTS['k']} when the drive has OXTS, else 0)")
+    ap.add_argument("--summary-name", default="conversion_summary.json",
+                    help="JSON summary file under --out (one per drive when several share a tree)")
     args = ap.parse_args(argv)
     s = convert_kitti_raw(args.raw, args.out, date=args.date, drive=args.drive, split=args.split,
                           crop=tuple(args.crop), downscale=args.downscale,
-                          sparse_rings_every=args.sparse_rings_every, ring_offset=args.ring_offset)
-    print(json.dumps({k: s[k] for k in ("drive", "size", "crop_offsets", "K", "totals")}))
+                          sparse_rings_every=args.sparse_rings_every, ring_offset=args.ring_offset,
+                          accumulate=args.accumulate, summary_name=args.summary_name)
+    print(json.dumps({k: s[k] for k in ("drive", "size", "crop_offsets", "K", "accumulate", "totals")}))
     return 0
 
 

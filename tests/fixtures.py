@@ -26,6 +26,7 @@ __all__ = [
     "write_void_tree",
     "truncate_file",
     "ListSequence",
+    "kitti_raw_0013_tiny",
 ]
 
 DEFAULT_K = np.array([[30.0, 0.0, 19.5], [0.0, 31.0, 11.5], [0.0, 0.0, 1.0]])
@@ -329,3 +330,30 @@ def write_void_tree(root: Path, *, points: int = 1500, sequences: dict[str, tupl
         for k, lines in L.items():
             (vd / f"{split}_{k}.txt").write_text("".join(lines[j] + "\n" for j in order))
     return info
+
+
+KITTI_RAW_0013_TINY = Path(__file__).resolve().parent / "data" / "kitti_raw_0013_tiny"
+
+
+def kitti_raw_0013_tiny(dst: Path) -> dict[str, Any]:
+    """Expand the committed three-frame cut of KITTI raw drive 0013 (``tests/data/kitti_raw_0013_tiny``, see its
+    README) into a KITTI raw tree under ``dst``: ``<date>/calib_*.txt``, ``<date>/<drive>/{image_02/data,
+    velodyne_points/data, oxts/data}`` and the timestamp files. Returns ``{"root", "date_dir", "drive_dir",
+    "frames"}``."""
+    import shutil
+
+    date, drive = "2011_09_26", "2011_09_26_drive_0013_sync"
+    src = KITTI_RAW_0013_TINY / date
+    out = Path(dst) / date
+    shutil.copytree(src, out, ignore=shutil.ignore_patterns("image_small", "points_f16"))
+    frames = []
+    for jpg in sorted((src / drive / "image_02" / "image_small").glob("*.jpg")):
+        img = cv2.imread(str(jpg), cv2.IMREAD_COLOR)
+        (out / drive / "image_02" / "data").mkdir(parents=True, exist_ok=True)
+        assert cv2.imwrite(str(out / drive / "image_02" / "data" / f"{jpg.stem}.png"),
+                           cv2.resize(img, (1242, 375), interpolation=cv2.INTER_LINEAR))
+        pts = np.load(src / drive / "velodyne_points" / "points_f16" / f"{jpg.stem}.npy").astype(np.float32)
+        (out / drive / "velodyne_points" / "data").mkdir(parents=True, exist_ok=True)
+        pts.tofile(out / drive / "velodyne_points" / "data" / f"{jpg.stem}.bin")
+        frames.append(int(jpg.stem))
+    return {"root": Path(dst), "date_dir": out, "drive_dir": out / drive, "frames": frames}
