@@ -127,6 +127,7 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
                  max_frames: int | None = None, keep_frames: Iterable[int] = (),
                  device: str | torch.device = "auto", output: str = "depth",
                  on_frame: Callable[[int], Any] | None = None,
+                 probe: Callable[[int, torch.nn.Module, dict[str, Any]], Any] | None = None,
                  ) -> tuple[list[dict[str, Any]], dict[int, torch.Tensor]]:
     """Run one video through the online protocol (score, then adapt) from a copy of ``model``.
 
@@ -146,6 +147,9 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
             same weights at the same moment (metres; the "CoarseNet only" reference rows; needs a CoarseNet).
             The adaptation itself is the same either way.
         on_frame: called with 1 after every frame (a progress bar's ``update``).
+        probe: called as ``probe(index, net, D_t)`` at every frame with a previous frame, before its update, with
+            the weights that score the frame (e.g. PoseNet's estimate, :mod:`metacomp_lite.pose_check`); it must
+            not change ``net``.
     Returns:
         (rows, predictions): one dict per frame with video, frame, index, mae, rmse (mm), imae, irmse
         (1/km), loss (the adaptation loss of that frame; NaN when not adapted), skipped (updates refused),
@@ -184,6 +188,8 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         cur = _batch1(item, dev)
         loss_value, skipped = float("nan"), 0
         adapt = mode != "none" and prev is not None
+        if probe is not None and prev is not None:
+            probe(i, net, {"image_prev": prev["image"], "image": cur["image"], "sparse": cur["sparse"], "K": cur["K"]})
         if not adapt:
             with torch.no_grad():
                 depth = predict(net, cur, output)

@@ -21,7 +21,7 @@
 # for BML, and for DML Eq. 7 (pose first, CoarseNet with $\mathcal{L}_c$, then DepthNet and PoseNet with
 # $\mathcal{L}_f$).
 #
-# Rows (a)–(j) of Table I on the kitti-like videos and on the real KITTI frames, and below them the reference rows
+# Rows (a)–(j) of Table I on the kitti-like videos and on the two real KITTI videos, and below them the reference rows
 # (issue 12), scored by the same tool on the same frames: `nearest` (each pixel takes the depth of the nearest
 # sparse point), `classical` (the morphological fill of Ku et al. 2018, `metacomp_lite.references`) and
 # `CoarseNet only (X)` (the coarse map of method X's model, without OA). They are not ranked with the paper's rows.
@@ -83,6 +83,24 @@ print(supplementary.summary)
 supplementary.display
 
 # %% [markdown]
+# ## PoseNet against the real ego-motion (OXTS)
+#
+# The second real drive carries its GPS/IMU poses, so PoseNet's $T_{t\to t-1}$ can be checked against the camera's
+# true motion (metres, degrees): before OA (the pre-trained weights) and along the online protocol (at frame t, the
+# weights adapted on frames < t, which also score frame t's depth). Translation error metric (`t_err_m`) and up to
+# the video's least-squares scale (`t_err_scaled_m`; on CPU PoseNet's steps are a few % of the true ones, so the
+# scaled error is the one to read); `t_dir_deg` and `scale` separate direction from length. Models of the first
+# seed, Table I's L_f, BML and DML with CoarseNet (`metacomp_lite.pose_check`).
+
+# %%
+from metacomp_lite import pose_check
+
+pose_frames = pose_check.pose_check(ctx, seed=SEEDS[0])
+pose_summary = pose_check.pose_table(pose_frames)
+fig_pose = pose_check.figure_pose(pose_frames)
+pose_summary
+
+# %% [markdown]
 # ## RMSE against the adaptation step (the panels of Fig. 5 on the short video, the curve of Fig. 6 on the long one)
 
 # %%
@@ -92,7 +110,8 @@ fig5 = viz.figure_5_from(curves, video="short", references=ref_curves)
 fig6 = viz.figure_6_from(curves, video="long", references=ref_curves)
 
 # %%
-viz.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6},
+viz.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6, "posenet_oxts": fig_pose},
                  tables={"table_1": t1.numeric, "table_1_real": t1_real.numeric, "cells": cells,
                          "table_s1": supplementary.numeric,
-                         "references": references})
+                         "references": references, "posenet_oxts": pose_summary,
+                         "posenet_oxts_frames": pose_frames})
