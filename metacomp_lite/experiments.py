@@ -20,7 +20,7 @@ from .data import load_sequences
 from .defaults import CONDITIONS, TEST_DENSITY, TRAIN_DENSITY
 from .paper_numbers import FIG4_LABELS
 from .scheduler import evaluate_cell, evaluate_cells, train_model, train_models, train_named  # noqa: F401
-from .specs import (REAL_KITTI_SAMPLE, REPO_ROOT, VARIANT_TAGS,  # noqa: F401
+from .specs import (REAL_KITTI_DRIVES, REAL_KITTI_SAMPLE, REPO_ROOT, VARIANT_TAGS,  # noqa: F401
                     Context, cell_spec, context, reference_label, reference_spec, require_data, row_label, run_spec,
                     source_spec, target_spec, train_arguments, variant_overrides, warm_start_step)
 from .store import (FILL_REFERENCES, REFERENCE_SOURCE, STORE_COLUMNS, frames_of, load_predictions,  # noqa: F401

@@ -110,6 +110,9 @@ PROFILES: dict[str, dict[str, Any]] = {
             "kitti": {"height": 64, "width": 224, "videos": {"train": [24, 24, 24], "val": [60, 80, 80, 100]}},
             "void": {"height": 96, "width": 128, "sequences": {"train": [40, 40], "test": [20]}},
             "kitti_real_downscale": 1,
+            # the first 39 frames of each of the two real videos: the 78 real frames per evaluation of the one-video
+            # sample, so the second video costs no time (docs/decisions.md, "Real KITTI: a second drive ...")
+            "kitti_real_max_frames": 39,
         },
         # alpha = gamma = 1e-3: the "adam" inner rule takes the online step (docs/decisions.md, "Inner update rule");
         # lr = beta = 1e-3 (the paper's ratio beta = baseline lr, at the rate that trains in 300 steps).

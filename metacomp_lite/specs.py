@@ -27,6 +27,9 @@ from .utils import config_hash
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 REAL_KITTI_SAMPLE = REPO_ROOT / "data" / "kitti_snippet"
+#: The real videos of the committed sample (two KITTI raw drives of 2011_09_26 in one KITTI-DC tree; see
+#: data/kitti_snippet/README.md): the kitti_real target reads both, named so that a cell's key says which.
+REAL_KITTI_DRIVES = ("2011_09_26_drive_0000_sync", "2011_09_26_drive_0013_sync")
 
 
 #: Row-name suffixes of the supplementary variants (profile ``train.variants``): ``BML-FO``, ``DML-SGD+OA`` ...
@@ -139,6 +142,10 @@ def target_spec(ctx: Context, target: str, *, test_density: float | None = None,
         # The real sample's every-2nd-ring input covers ~30 % of its 64x224 pixels; it is thinned to the paper's
         # 5 % (KITTI's LiDAR density at full resolution) unless a test density is asked for (docs/decisions.md).
         opts = {"split": "val", "resample_density": ctx.profile["data"].get("kitti_real_density", TEST_DENSITY)}
+        if Path(ctx.roots["kitti_real"]).resolve() == REAL_KITTI_SAMPLE.resolve():
+            opts["sequences"] = list(REAL_KITTI_DRIVES)  # another root: every drive of its val split
+        if ctx.profile["data"].get("kitti_real_max_frames"):
+            opts["max_frames"] = int(ctx.profile["data"]["kitti_real_max_frames"])
         f = int(ctx.profile["data"].get("kitti_real_downscale", 1))
         if f > 1:
             opts["downscale"] = f

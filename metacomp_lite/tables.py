@@ -70,7 +70,8 @@ def table_1(store: pd.DataFrame, target: str = "kitti", *, source: str = "vkitti
     long, display, cells, used = _metric_table(store, rows=P.TABLE_1_ROWS, paper=P.TABLE_1, where=where,
                                                row_names=names, digits=digits)
     real = target == "kitti_real"
-    where_txt = "the real KITTI frames (data/kitti_snippet)" if real else f"target `{target}` (KITTI stand-in)"
+    where_txt = ("the real KITTI videos (data/kitti_snippet: two drives, 78 and 120 frames; mean per video, then over "
+                 "the videos)" if real else f"target `{target}` (KITTI stand-in)")
     caption = (f"Table I{' (real KITTI frames)' if real else ''} — quantitative results on {where_txt}, pre-trained "
                f"on `{source}` (VKITTI stand-in) at {pct(train_density)} training density, "
                f"{'native' if test_density is None else pct(test_density)} test density. RMSE, MAE in mm; "

@@ -103,7 +103,7 @@ def test_committed_sample_reads_back():
     assert m, "the README states the sample's K as 'fx = fy = .. cx = .. cy = ..'"
     fx, cx, cy = map(float, m.groups())
     np.testing.assert_allclose([fx, cx, cy], [K_SAMPLE[0, 0], K_SAMPLE[0, 2], K_SAMPLE[1, 2]], atol=1e-5)
-    (seq,) = load_sequences("kitti", SAMPLE)
+    (seq,) = load_sequences("kitti", SAMPLE, sequences=[DRIVE])  # the sample's second drive: test_kitti_poses.py
     assert seq.name == DRIVE and len(seq) == 78 and seq.frame_ids == list(range(78))
     for i in (0, 77):
         item = seq[i]
@@ -112,7 +112,7 @@ def test_committed_sample_reads_back():
         gt, sp = item["gt"][0].numpy(), item["sparse"][0].numpy()
         assert 0.4 < (gt > 0).mean() < 0.6 and 0.2 < (sp > 0).mean() < 0.35  # README's density table
         assert 2.5 < gt[gt > 0].min() and gt.max() < 80.5
-    (small,) = load_sequences("kitti", SAMPLE, downscale=2, max_frames=3, resample_density=0.05)
+    (small,) = load_sequences("kitti", SAMPLE, sequences=[DRIVE], downscale=2, max_frames=3, resample_density=0.05)
     it = small[2]
     assert it["image"].shape == (3, 32, 112) and abs(float((it["sparse"] > 0).float().mean()) - 0.05) < 0.02
 
