@@ -22,6 +22,7 @@ to scale, for a PoseNet whose metric scale is off), ``t_dir_deg`` = the angle be
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -98,8 +99,19 @@ def posenet_errors(model: torch.nn.Module, sequence: Any, *, mode: str = "none",
             T, _ = net.forward_pose(D["image_prev"], D["image"])
         est[i] = T[0].double().cpu().numpy()
 
-    adapt_online(model, sequence, mode, lr, steps_per_frame=steps_per_frame, max_frames=max_frames,
-                 loss_kwargs=loss_kwargs, device=device, probe=probe)
+    if mode == "none":  # the pre-trained weights at every frame: PoseNet alone, the images alone (no depth work)
+        from .utils import resolve_device  # noqa: PLC0415
+
+        dev = resolve_device(device)
+        net = copy.deepcopy(model).to(dev).eval()  # the caller's model stays where it is
+        n = len(sequence) if max_frames is None else min(len(sequence), max_frames)
+        load = getattr(sequence, "load", None)
+        images = [(load(i, keys=("image",)) if load else sequence[i])["image"][None].to(dev) for i in range(n)]
+        for i in range(1, n):
+            probe(i, net, {"image_prev": images[i - 1], "image": images[i]})
+    else:
+        adapt_online(model, sequence, mode, lr, steps_per_frame=steps_per_frame, max_frames=max_frames,
+                     loss_kwargs=loss_kwargs, device=device, probe=probe)
     idx = sorted(est)
     if not idx:
         return pd.DataFrame(columns=["video", "frame", "index", "mode", *POSE_METRICS, "gt_step_m", "video_scale"])
