@@ -114,7 +114,7 @@ def cmd_prepare(args: argparse.Namespace) -> int:
 
     if not args.raw:
         raise CLIError("prepare kitti-raw needs --raw DIR (a KITTI raw tree: <date>/<drive>_sync, calib files)")
-    convert_kitti_raw(args.raw, args.out)
+    convert_kitti_raw(args.raw, args.out, accumulate=args.accumulate, summary_name=args.summary_name)
     return 0
 
 
@@ -307,6 +307,11 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", required=True, type=Path, help="output root")
     pr.add_argument("--raw", type=Path, help="KITTI raw root (kitti-raw)")
     pr.add_argument("--seed", type=int, default=0)
+    pr.add_argument("--accumulate", type=int, default=None, metavar="K",
+                    help="kitti-raw: ground truth from the scans of K neighbours on each side through the OXTS poses "
+                         "(default: data_prep.kitti_raw.ACCUMULATE_DEFAULTS when the drive has OXTS, else 0)")
+    pr.add_argument("--summary-name", default="conversion_summary.json",
+                    help="kitti-raw: the JSON summary under --out (give each drive its own when several share a tree)")
     pr.set_defaults(func=cmd_prepare)
 
     tr = sub.add_parser(

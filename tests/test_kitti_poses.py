@@ -318,3 +318,14 @@ def test_posenet_check_reads_the_weights_that_score_each_frame():
     (snippet,) = load_sequences("kitti", SAMPLE, sequences=["2011_09_26_drive_0000_sync"], max_frames=2)
     with pytest.raises(ValueError, match="frames without a pose"):
         posenet_errors(model, snippet)
+
+
+def test_cli_prepare_kitti_raw_passes_accumulate_and_the_summary_name(tmp_path):
+    from metacomp_lite import cli
+
+    fx = kitti_raw_0013_tiny(tmp_path / "raw")
+    assert cli.main(["prepare", "kitti-raw", "--raw", str(fx["root"]), "--out", str(tmp_path / "dc"),
+                     "--accumulate", "0", "--summary-name", "summary_0013.json"]) == 0
+    summary = json.loads((tmp_path / "dc" / "summary_0013.json").read_text())
+    assert summary["accumulate"]["k"] == 0 and summary["drive"] == DRIVE
+    assert not (tmp_path / "dc" / "conversion_summary.json").exists()
