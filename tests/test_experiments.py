@@ -64,10 +64,12 @@ def test_context_shifts_both_seed_lists():
     assert {c["seed"] for c in X.cells_table_1(quick, references=False)} == {5, 6, 7}
     assert {c["seed"] for c in X.cells_table_2(quick, references=False)} == {5}
     assert {c["seed"] for c in X.cells_supplementary(quick)} == {5, 6, 7}
-    assert {c["variant"] for c in X.cells_supplementary(quick)} == {"fo", "null"}
-    # each variant applies to its methods: first order to BML and DML, the noise-floor control to L_f
-    assert {(c["variant"], c["method"]) for c in X.cells_supplementary(quick)} == {
-        ("fo", "bml"), ("fo", "dml"), ("null", "lf")}
+    # quick: the noise-floor control only (the first-order variants paid for meta-training's 40 % share)
+    assert {(c["variant"], c["method"]) for c in X.cells_supplementary(quick)} == {("null", "lf")}
+    # each variant applies to its methods: first order and the paper's rule to BML and DML, the null to L_f
+    full = X.context("full", "/tmp/x")
+    assert {(c["variant"], c["method"]) for c in X.cells_supplementary(full)} == {
+        ("fo", "bml"), ("fo", "dml"), ("paper", "bml"), ("paper", "dml"), ("null", "lf")}
     with pytest.raises(ValueError, match="null .for lf"):
         X.run_spec(quick, method="bml", variant="null")
 
