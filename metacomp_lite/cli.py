@@ -4,7 +4,8 @@
     metacomp prepare kitti-raw --raw DIR --out DIR            data_prep.kitti_raw.convert_kitti_raw
     metacomp train --method {lf,bml,dml} [--no-coarse] --data KIND:ROOT --profile P --out RUN_DIR
                                                               metacomp_lite.train.train
-    metacomp adapt --checkpoint RUN_DIR --data KIND:ROOT [--target T] --mode {none,lf,bml,dml} --out DIR
+    metacomp adapt --checkpoint RUN_DIR --data KIND:ROOT [--target T] --mode MODE --out DIR
+          (MODE: none, lf, bml, dml; the simpler rules norm, decoder, mad)
                                                               metacomp_lite.online.evaluate
     metacomp reproduce --profile P --out DIR                  metacomp_lite.pipeline.reproduce
 
@@ -43,6 +44,8 @@ from .profiles import profile_names
 
 KINDS = ("kitti", "vkitti2", "void")
 #: ``adapt --target``: the target protocols of the tables (experiments.target_spec) and the data kind each reads.
+#: online.MODES, spelled out so that parsing the flags imports no torch (tests/test_online_rules.py compares them)
+ONLINE_MODES = ("none", "lf", "bml", "dml", "norm", "decoder", "mad")
 TARGETS = {"kitti": "kitti", "kitti_real": "kitti", "vkitti2": "vkitti2"}
 
 
@@ -249,6 +252,8 @@ def cmd_adapt(args: argparse.Namespace) -> int:
                   "target": plan["target"], "profile": args.profile}
     settings = {"mode": args.mode, "lr": plan["lr"], "steps_per_frame": plan["steps_per_frame"],
                 "preset": plan["preset"], "max_frames": plan["max_frames"], "device": args.device}
+    extra = {"reset_ratio": args.reset_ratio} if args.reset_ratio is not None else {}
+    settings.update(extra)
     seqs = load_sequences(data["kind"], data["root"], **data["options"])
     if _is_main():  # the folder is usable, and holds no evaluation of something else, before any work
         check_output_dir(args.out, evaluation_identity(settings, provenance, [s.name for s in seqs]),
@@ -256,7 +261,7 @@ def cmd_adapt(args: argparse.Namespace) -> int:
     res = evaluate(model, seqs, mode=args.mode, lr=plan["lr"], steps_per_frame=plan["steps_per_frame"],
                    preset=plan["preset"], max_frames=plan["max_frames"], out_dir=args.out, device=args.device,
                    progress=not args.quiet and _is_main(), distributed=split, provenance=provenance,
-                   overwrite=args.overwrite)
+                   overwrite=args.overwrite, **extra)
     if _is_main():
         c = res["counters"]
         if c["frames_no_gt"]:
@@ -361,12 +366,17 @@ def build_parser() -> argparse.ArgumentParser:
     ad.add_argument("--test-density", type=float,
                     help="sparse input density (Tables III, IV); with --target the table's default otherwise")
     ad.add_argument("--condition", help="--target vkitti2: clone, fog, morning, overcast, rain or sunset")
-    ad.add_argument("--mode", required=True, choices=["none", "lf", "bml", "dml"],
-                    help="none: no adaptation (the rows without +OA); lf / bml / dml: the +OA rows")
+    ad.add_argument("--mode", required=True, choices=list(ONLINE_MODES),
+                    help="none: no adaptation (the rows without +OA); lf / bml / dml: the +OA rows; the simpler "
+                         "rules, L_f on a subset: norm (normalisation layers' affine parameters, BN-Adapt), decoder "
+                         "(DepthNet's decoder), mad (one block per frame, MAD's sampler)")
     ad.add_argument("--out", required=True, type=Path)
     _profile_arg(ad, "online learning rate and frame limit")
     ad.add_argument("--lr", type=float, help="online rate gamma (default: the profile's)")
-    ad.add_argument("--steps-per-frame", type=int)
+    ad.add_argument("--steps-per-frame", type=int, help="adaptation steps k on each frame (default: the profile's, 1)")
+    ad.add_argument("--reset-ratio", type=float,
+                    help="restore the pre-trained weights and a fresh Adam when a frame's loss exceeds this multiple "
+                         "of the median loss of the first adapted frames (MADNet's reset; default: never)")
     ad.add_argument("--max-frames", type=int, help="first N frames of each video (default: the profile's)")
     ad.add_argument("--preset", choices=["kitti", "vkitti2", "void"], help="evaluation range (default: KIND)")
     ad.add_argument("--option", action="append", metavar="KEY=VALUE",

@@ -21,6 +21,12 @@ META_BETA = 1e-4  # outer Adam step of BML / DML
 META_EPOCHS = 10
 ONLINE_LR = 1e-6  # gamma: Adam step per frame during online adaptation
 
+# The simpler online-adaptation rules (online.adapt_online modes norm / decoder / mad, option reset_ratio;
+# docs/decisions.md, "Online adaptation rules"). MAD's sampler constants are MADNet's online code's.
+MAD_DECAY = 0.99  # per adapted frame, the decay of every block's score
+MAD_RATE = 0.01  # the weight of a block's loss gain in its score
+RESET_WINDOW = 3  # adapted frames (count) whose median loss is the reference of the loss-spike reset
+
 # Training density of the source domain (VKITTI: binomial sampling of 5 % of the valid pixels), a fraction of pixels.
 TRAIN_DENSITY = 0.05
 # The paper's test density (KITTI's LiDAR at full resolution, the 5 % of Tables III-V), a fraction of pixels.

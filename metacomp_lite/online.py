@@ -14,6 +14,17 @@ Modes: ``none`` (inference only); ``lf`` (one Adam step on L_f over all paramete
 PoseNet predicts the pose first, CoarseNet is updated with L_c, then DepthNet and PoseNet with L_f computed
 with the updated CoarseNet).
 
+The simpler online-adaptation rules of the field, applicable to any pre-trained model, adapt with L_f on a
+subset of the parameters (:func:`rule_parameters`; docs/decisions.md, "Online adaptation rules"):
+``norm`` (BN-Adapt's analogue: the affine parameters of the normalisation layers, GroupNorm here),
+``decoder`` (DepthNet's decoder only, the fixed variant of MADNet's partial adaptation) and ``mad``
+(MAD: one block of :func:`mad_blocks` per frame, sampled from a softmax over scores that decay by
+``mad_decay`` and gain ``mad_rate`` times the loss gain of the block updated last; :class:`MadSampler`).
+Two options apply to every mode: ``steps_per_frame`` (k Adam steps on each frame; the frame is scored before
+the first) and ``reset_ratio`` (MADNet's reset: a frame whose adaptation loss exceeds ``reset_ratio`` times the
+median loss of the first ``reset_window`` adapted frames since the last start restores the pre-trained weights,
+a fresh Adam, fresh skip guards and a fresh MAD sampler, and its own update is discarded: status ``reset``).
+
 Scoring reuses the adaptation's own forward pass where the weights are the same (``lf``/``bml``), as L2A
 does, so a step costs one forward and one backward. The model stays in eval mode throughout (the same
 function scores and adapts; with BatchNorm the running statistics are frozen).
@@ -40,6 +51,7 @@ import statistics
 import time
 from typing import Any, Callable, Iterable
 
+import numpy as np
 import torch
 
 from . import defaults as DEF
@@ -51,7 +63,21 @@ from .losses import loss_c, loss_f, loss_fc, split_loss_kwargs
 from .metrics import count_valid_gt, depth_metrics
 from .utils import resolve_device
 
-MODES = ("none", "lf", "bml", "dml")
+MODES = ("none", "lf", "bml", "dml", "norm", "decoder", "mad")
+#: The modes that adapt a subset of the parameters with L_f (the simpler rules; any pre-trained model).
+RULE_MODES = ("norm", "decoder", "mad")
+#: DepthNet's decoder (mode ``decoder``): the transposed convolutions and the final 1x1 layer.
+DECODER_MODULES = ("convt5", "convt4", "convt3", "convt2", "convt1", "convtf")
+#: DepthNet's blocks of mode ``mad``, one per resolution as MADNet's (an encoder stage with the decoder stage whose
+#: output it is concatenated with); PoseNet and CoarseNet are a block each, so every parameter is in one block.
+MAD_DEPTH_BLOCKS: dict[str, tuple[str, ...]] = {
+    "depth_1": ("conv1_d", "conv1_img", "layer1", "convt2", "convt1", "convtf"),
+    "depth_1/2": ("layer2", "convt3"),
+    "depth_1/4": ("layer3", "convt4"),
+    "depth_1/8": ("layer4", "convt5"),
+    "depth_1/16": ("conv6",),
+}
+_NORM_TYPES = (torch.nn.GroupNorm, torch.nn.BatchNorm2d, torch.nn.LayerNorm, torch.nn.InstanceNorm2d)
 #: What is scored: the final depth ``P_t`` (the paper's rows) or CoarseNet's coarse map ``C_t`` (the
 #: "CoarseNet only" reference rows; same frames, same order of scoring and adapting, same ranges and clamps).
 OUTPUTS = ("depth", "coarse")
@@ -121,9 +147,100 @@ def _group_params(model: torch.nn.Module, *groups: str) -> list[torch.nn.Paramet
     return [p for n, p in model.named_parameters() if model.group_of(n) in groups]
 
 
+def _module_params(model: torch.nn.Module, prefix: str, modules: Iterable[str]) -> list[str]:
+    heads = tuple(f"{prefix}{m}." for m in modules)
+    return [n for n, _ in model.named_parameters() if n.startswith(heads)]
+
+
+def mad_blocks(model: torch.nn.Module) -> dict[str, list[str]]:
+    """The blocks of mode ``mad``: {block: parameter names}; every parameter of ``model`` is in exactly one.
+
+    DepthNet's five resolutions (:data:`MAD_DEPTH_BLOCKS`), then ``pose`` (PoseNet) and ``coarse`` (CoarseNet, when
+    the model has one)."""
+    blocks = {name: _module_params(model, "depth_net.", mods) for name, mods in MAD_DEPTH_BLOCKS.items()}
+    blocks["pose"] = [n for n, _ in model.named_parameters() if n.startswith("pose_net.")]
+    coarse = [n for n, _ in model.named_parameters() if n.startswith("coarse_net.")]
+    if coarse:
+        blocks["coarse"] = coarse
+    covered = [n for names in blocks.values() for n in names]
+    every = [n for n, _ in model.named_parameters()]
+    if sorted(covered) != sorted(every):
+        missing = sorted(set(every) - set(covered))[:5]
+        raise ValueError(f"mad_blocks: the blocks do not partition the parameters (e.g. not covered: {missing})")
+    return blocks
+
+
+def rule_parameters(model: torch.nn.Module, mode: str) -> list[str]:
+    """The names of the parameters a mode may change (in ``named_parameters`` order).
+
+    ``lf`` / ``bml`` / ``mad``: all (``mad`` changes one of :func:`mad_blocks` per frame); ``dml``: all (CoarseNet
+    in step 1, DepthNet and PoseNet in step 2); ``norm``: the affine weight and bias of every normalisation layer
+    (GroupNorm here; BatchNorm with ``norm="batch"``), in DepthNet and PoseNet (CoarseNet has none); ``decoder``:
+    DepthNet's :data:`DECODER_MODULES`; ``none``: nothing."""
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    if mode == "none":
+        return []
+    if mode == "norm":
+        heads = tuple(f"{m}." for m, mod in model.named_modules() if isinstance(mod, _NORM_TYPES) and m)
+        names = [n for n, _ in model.named_parameters() if n.startswith(heads)]
+        if not names:
+            raise ValueError("mode 'norm' adapts the normalisation layers; this model has none (norm='none')")
+        return names
+    if mode == "decoder":
+        return _module_params(model, "depth_net.", DECODER_MODULES)
+    return [n for n, _ in model.named_parameters()]
+
+
+class MadSampler:
+    """MAD's block sampler (Tonioni et al., CVPR 2019, their online code): a score per block, a block drawn from
+    softmax(scores) each adapted frame.
+
+    :meth:`observe` takes the adaptation loss of the current frame *before* its update; that loss reflects the update
+    of the block drawn on the frame before, which is credited with the gain ``(2 l_{t-1} - l_{t-2}) - l_t`` (the loss
+    the last two frames extrapolate to, minus the loss seen): ``scores <- decay * scores``, then ``scores[last] +=
+    rate * gain``. (MADNet credits the block it trains in the same step as the loss it fetches, i.e. before that block's
+    update acts; here the gain goes to the block whose update it measures.) Draws come from a ``numpy`` generator
+    seeded with ``seed`` (a fresh sampler per video: the same draws for every video and model)."""
+
+    def __init__(self, blocks: list[str], *, decay: float = DEF.MAD_DECAY, rate: float = DEF.MAD_RATE,
+                 seed: int = 0) -> None:
+        self.blocks, self.decay, self.rate = list(blocks), float(decay), float(rate)
+        self.scores = np.zeros(len(self.blocks))
+        self.rng = np.random.default_rng(seed)
+        self.last: int | None = None
+        self.losses: list[float] = []  # l_{t-2}, l_{t-1}
+
+    def probabilities(self):
+        z = self.scores - self.scores.max()
+        e = np.exp(z)
+        return e / e.sum()
+
+    def observe(self, loss: float) -> None:
+        if not math.isfinite(loss):
+            return
+        l1 = self.losses[-1] if self.losses else loss
+        l2 = self.losses[-2] if len(self.losses) > 1 else l1
+        gain = (2.0 * l1 - l2) - loss
+        self.scores *= self.decay
+        if self.last is not None:
+            self.scores[self.last] += self.rate * gain
+        self.losses = [l1, loss]
+
+    def sample(self) -> str:
+        self.last = int(self.rng.choice(len(self.blocks), p=self.probabilities()))
+        return self.blocks[self.last]
+
+    def refused(self) -> None:
+        """The drawn block's update was refused: nothing to credit on the next frame."""
+        self.last = None
+
+
 def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = DEF.ONLINE_LR, *,
                  steps_per_frame: int = 1, preset: str | dict[str, Any] = "kitti",
                  loss_kwargs: dict[str, Any] | None = None, explode_ratio: float | None = 10.0,
+                 reset_ratio: float | None = None, reset_window: int = DEF.RESET_WINDOW,
+                 mad_decay: float = DEF.MAD_DECAY, mad_rate: float = DEF.MAD_RATE, mad_seed: int = 0,
                  max_frames: int | None = None, keep_frames: Iterable[int] = (),
                  device: str | torch.device = "auto", output: str = "depth",
                  on_frame: Callable[[int], Any] | None = None,
@@ -133,12 +250,21 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
     Args:
         model: the pre-trained model; it is deep-copied, never modified (the reset per video).
         sequence: a sequence of :func:`metacomp_lite.data.load_sequences` (``.name``, ``len``, items).
-        mode: ``none``, ``lf``, ``bml`` or ``dml`` (module docstring).
+        mode: one of :data:`MODES` (module docstring): ``none``, ``lf``, ``bml``, ``dml``, or a simpler rule
+            ``norm``, ``decoder``, ``mad`` (L_f on :func:`rule_parameters`).
         lr: Adam learning rate gamma (paper: 1e-6).
-        steps_per_frame: adaptation steps on each frame (paper: 1).
+        steps_per_frame: adaptation steps k on each frame (paper: 1), every mode; the frame is scored before the
+            first. ``mad`` draws one block per frame and makes its k steps on it.
         preset: a key of :data:`EVAL_PRESETS` or a dict with the same keys.
         loss_kwargs: loss weights overriding the paper's (w_sd, w_ph, w_sm, w_csd, w_cph, lam).
         explode_ratio: skip an update whose loss exceeds this multiple of the median accepted loss (None: off).
+        reset_ratio: restore the pre-trained weights when a frame's adaptation loss (of its first step) exceeds this
+            multiple of the median loss of the first ``reset_window`` adapted frames since the video's start or the
+            last reset (None: never). The weights, Adam, the skip guards and the MAD sampler start again as at the
+            video's start; the frame's own update is discarded (status ``reset``).
+        reset_window: adapted frames (count) whose median loss is the reference of ``reset_ratio``.
+        mad_decay, mad_rate: MAD's score decay and gain rate per adapted frame (MADNet: 0.99, 0.01).
+        mad_seed: seed of MAD's block draws (the same for every video).
         max_frames: only the first ``max_frames`` frames.
         keep_frames: frame indices whose predicted depth (1,H,W, metres, CPU) is returned for figures.
         device: ``auto`` / ``cpu`` / ``cuda``.
@@ -149,9 +275,9 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
     Returns:
         (rows, predictions): one dict per frame with video, frame, index, mae, rmse (mm), imae, irmse
         (1/km), loss (the adaptation loss of that frame; NaN when not adapted), skipped (updates refused),
-        seconds, status (:data:`STATUSES`: adapted, update_skipped or not_adapted) and gt_pixels (valid
-        ground-truth pixels in the preset's range; 0: metrics NaN); and {index: predicted depth} for
-        ``keep_frames``.
+        seconds, status (:data:`STATUSES`: adapted, update_skipped, reset or not_adapted) and gt_pixels (valid
+        ground-truth pixels in the preset's range; 0: metrics NaN); ``block`` (the block adapted) in mode
+        ``mad``; and {index: predicted depth} for ``keep_frames``.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -161,19 +287,36 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
     if output == "coarse" and getattr(model, "coarse_net", None) is None:
         raise ValueError("output 'coarse' scores CoarseNet's map; this model has no CoarseNet (use_coarse=False)")
+    if int(steps_per_frame) != steps_per_frame or steps_per_frame < 1:
+        raise ValueError(f"steps_per_frame must be an integer >= 1, got {steps_per_frame!r}")
+    if reset_ratio is not None and not (reset_ratio > 0 and math.isfinite(reset_ratio)):
+        raise ValueError(f"reset_ratio must be a finite number > 0 or None, got {reset_ratio!r}")
+    if int(reset_window) != reset_window or reset_window < 1:
+        raise ValueError(f"reset_window must be an integer >= 1, got {reset_window!r}")
     dev = resolve_device(device)
     pre = EVAL_PRESETS[preset] if isinstance(preset, str) else dict(preset)
     f_kw, c_kw, lam = split_loss_kwargs(loss_kwargs)
     keep = set(keep_frames)
 
     net = copy.deepcopy(model).to(dev).eval()
-    params = [p for p in net.parameters()]
-    for p in params:
-        p.requires_grad_(mode != "none")
-    # foreach: one multi-tensor Adam step instead of one per tensor (~2x faster on CPU for ~160 tensors)
-    optimizer = torch.optim.Adam(params, lr=lr, foreach=True) if mode != "none" else None
-    guard = StepGuard(explode_ratio)  # L_f / L_{f+c} losses (and DML's step 2)
-    guard_c = StepGuard(explode_ratio)  # DML's step 1 (L_c has its own scale)
+    adapted = set(rule_parameters(net, mode))
+    named = dict(net.named_parameters())
+    # only the parameters a mode changes need gradients (norm, decoder: the backward skips the others' weights)
+    params = [p for n, p in named.items() if n in adapted]
+    for n, p in named.items():
+        p.requires_grad_(n in adapted)
+    blocks = {b: [named[n] for n in names] for b, names in mad_blocks(net).items()} if mode == "mad" else {}
+    initial = {k: v.detach().clone() for k, v in net.state_dict().items()} if reset_ratio is not None else None
+
+    def start():
+        """Adam, the guards and the MAD sampler as at the start of a video (and after a reset)."""
+        # foreach: one multi-tensor Adam step instead of one per tensor (~2x faster on CPU for ~160 tensors)
+        opt = torch.optim.Adam(params, lr=lr, foreach=True) if params else None
+        sampler = MadSampler(list(blocks), decay=mad_decay, rate=mad_rate, seed=mad_seed) if blocks else None
+        # L_f / L_{f+c} losses (and DML's step 2); DML's step 1 (L_c has its own scale)
+        return opt, StepGuard(explode_ratio), StepGuard(explode_ratio), sampler, []
+
+    optimizer, guard, guard_c, sampler, reference = start()
     n = len(sequence) if max_frames is None else min(len(sequence), max_frames)
     rows: list[dict[str, Any]] = []
     kept: dict[int, torch.Tensor] = {}
@@ -182,7 +325,7 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         t0 = time.perf_counter()
         item = sequence[i]
         cur = _batch1(item, dev)
-        loss_value, skipped = float("nan"), 0
+        loss_value, skipped, reset, block = float("nan"), 0, False, None
         adapt = mode != "none" and prev is not None
         if not adapt:
             with torch.no_grad():
@@ -194,31 +337,68 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
             for k in range(steps_per_frame):
                 if mode == "dml":
                     d, loss = dml_frame_step(net, optimizer, D, guard_c, guard, f_kw, c_kw, score=(k == 0),
-                                         output=output)
+                                             output=output)
                     skipped += loss[1]
                     loss_value = loss[0]
+                    if k == 0:
+                        depth = d.detach()
+                        reset = _spike(loss_value, reference, reset_ratio, reset_window)
+                        if reset:  # the update just made is discarded with the rest
+                            break
+                    continue
+                out = net(D)
+                d = out["coarse"] if output == "coarse" else out["depth"]
+                if mode == "bml" and out.get("coarse") is not None:
+                    l = loss_fc(out, D, lam=lam, **f_kw, **c_kw)
                 else:
-                    out = net(D)
-                    d = out["coarse"] if output == "coarse" else out["depth"]
-                    if mode == "bml" and out.get("coarse") is not None:
-                        l = loss_fc(out, D, lam=lam, **f_kw, **c_kw)
-                    else:
-                        l = loss_f(out, D, **f_kw)
-                    loss_value = float(l.detach())
-                    skipped += 0 if guarded_step(optimizer, l, params, guard) else 1
+                    l = loss_f(out, D, **f_kw)
+                loss_value = float(l.detach())
                 if k == 0:
                     depth = d.detach()
+                    reset = _spike(loss_value, reference, reset_ratio, reset_window)
+                    if reset:
+                        break
+                    if sampler is not None:  # one block per frame, drawn after crediting the last one
+                        sampler.observe(loss_value)
+                        block = sampler.sample()
+                step_params = blocks[block] if block is not None else params
+                ok = guarded_step(optimizer, l, step_params, guard)
+                skipped += 0 if ok else 1
+                if not ok and sampler is not None and k == 0:
+                    sampler.refused()
+            if reset:
+                with torch.no_grad():
+                    net.load_state_dict(initial)
+                optimizer, guard, guard_c, sampler, reference = start()
+                skipped = 0
             scores = score_frame(depth, cur["gt"], pre)
         if i in keep:
             kept[i] = depth.detach().squeeze(0).cpu()
-        status = "not_adapted" if not adapt else ("update_skipped" if skipped else "adapted")
-        rows.append({"video": sequence.name, "frame": item.get("frame", i), "index": i, **scores,
-                     "loss": loss_value, "skipped": skipped, "seconds": round(time.perf_counter() - t0, 5),
-                     "status": status, "gt_pixels": gt_pixels(cur["gt"], pre)})
+        if not adapt:
+            status = "not_adapted"
+        else:
+            status = "reset" if reset else ("update_skipped" if skipped else "adapted")
+        row = {"video": sequence.name, "frame": item.get("frame", i), "index": i, **scores,
+               "loss": loss_value, "skipped": skipped, "seconds": round(time.perf_counter() - t0, 5),
+               "status": status, "gt_pixels": gt_pixels(cur["gt"], pre)}
+        if mode == "mad":
+            row["block"] = block or ""
+        rows.append(row)
         prev = cur
         if on_frame is not None:
             on_frame(1)
     return rows, kept
+
+
+def _spike(loss: float, reference: list[float], ratio: float | None, window: int) -> bool:
+    """Whether ``loss`` is a spike for the reset rule; otherwise the loss joins the reference window while it fills."""
+    if ratio is None:
+        return False
+    if len(reference) >= window:
+        return math.isfinite(loss) and loss > ratio * statistics.median(reference)
+    if math.isfinite(loss):
+        reference.append(loss)
+    return False
 
 
 def predict(net: torch.nn.Module, cur: dict[str, Any], output: str = "depth") -> torch.Tensor:
