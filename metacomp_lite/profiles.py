@@ -74,6 +74,36 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
     return {"lf": lf, "bml": dict(meta), "dml": dict(meta), "variants": variants}
 
 
+def _online_rules(scale: float = 1.0) -> dict[str, dict[str, Any]]:
+    """The simpler online-adaptation rules of supplementary table S2 (:func:`metacomp_lite.online.adapt_online`):
+    each rule's ``mode`` (None: the adapted model's own +OA mode, lf for L_f, dml for DML), Adam rate ``lr`` (gamma),
+    ``steps_per_frame`` and ``reset_ratio``. The rates were selected on the kitti-like *train* videos with the quick
+    L_f model (``scripts/select_online_rules.py``; the table in docs/decisions.md, "Online adaptation rules"),
+    never on the val videos; ``scale`` multiplies every rate (the paper profile: its gamma 1e-6 over the CPU's 1e-3,
+    not selected there: no real data here)."""
+    rules = {
+        "norm": {"mode": "norm", "lr": RULE_RATES["norm"]},
+        "decoder": {"mode": "decoder", "lr": RULE_RATES["decoder"]},
+        "mad": {"mode": "mad", "lr": RULE_RATES["mad"]},
+        "reset": {"mode": None, "lr": 1e-3, "reset_ratio": RULE_RESET_RATIO},  # at full adaptation's online.lr
+        "k3": {"mode": None, "lr": RULE_RATES["k3"], "steps_per_frame": 3},
+        "gamma": {"mode": None, "lr": RULE_RATES["gamma"]},
+    }
+    for r in rules.values():
+        r["lr"] = r["lr"] * scale
+    return rules
+
+
+#: The selected rates (Adam's gamma) of the rules, on the kitti-like train videos with the quick L_f model
+#: (docs/decisions.md, "Online adaptation rules"): ``gamma`` is full adaptation's rate selected again on that model
+#: under the same protocol (the tables keep the profile's ``online.lr``, chosen before on an earlier model).
+RULE_RATES = {"norm": 1e-1, "decoder": 3e-3, "mad": 3e-4, "k3": 1e-2, "gamma": 1e-2}
+#: The loss-spike reset's ratio to the median loss of a video's first adapted frames, selected alike.
+RULE_RESET_RATIO = 2.0
+#: Supplementary table S2's cells: the first ``n_seeds`` of Table I's seeds, the targets, the adapted models.
+_TABLE_S2 = {"n_seeds": 1, "targets": ["kitti", "kitti_real"], "methods": ["lf", "dml"]}
+
+
 PROFILES: dict[str, dict[str, Any]] = {
     "smoke": {
         "seeds": [0],
@@ -93,6 +123,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": 6},
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
         "supplementary": ["fo"],
+        "online_rules": _online_rules(),
+        "table_s2": {**_TABLE_S2, "targets": ["kitti"]},
     },
     "quick": {
         # seeds of Table I and the supplementary table (the meta-learning claims); "grid.seeds": Tables II-V
@@ -127,6 +159,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         # the 10 % training column cost ~5 min of 48); the full profile keeps the paper's grid
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
         "supplementary": ["fo"],  # first-order BML / DML beside Table I (every seed)
+        "online_rules": _online_rules(),  # supplementary table S2 (seed 0 only: its cost is in the README)
+        "table_s2": dict(_TABLE_S2),
     },
     "full": {
         "seeds": [0, 1, 2],
@@ -147,6 +181,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],
                  "seeds": [0, 1, 2]},
         "supplementary": ["fo", "paper"],
+        "online_rules": _online_rules(),
+        "table_s2": {**_TABLE_S2, "n_seeds": 3},
     },
     "paper": {
         "seeds": [0, 1, 2],
@@ -163,6 +199,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],
                  "seeds": [0, 1, 2]},
         "supplementary": ["fo", "paper"],
+        "online_rules": _online_rules(D.ONLINE_LR / 1e-3),
+        "table_s2": {**_TABLE_S2, "n_seeds": 3},
     },
 }
 
