@@ -67,6 +67,15 @@ def frame_counters(frames: pd.DataFrame, dropped: pd.DataFrame | None = None) ->
     return counters
 
 
+def frames_per_second(frames: pd.DataFrame) -> float:
+    """Frames per second of an evaluation: the frames read over the sum of their wall times (``seconds``: reading
+    excluded, scoring and adapting included); NaN without frames or times."""
+    if not len(frames) or "seconds" not in frames:
+        return float("nan")
+    total = float(pd.to_numeric(frames["seconds"], errors="coerce").sum())
+    return float(len(frames) / total) if total > 0 else float("nan")
+
+
 def frames_table(result: dict[str, Any]) -> pd.DataFrame:
     """The rows of ``frames.csv``: the frames read, and a ``dropped`` row (no metrics) for each dropped frame.
 

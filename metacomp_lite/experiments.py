@@ -21,8 +21,9 @@ from .defaults import CONDITIONS, TEST_DENSITY, TRAIN_DENSITY
 from .paper_numbers import FIG4_LABELS
 from .scheduler import evaluate_cell, evaluate_cells, train_model, train_models, train_named  # noqa: F401
 from .specs import (REAL_KITTI_SAMPLE, REPO_ROOT, VARIANT_TAGS,  # noqa: F401
-                    Context, cell_spec, context, reference_label, reference_spec, require_data, row_label, run_spec,
-                    source_spec, target_spec, train_arguments, variant_overrides, warm_start_step)
+                    Context, cell_spec, context, online_rule, reference_label, reference_spec, require_data, row_label,
+                    rule_label, run_spec, source_spec, target_spec, train_arguments, variant_overrides,
+                    warm_start_step)
 from .store import (FILL_REFERENCES, REFERENCE_SOURCE, STORE_COLUMNS, frames_of, load_predictions,  # noqa: F401
                     profile_name, read_store)
 
@@ -158,6 +159,26 @@ def cells_supplementary(ctx: Context, *, seeds: list[int] | None = None,
 def run_supplementary(ctx: Context, **kw: Any) -> pd.DataFrame:
     """Evaluate every cell of the supplementary table; see :func:`cells_supplementary`."""
     return evaluate_cells(ctx, cells_supplementary(ctx, **kw))
+
+
+def cells_rules(ctx: Context, *, seeds: list[int] | None = None, targets: list[str] | None = None,
+                rules: list[str] | None = None) -> list[dict[str, Any]]:
+    """Supplementary table S2: every online rule of the profile (``online_rules``) applied to the L_f and the DML
+    model of Table I's setting, beside their rows without and with their own OA (Table I's cells, reused from the
+    store). The profile's ``table_s2`` gives the seeds (``n_seeds``: the first n of Table I's) and the targets."""
+    s2 = ctx.profile.get("table_s2", {})
+    seeds = list(seeds if seeds is not None else _seeds(ctx, None)[: int(s2.get("n_seeds", 1))])
+    targets = list(targets if targets is not None else s2.get("targets", ["kitti"]))
+    names = list(rules if rules is not None else ctx.profile.get("online_rules", {}))
+    base = dict(use_coarse=True, source="vkitti2", train_density=TRAIN_DENSITY)
+    return [dict(method=m, oa=oa, target=t, seed=seed, rule=r, **base)
+            for seed in seeds for t in targets for m in s2.get("methods", ["lf", "dml"])
+            for oa, r in [(False, ""), (True, "")] + [(True, r) for r in names]]
+
+
+def run_rules(ctx: Context, **kw: Any) -> pd.DataFrame:
+    """Evaluate every cell of supplementary table S2; see :func:`cells_rules`."""
+    return evaluate_cells(ctx, cells_rules(ctx, **kw))
 
 
 def run_table_1(ctx: Context, **kw: Any) -> pd.DataFrame:

@@ -31,10 +31,11 @@ from .defaults import TRAIN_DENSITY
 from .paper_numbers import FIG4_LABELS
 from .store import ANY, REFERENCE_SOURCE, index_store, select
 from .table import FILL_REFERENCE_ROWS
+from .tables import FPS_COL, RULE_MODELS
 
 __all__ = ["FIG4_LABELS", "CURVE_LABELS", "REFERENCE_LINES", "FIGURE_TEXT", "figure_4", "figure_5", "figure_6",
            "figure_network", "figure_dml", "figure_online", "save_figure", "frames_from_store",
-           "reference_frames_from_store", "reference_level"]
+           "reference_frames_from_store", "reference_level", "figure_rules"]
 
 CURVE_LABELS = ("L_f", "L_f+OA", "DML", "DML+OA")
 _METHOD_COLOURS = {"L_f": "tab:blue", "BML": "tab:green", "DML": "tab:red"}
@@ -350,6 +351,47 @@ def figure_6(frames_by_label: Mapping[str, pd.DataFrame], video: Any = None, *,
 
 
 # ============================================================================ files
+
+def figure_rules(table: Any, *, references: Sequence[str] = ("L_f", "L_f+OA", "DML", "DML+OA")) -> Figure:
+    """Supplementary table S2 as a figure: RMSE (mm) against frames per second, one point per online rule (marker by
+    the adapted model, L_f or DML), the ``references`` rows as horizontal lines at their RMSE.
+
+    Args:
+        table: :func:`metacomp_lite.tables.table_rules`'s Table (its ``RMSE`` and ``frames/s`` means).
+        references: rows drawn as lines (absent ones are skipped).
+    """
+    fig = Figure(figsize=(6.4, 4.2))
+    ax = fig.add_subplot(1, 1, 1)
+    rows = list(dict.fromkeys(table.numeric["row"]))
+    markers = {"L_f": "o", "DML": "s"}
+    drawn = 0
+    for row in rows:
+        if row in references:
+            continue
+        rmse, fps = table.value(row, "RMSE"), table.value(row, FPS_COL)
+        if not (np.isfinite(rmse) and np.isfinite(fps)):
+            continue
+        model = next((m for m in RULE_MODELS if row.startswith(m + "+OA")), None)
+        ax.scatter([fps], [rmse], marker=markers.get(model, "^"),
+                   color=_METHOD_COLOURS.get(model, "tab:grey"), zorder=3)
+        ax.annotate(row.replace("+OA ", " "), (fps, rmse), textcoords="offset points", xytext=(4, 4), fontsize=7)
+        drawn += 1
+    for i, row in enumerate(r for r in references if r in rows):
+        rmse, fps = table.value(row, "RMSE"), table.value(row, FPS_COL)
+        if not np.isfinite(rmse):
+            continue
+        style = {"color": _METHOD_COLOURS.get(row.split("+")[0], "black"), "linestyle": "-" if "+OA" in row else ":"}
+        ax.axhline(rmse, lw=1.0, **style, label=f"{row} ({rmse:.0f} mm" + (f", {fps:.1f} frames/s)"
+                                                                         if np.isfinite(fps) else ")"))
+    if not drawn:
+        _no_data(ax)
+    ax.set_xlabel("frames per second (adaptation, this machine)")
+    ax.set_ylabel("RMSE (mm)")
+    ax.set_title(table.title + ": RMSE against speed", fontsize=10)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    return fig
+
 
 def save_figure(fig: Figure, path_stem: str | os.PathLike, *, dpi: int = 150,
                 formats: Iterable[str] = ("png", "pdf")) -> list[Path]:

@@ -15,7 +15,7 @@ import pandas as pd
 from . import claims as C
 from . import paper_numbers as P
 from .table import CONDITION_TITLES, MEAN_COL, METRIC_TITLES, MISSING, STD_COL, Table, UnitGetter, fmt, unit_getter
-from .tables import build_tables
+from .tables import build_tables, rule_rows
 
 __all__ = ["claims", "claims_from_tables", "claims_frame", "verdict_text", "NOT_ENOUGH_CELLS"]
 
@@ -259,6 +259,15 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> lis
         ("7b", "DML+OA has the lowest mean RMSE over the conditions of Table V", "table_5", _claim_lowest_mean,
          lambda t: _ci_lowest_mean(t, unit_getter(t), P.TABLE_5_ROWS)),
     ]
+    for tname in ["table_s2"] + (["table_s2_real"] if real and "table_s2_real" in tables else []):
+        if tname not in tables:
+            continue
+        suffix = "" if tname == "table_s2" else "r"
+        simpler = ["L_f+OA"] + rule_rows(set(tables[tname].numeric["row"]), "L_f")
+        specs.append(("8" + suffix, "DML+OA beats the best simpler online-adaptation rule: lower RMSE than L_f+OA "
+                                    "and than every rule of S2 applied to the L_f model (not a claim of the paper)",
+                      tname, lambda g, rows=simpler: _claim_best(g, rows + ["DML+OA"], ["RMSE"]),
+                      lambda t, rows=simpler: _ci_lowest(unit_getter(t), rows + ["DML+OA"], ["RMSE"])))
     out = []
     for cid, text, tname, paper_fn, ours_fn in specs:
         table = tables[tname]

@@ -22,10 +22,10 @@ from .store import REFERENCE_SOURCE, normalise_store  # noqa: F401
 from .table import (COARSE_REFERENCE_ROWS, CONDITION_TITLES, FILL_REFERENCE_ROWS, MEAN_COL, METRIC_TITLES,  # noqa: F401
                     MISSING, REFERENCE_NAMES, REFERENCE_ROWS, STD_COL, Table)
 from .tables import (CONTROL_ROW, SUPPLEMENTARY_BASE, SUPPLEMENTARY_VARIANTS, build_tables,  # noqa: F401
-                     table_1, table_2, table_3, table_4, table_5, table_supplementary)
+                     table_1, table_2, table_3, table_4, table_5, table_rules, table_supplementary)
 
 __all__ = ["MISSING", "REFERENCE_ROWS", "FILL_REFERENCE_ROWS", "COARSE_REFERENCE_ROWS", "Table", "normalise_store",
-           "table_1", "table_2", "table_3", "table_4", "table_5", "build_tables", "claims", "claims_from_tables",
+           "table_1", "table_2", "table_3", "table_4", "table_5", "table_rules", "build_tables", "claims", "claims_from_tables",
            "claims_frame", "write_tables", "write_readme"]
 
 

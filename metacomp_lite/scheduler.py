@@ -20,6 +20,7 @@ import pandas as pd
 from . import atomic
 from .data import load_sequences
 from .defaults import TRAIN_DENSITY
+from .evaluation_io import frames_per_second
 from .online import evaluate
 from .runs import load_trained
 from .specs import Context, cell_spec, require_data, run_spec
@@ -182,10 +183,11 @@ def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) 
                                  keep_frames=cell["keep_frames"])
     else:
         model = load_trained(cell["run"]["out_dir"], device=device)
+        extra = {"reset_ratio": online["reset_ratio"]} if online.get("reset_ratio") is not None else {}
         res = evaluate(model, seqs, mode=cell["mode"], lr=online["lr"],
                        steps_per_frame=online.get("steps_per_frame", 1), preset=cell["preset"],
                        max_frames=online.get("max_frames"), device=device, keep_frames=cell["keep_frames"],
-                       output=cell.get("output", "depth"))
+                       output=cell.get("output", "depth"), **extra)
     out_dir = Path(out)
     frames_csv = out_dir / "store" / "frames" / f"{cell['key']}.csv"
     frames_csv.parent.mkdir(parents=True, exist_ok=True)
@@ -199,7 +201,7 @@ def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) 
             "per_video": json.dumps(per_video, sort_keys=True, allow_nan=True),
             "frames_csv": os.path.relpath(frames_csv, out_dir),
             "run_dir": os.path.relpath(cell["run"]["out_dir"], out_dir) if cell["run"] else "",
-            "seconds": round(time.perf_counter() - t0, 3)}
+            "seconds": round(time.perf_counter() - t0, 3), "fps": frames_per_second(res["frames"])}
 
 
 def _cached(ctx: Context, store: pd.DataFrame, cell: dict[str, Any]) -> dict[str, Any] | None:

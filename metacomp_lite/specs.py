@@ -261,15 +261,30 @@ def _portable(ctx: Context, data: dict[str, Any]) -> dict[str, Any]:
 
 # ------------------------------------------------------------------------------------------- evaluation cells
 
+def online_rule(ctx: Context, rule: str) -> dict[str, Any]:
+    """The profile's online-adaptation rule ``rule`` (``online_rules``: mode, lr, steps_per_frame, reset_ratio)."""
+    rules = ctx.profile.get("online_rules", {})
+    if rule not in rules:
+        raise ValueError(f"unknown online rule {rule!r}; the profile has {sorted(rules)}")
+    return dict(rules[rule])
+
+
+def rule_label(method: str, use_coarse: bool, rule: str) -> str:
+    """The row name of a model adapted by an online rule of supplementary table S2: ``L_f+OA norm``, ``DML+OA k3``."""
+    return f"{row_label(method, use_coarse, True)} {rule}"
+
+
 def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, source: str = "vkitti2",
               train_density: float | None = TRAIN_DENSITY, target: str = "kitti", test_density: float | None = None,
               condition: str | None = None, seed: int = 0, keep_frames: tuple[int, ...] = (),
-              output: str = "depth", variant: str = "") -> dict[str, Any]:
+              output: str = "depth", variant: str = "", rule: str = "") -> dict[str, Any]:
     """The resolved evaluation of one table cell: its training run, target data, mode and store key.
 
     ``output="coarse"`` scores the CoarseNet map of the same run instead of the final depth (the ``CoarseNet only``
     reference rows, label :func:`reference_label`); ``method`` ``nearest`` / ``classical`` is a reference fill
-    that needs no run (:func:`reference_spec`).
+    that needs no run (:func:`reference_spec`). ``rule`` (with ``oa``): a name of the profile's ``online_rules``
+    (supplementary table S2), whose mode (None: the method's own +OA mode), rate, steps per frame and reset ratio
+    replace the profile's online settings; label :func:`rule_label`.
     """
     if method in FILL_REFERENCES:
         return reference_spec(ctx, method=method, target=target, test_density=test_density, condition=condition,
@@ -285,12 +300,22 @@ def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, s
     data, preset = target_spec(ctx, target, test_density=test_density, condition=condition)
     online = dict(ctx.profile["online"])
     mode = method if oa else "none"
+    if rule:
+        if not oa or output != "depth" or variant:
+            raise ValueError("an online rule is an adaptation of a main model's final depth: oa=True, no variant")
+        r = online_rule(ctx, rule)
+        mode = r.get("mode") or method
+        online.update(lr=r["lr"], steps_per_frame=int(r.get("steps_per_frame", 1)))
+        if r.get("reset_ratio") is not None:
+            online["reset_ratio"] = r["reset_ratio"]
     what = {"run": Path(run["out_dir"]).name, "data": _portable(ctx, data), "preset": preset, "mode": mode,
             "online": online}
     if output != "depth":  # the final-depth cells keep the keys they always had
         what["output"] = output
     key = config_hash(what)
     label = reference_label(method, oa) if output == "coarse" else row_label(method, use_coarse, oa, variant)
+    if rule:
+        label = rule_label(method, use_coarse, rule)
     meta = {"key": key, "label": label, "method": method, "use_coarse": use_coarse,
             "oa": oa, "source": source, "train_density": nan_if_none(train_density), "target": target,
             "test_density": nan_if_none(test_density), "condition": condition or "", "seed": seed}

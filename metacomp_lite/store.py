@@ -26,9 +26,11 @@ __all__ = ["STORE_COLUMNS", "FILL_REFERENCES", "REFERENCE_SOURCE", "ANY", "profi
 
 STORE_COLUMNS = ["key", "profile", "label", "method", "use_coarse", "oa", "source", "train_density", "target",
                  "test_density", "condition", "seed", "mae", "rmse", "imae", "irmse", "n_videos", "n_frames",
-                 "skipped", "per_video", "frames_csv", "run_dir", "seconds"]
+                 "skipped", "per_video", "frames_csv", "run_dir", "seconds", "fps"]
 #: ``per_video``: JSON {video: {mae, rmse, imae, irmse}} of the cell (the units of the claims' paired bootstrap,
-#: :mod:`metacomp_lite.claims`).
+#: :mod:`metacomp_lite.claims`). ``seconds``: the cell's job (reading included); ``fps``: frames per second of its
+#: adaptation (the frames over the sum of their wall times, :func:`metacomp_lite.evaluation_io.frames_per_second`;
+#: NaN in a store written before the column existed).
 
 #: Reference rows that need no model (metacomp_lite.references): their store rows have method ``nearest`` /
 #: ``classical`` and source ``"none"`` (they use no training data).
@@ -65,6 +67,8 @@ def read_store(ctx_or_path: Any) -> pd.DataFrame:
     df = pd.read_csv(path, keep_default_na=True)
     if "per_video" not in df.columns:  # a store written before the column existed: no per-video units
         df["per_video"] = ""
+    if "fps" not in df.columns:  # a store written before the column existed: no measured speed
+        df["fps"] = float("nan")
     fill = profile_name(ctx_or_path) if is_ctx else ""
     if "profile" not in df.columns:
         df.insert(1 if "key" in df.columns else 0, "profile", fill)
@@ -90,6 +94,8 @@ def write_store(ctx: Any, df: pd.DataFrame) -> None:
     """Write the store of ``ctx`` (its ``store_path``) atomically, in :data:`STORE_COLUMNS` order, refusing rows of
     another profile (:func:`check_store_profile`)."""
     check_store_profile(ctx, df)
+    if "fps" not in df.columns:  # rows of a store read before the column existed
+        df = df.assign(fps=float("nan"))
     ctx.store_path.parent.mkdir(parents=True, exist_ok=True)
     atomic.write_text(ctx.store_path, df[STORE_COLUMNS].to_csv(index=False))
 

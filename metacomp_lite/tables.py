@@ -19,12 +19,13 @@ from . import claims as C
 from . import paper_numbers as P
 from .defaults import TEST_DENSITY, TRAIN_DENSITY
 from .store import ANY, StoreIndex, index_store, select
-from .table import (CONDITION_TITLES, MARKS, MEAN_COL, METRIC_TITLES, REFERENCE_NAMES, REFERENCE_ROWS, STD_COL, Table,
+from .table import (CONDITION_TITLES, MARKS, MEAN_COL, METRIC_TITLES, MISSING, REFERENCE_NAMES, REFERENCE_ROWS, STD_COL,
+                    Table,
                     cell_record, cells_of, display_frame, long_frame, no_oa_label, pct, record, reference_records,
                     reference_where, seed_note, stats, summary_text, unit_getter)
 
-__all__ = ["table_1", "table_2", "table_3", "table_4", "table_5", "table_supplementary", "build_tables",
-           "SUPPLEMENTARY_BASE", "SUPPLEMENTARY_VARIANTS", "CONTROL_ROW"]
+__all__ = ["table_1", "table_2", "table_3", "table_4", "table_5", "table_supplementary", "table_rules", "build_tables",
+           "SUPPLEMENTARY_BASE", "SUPPLEMENTARY_VARIANTS", "CONTROL_ROW", "RULE_MODELS", "RULE_ORDER", "rule_rows"]
 
 
 def _metric_table(store: pd.DataFrame, *, rows: list[str], paper: dict[str, dict[str, float]],
@@ -314,12 +315,100 @@ def table_supplementary(store: pd.DataFrame, *, source: str = "vkitti2", target:
     return table
 
 
+#: Supplementary table S2: the models the online rules adapt, and the rules' order (profiles' ``online_rules``; a
+#: rule of the store not listed here follows, sorted). A rule row is ``<model>+OA <rule>`` (specs.rule_label).
+RULE_MODELS = ["L_f", "DML"]
+RULE_ORDER = ["norm", "decoder", "mad", "reset", "k3", "gamma"]
+FPS_COL = "frames/s"
+
+
+def rule_rows(labels: Iterable[str], model: str) -> list[str]:
+    """The rule rows of ``model`` among ``labels``, in :data:`RULE_ORDER` (then the others, sorted)."""
+    head = f"{model}+OA "
+    rules = {lab[len(head):] for lab in labels if isinstance(lab, str) and lab.startswith(head)}
+    order = [r for r in RULE_ORDER if r in rules] + sorted(rules - set(RULE_ORDER))
+    return [head + r for r in order]
+
+
+def table_rules(store: pd.DataFrame, target: str = "kitti", *, source: str = "vkitti2",
+                train_density: float = TRAIN_DENSITY, digits: int = 2) -> Table:
+    """Supplementary table S2: the simpler online-adaptation rules against MetaComp's, on Table I's setting.
+
+    Rows, for the L_f model and the DML model: no adaptation, the model's own +OA (L_f+OA: Adam on L_f, all
+    parameters; DML+OA: Eq. 7), then every rule of the store (``norm``, ``decoder``, ``mad``, ``reset``, ``k3`` ...,
+    docs/decisions.md "Online adaptation rules"). Columns: RMSE, MAE (mm) and frames per second (``fps`` of the
+    store: frames over their wall time, measured in the run that evaluated the cell). The summary gives every OA
+    row's paired RMSE difference to ``L_f+OA`` with its 95 % bootstrap CI over (video, seed).
+
+    Args:
+        store: the result store DataFrame.
+        target: ``kitti`` (file ``table_s2``) or ``kitti_real`` (file ``table_s2_real``).
+        source, train_density: the selection (Table I's).
+        digits: decimals shown.
+    """
+    df = index_store(store)
+    where = dict(source=source, target=target, train_density=train_density, test_density=None, condition="")
+    labels = set(df.df["label"]) if len(df.df) else set()
+    rows = [r for m in RULE_MODELS for r in [m, f"{m}+OA"] + rule_rows(labels, m)]
+    has_fps = "fps" in df.df.columns
+    recs, used = [], []
+    for row in rows:
+        for m, col in (("rmse", "RMSE"), ("mae", "MAE"), ("fps", FPS_COL)):
+            if m == "fps" and not has_fps:
+                sel = select(df, row, **where)
+                recs.append({**record(group="", row=row, column=col, metric=m, paper=math.nan, paper_star=False,
+                                      digits=1, mean=math.nan, std=math.nan, n=0), "_sel": sel})
+                continue
+            rec, sel = cell_record(df, group="", row=row, column=col, metric=m, where=where, paper=math.nan,
+                                   paper_star=False, digits=1 if m == "fps" else digits)
+            recs.append(rec)
+            if m == "rmse":
+                used.append(sel)
+    long = long_frame(recs)
+    display = display_frame(long, rows=rows, columns=["RMSE", "MAE", FPS_COL])
+    display = display[[c for c in display.columns if not c.endswith(" paper")]]
+    real = target == "kitti_real"
+    name = "table_s2_real" if real else "table_s2"
+    table = Table(name=name, title="Supplementary table S2" + (" (real KITTI)" if real else ""),
+                  cells=cells_of(recs), numeric=long, display=display, caption="")
+    u = unit_getter(table)
+    diffs = {r: C.compare(u(r, "RMSE", ""), u(CONTROL_ROW, "RMSE", ""), name_a=r, name_b=CONTROL_ROW)
+             for r in rows if "+OA" in r and r != CONTROL_ROW}
+    table.display = display.assign(**{f"RMSE - {CONTROL_ROW} [95 % CI]": [
+        _diff_text(diffs.get(r)) for r in rows]})
+    where_txt = "the real KITTI frames (data/kitti_snippet)" if real else f"`{target}` (KITTI stand-in)"
+    table.caption = (f"Supplementary table S2 — the online-adaptation rules a user would pick instead of "
+                     f"meta-learning, on Table I's setting (`{source}` at {pct(train_density)} -> {where_txt}, "
+                     "native test density), each applied to the L_f and the DML model under the same protocol "
+                     "(score first, then adapt; reset per video): norm = the normalisation layers' affine "
+                     "parameters (BN-Adapt), decoder = DepthNet's decoder, mad = one block per frame (MAD), reset = "
+                     "the model's own +OA restored to the pre-trained weights on a loss spike (MADNet), k3 = three "
+                     "steps per frame, gamma = the model's own +OA at full adaptation's rate re-selected on the "
+                     "train videos; rates selected on the kitti-like train videos with the L_f model "
+                     "(docs/decisions.md, \"Online adaptation rules\"). RMSE, MAE in mm; frames/s of the adaptation "
+                     "(reading excluded) measured in the run that evaluated the cell; the last column: the paired "
+                     f"RMSE difference to {CONTROL_ROW} over (video, seed). " + seed_note(long, used))
+    lines = [d["text"] for d in diffs.values()]
+    table.summary = ("RMSE of each OA row against L_f+OA, paired over (video, seed), 95 % bootstrap CI (holds = "
+                     "lower than L_f+OA): " + "; ".join(lines) + ".") if lines else ""
+    return table
+
+
+def _diff_text(d: dict[str, Any] | None) -> str:
+    if d is None or not np.isfinite(d.get("diff", math.nan)):
+        return "" if d is None else MISSING
+    return f"{d['diff']:+.1f} [{d['lo']:+.1f}, {d['hi']:+.1f}] ({d['verdict']})"
+
+
 def build_tables(store: pd.DataFrame, *, real: bool = True) -> dict[str, Table]:
     """All tables: ``table_1``, ``table_1_real`` (with ``real``), ``table_2``, ``table_3``, ``table_4``, ``table_5``,
-    ``table_s1`` (the supplementary table of the meta-learning variants)."""
+    ``table_s1`` (the supplementary table of the meta-learning variants), ``table_s2`` (``table_s2_real``: the
+    online-adaptation rules)."""
     tables = {"table_1": table_1(store, "kitti")}
     if real:
         tables["table_1_real"] = table_1(store, "kitti_real")
     tables.update(table_2=table_2(store), table_3=table_3(store), table_4=table_4(store), table_5=table_5(store),
-                  table_s1=table_supplementary(store))
+                  table_s1=table_supplementary(store), table_s2=table_rules(store, "kitti"))
+    if real:
+        tables["table_s2_real"] = table_rules(store, "kitti_real")
     return tables

@@ -83,6 +83,39 @@ print(supplementary.summary)
 supplementary.display
 
 # %% [markdown]
+# ## Supplementary table S2: the online-adaptation rules a user would pick instead
+#
+# Is meta-learning better than a simpler way to adapt online? Each rule of the field, under this notebook's
+# protocol (score first, then adapt; reset per video), applied to the L_f model and to the DML model: `norm` (the
+# GroupNorm affine parameters only: BN-Adapt's analogue), `decoder` (DepthNet's decoder only), `mad` (one block per
+# frame, MAD's sampler), `reset` (the model's own OA, restored to the pre-trained weights on a loss spike: MADNet),
+# `k3` (three steps per frame) and `gamma` (full adaptation at the rate selected again on this model). Every rate
+# was selected on the kitti-like *train* videos with the L_f model (`scripts/select_online_rules.py`,
+# docs/decisions.md "Online adaptation rules"). At the profile's `table_s2.n_seeds` seeds (quick: seed 0 only);
+# the frames per second are measured in this run. Cells already in the store are read back, not timed again.
+
+# %%
+import time
+
+from metacomp_lite import figures
+
+t0 = time.perf_counter()
+rule_cells = X.run_rules(ctx)
+s2_seconds = time.perf_counter() - t0
+print(f"S2: {len(rule_cells)} cells in {s2_seconds:.0f} s (evaluations {rule_cells['seconds'].sum():.0f} s)")
+s2 = report.table_rules(X.read_store(ctx), "kitti")
+print(s2.summary)
+s2.display
+
+# %%
+s2_real = report.table_rules(X.read_store(ctx), "kitti_real")
+print(s2_real.summary)
+s2_real.display
+
+# %%
+fig_s2 = figures.figure_rules(s2)
+
+# %% [markdown]
 # ## RMSE against the adaptation step (the panels of Fig. 5 on the short video, the curve of Fig. 6 on the long one)
 
 # %%
@@ -92,7 +125,8 @@ fig5 = viz.figure_5_from(curves, video="short", references=ref_curves)
 fig6 = viz.figure_6_from(curves, video="long", references=ref_curves)
 
 # %%
-viz.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6},
+viz.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6, "fig_s2": fig_s2},
                  tables={"table_1": t1.numeric, "table_1_real": t1_real.numeric, "cells": cells,
-                         "table_s1": supplementary.numeric,
-                         "references": references})
+                         "table_s1": supplementary.numeric, "table_s2": s2.numeric, "table_s2_real": s2_real.numeric,
+                         "rule_cells": rule_cells, "references": references},
+                 data={"table_s2_seconds": round(s2_seconds, 1)})

@@ -98,7 +98,7 @@ def test_tables_refuse_a_store_that_mixes_profiles():
 
 def test_an_old_store_without_the_profile_column_reads(tmp_path):
     ctx = _kitti_ctx(tmp_path)
-    old_columns = [c for c in X.STORE_COLUMNS if c not in ("profile", "per_video")]  # an old store had neither
+    old_columns = [c for c in X.STORE_COLUMNS if c not in ("profile", "per_video", "fps")]  # an old store had none
     ctx.store_path.parent.mkdir(parents=True)
     pd.DataFrame([_store_row(None)])[old_columns].to_csv(ctx.store_path, index=False)
     store = X.read_store(ctx)
