@@ -53,8 +53,8 @@ def frame_counters(frames: pd.DataFrame, dropped: pd.DataFrame | None = None) ->
 
     Returns:
         ``frames_read`` (rows of ``frames``), ``frames_scored`` (with at least one valid ground-truth pixel),
-        ``frames_no_gt`` (none: metrics NaN, left out of the means), ``frames_adapted``, ``frames_update_skipped``
-        and ``frames_not_adapted`` (the ``status`` column), ``updates_skipped`` (sum of ``skipped``: refused
+        ``frames_no_gt`` (none: metrics NaN, left out of the means), ``frames_adapted``, ``frames_update_skipped``,
+        ``frames_reset`` and ``frames_not_adapted`` (the ``status`` column), ``updates_skipped`` (sum of ``skipped``: refused
         updates; DML makes two per frame) and ``frames_dropped`` (unreadable files, never read: ``dropped``).
     """
     n = len(frames)
