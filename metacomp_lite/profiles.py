@@ -159,7 +159,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         # the 10 % training column cost ~5 min of 48); the full profile keeps the paper's grid
         "grid": {"train_densities": [0.01, 0.05], "test_densities": [0.01, 0.05], "seeds": [0]},
         "supplementary": ["fo"],  # first-order BML / DML beside Table I (every seed)
-        "online_rules": _online_rules(),  # supplementary table S2 (seed 0 only: its cost is in the README)
+        "online_rules": _online_rules(),  # supplementary table S2 at seed 0 only (its cost: docs/decisions.md)
         "table_s2": dict(_TABLE_S2),
     },
     "full": {
