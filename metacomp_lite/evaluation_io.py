@@ -53,8 +53,8 @@ def frame_counters(frames: pd.DataFrame, dropped: pd.DataFrame | None = None) ->
 
     Returns:
         ``frames_read`` (rows of ``frames``), ``frames_scored`` (with at least one valid ground-truth pixel),
-        ``frames_no_gt`` (none: metrics NaN, left out of the means), ``frames_adapted``, ``frames_update_skipped``
-        and ``frames_not_adapted`` (the ``status`` column), ``updates_skipped`` (sum of ``skipped``: refused
+        ``frames_no_gt`` (none: metrics NaN, left out of the means), ``frames_adapted``, ``frames_update_skipped``,
+        ``frames_reset`` and ``frames_not_adapted`` (the ``status`` column), ``updates_skipped`` (sum of ``skipped``: refused
         updates; DML makes two per frame) and ``frames_dropped`` (unreadable files, never read: ``dropped``).
     """
     n = len(frames)
@@ -65,6 +65,15 @@ def frame_counters(frames: pd.DataFrame, dropped: pd.DataFrame | None = None) ->
     counters["updates_skipped"] = int(frames["skipped"].sum()) if n else 0
     counters["frames_dropped"] = 0 if dropped is None else int(len(dropped))
     return counters
+
+
+def frames_per_second(frames: pd.DataFrame) -> float:
+    """Frames per second of an evaluation: the frames read over the sum of their wall times (``seconds``: reading
+    excluded, scoring and adapting included); NaN without frames or times."""
+    if not len(frames) or "seconds" not in frames:
+        return float("nan")
+    total = float(pd.to_numeric(frames["seconds"], errors="coerce").sum())
+    return float(len(frames) / total) if total > 0 else float("nan")
 
 
 def frames_table(result: dict[str, Any]) -> pd.DataFrame:

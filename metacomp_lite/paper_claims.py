@@ -15,7 +15,7 @@ import pandas as pd
 from . import claims as C
 from . import paper_numbers as P
 from .table import CONDITION_TITLES, MEAN_COL, METRIC_TITLES, MISSING, STD_COL, Table, UnitGetter, fmt, unit_getter
-from .tables import build_tables, noise_floor
+from .tables import build_tables, noise_floor, rule_rows
 
 __all__ = ["claims", "claims_from_tables", "claims_frame", "verdict_text", "noise_floors", "power_analysis",
            "NOT_ENOUGH_CELLS"]
@@ -30,8 +30,10 @@ FloorFn = Callable[[str, str, str, pd.Series], "float | None"]
 
 
 def _model(row: str) -> str:
-    """The trained model of a row: the row without ``+OA`` (X and X+OA are one model, adapted or not)."""
-    return row[:-3] if row.endswith("+OA") else row
+    """The trained model of a row: the row without ``+OA`` and without an online rule of S2 (X, X+OA and
+    ``X+OA norm`` are one model, adapted or not, by one rule or another)."""
+    base = row.split(" ", 1)[0] if row.startswith(("L_f", "BML", "DML")) else row
+    return base[:-3] if base.endswith("+OA") else base
 
 
 def _no_floor(a: str, b: str, column: str, level: pd.Series) -> None:  # noqa: ARG001
@@ -342,6 +344,15 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> lis
         ("7b", "DML+OA has the lowest mean RMSE over the conditions of Table V", "table_5", _claim_lowest_mean,
          lambda t: _ci_lowest_mean(t, unit_getter(t), P.TABLE_5_ROWS, floor=fl)),
     ]
+    for tname in ["table_s2"] + (["table_s2_real"] if real and "table_s2_real" in tables else []):
+        if tname not in tables:
+            continue
+        suffix = "" if tname == "table_s2" else "r"
+        simpler = ["L_f+OA"] + rule_rows(set(tables[tname].numeric["row"]), "L_f")
+        specs.append(("8" + suffix, "DML+OA beats the best simpler online-adaptation rule: lower RMSE than L_f+OA "
+                                    "and than every rule of S2 applied to the L_f model (not a claim of the paper)",
+                      tname, lambda g, rows=simpler: _claim_best(g, rows + ["DML+OA"], ["RMSE"]),
+                      lambda t, rows=simpler: _ci_lowest(unit_getter(t), rows + ["DML+OA"], ["RMSE"], floor=fl)))
     out = []
     for cid, text, tname, paper_fn, ours_fn in specs:
         table = tables[tname]
