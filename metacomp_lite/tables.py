@@ -365,7 +365,8 @@ def table_rules(store: pd.DataFrame, target: str = "kitti", *, source: str = "vk
     parameters; DML+OA: Eq. 7), then every rule of the store (``norm``, ``decoder``, ``mad``, ``reset``, ``k3`` ...,
     docs/decisions.md "Online adaptation rules"). Columns: RMSE, MAE (mm) and frames per second (``fps`` of the
     store: frames over their wall time, measured in the run that evaluated the cell). The summary gives every OA
-    row's paired RMSE difference to ``L_f+OA`` with its 95 % bootstrap CI over (video, seed).
+    row's paired RMSE difference to ``L_f+OA`` with its 95 % interval over the seeds (one seed: over the videos of
+    that one model; :func:`metacomp_lite.claims.compare`); claim 8 adds the noise floor.
 
     Args:
         store: the result store DataFrame.
@@ -416,8 +417,9 @@ def table_rules(store: pd.DataFrame, target: str = "kitti", *, source: str = "vk
                      "(reading excluded) measured in the run that evaluated the cell; the last column: the paired "
                      f"RMSE difference to {CONTROL_ROW} over (video, seed). " + seed_note(long, used))
     lines = [d["text"] for d in diffs.values()]
-    table.summary = ("RMSE of each OA row against L_f+OA, paired over (video, seed), 95 % bootstrap CI (holds = "
-                     "lower than L_f+OA): " + "; ".join(lines) + ".") if lines else ""
+    table.summary = ("RMSE of each OA row against L_f+OA, paired over (video, seed), 95 % interval over the seeds "
+                     "(one seed: over the videos of that one model; holds = lower than L_f+OA; claim 8 decides "
+                     "against the noise floor too): " + "; ".join(lines) + ".") if lines else ""
     return table
 
 
