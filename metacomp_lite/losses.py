@@ -20,13 +20,14 @@ import torch.nn.functional as F
 from metacomp_lite import defaults
 from metacomp_lite.geometry import resize_intrinsics, warp
 
-__all__ = ["ssim", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc", "photometric_term",
+__all__ = ["ssim", "photometric_error", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc", "photometric_term",
            "split_loss_kwargs", "require_unit_range", "F_WEIGHTS", "C_WEIGHTS", "SHARED_OPTIONS"]
 
 #: The weights of :func:`loss_f` (Eq. 4) and of :func:`loss_c` (Eq. 5), and the options both take.
 F_WEIGHTS = ("w_sd", "w_ph", "w_sm")
 C_WEIGHTS = ("w_csd", "w_cph")
-SHARED_OPTIONS = ("alpha", "num_scales", "exclude_sparse", "padding_mode", "min_depth")
+SHARED_OPTIONS = ("alpha", "num_scales", "exclude_sparse", "padding_mode", "min_depth", "auto_mask",
+                  "min_reprojection")
 
 _REDUCTIONS = ("mean", "sum", "none")
 
@@ -113,6 +114,24 @@ def loss_sd(pred: torch.Tensor, sparse: torch.Tensor, *, reduction: str = "mean"
     return _reduce(_masked_item_mean(err, mask), reduction)
 
 
+def photometric_error(warped: torch.Tensor, target: torch.Tensor, *,
+                      alpha: float = defaults.SSIM_ALPHA) -> torch.Tensor:
+    """Per-pixel photometric error ``alpha/2 (1 - SSIM) + (1 - alpha) |warped - target|``, channel mean.
+
+    Args:
+        warped, target: ``(B,C,H,W)`` images in [0, 1].
+        alpha: SSIM weight (paper: 0.85).
+
+    Returns:
+        ``(B,1,H,W)``, dimensionless, >= 0.
+    """
+    l1 = (warped - target).abs().mean(dim=1, keepdim=True)
+    if alpha == 0:
+        return l1
+    dssim = (1.0 - ssim(warped, target)).clamp(0.0, 2.0).mean(dim=1, keepdim=True)
+    return 0.5 * alpha * dssim + (1.0 - alpha) * l1
+
+
 def loss_ph(
     warped: torch.Tensor,
     target: torch.Tensor,
@@ -143,12 +162,7 @@ def loss_ph(
     b, _, h, w = warped.shape
     if tuple(valid.shape) != (b, 1, h, w):
         raise ValueError(f"loss_ph: valid must have shape {(b, 1, h, w)}, got {tuple(valid.shape)}")
-    l1 = (warped - target).abs().mean(dim=1, keepdim=True)
-    if alpha != 0:
-        dssim = (1.0 - ssim(warped, target)).clamp(0.0, 2.0).mean(dim=1, keepdim=True)
-        per_pixel = 0.5 * alpha * dssim + (1.0 - alpha) * l1
-    else:
-        per_pixel = l1
+    per_pixel = photometric_error(warped, target, alpha=alpha)
     return _reduce(_masked_item_mean(per_pixel, valid.to(per_pixel.dtype)), reduction)
 
 
@@ -189,9 +203,20 @@ def photometric_term(
     exclude_sparse: bool = False,
     padding_mode: str = "zeros",
     min_depth: float = 1e-3,
+    auto_mask: bool = False,
+    min_reprojection: bool = False,
+    T_t_to_next: torch.Tensor | None = None,
     reduction: str = "mean",
 ) -> torch.Tensor:
     """``L_ph(warp(I_{t-1}, depth, T_t_to_s, K), I_t, valid)``, optionally averaged over a pyramid.
+
+    monodepth2's two options (peer facts; both off by default, the paper's single-source loss):
+    ``min_reprojection``: the second source ``I_{t+1}`` (``D["image_next"]``, pose ``T_t_to_next``) is warped
+    too and each pixel takes the smaller of the two errors (a pixel that warps outside one source takes the
+    other's; the mask is the union of the two in-view masks). ``auto_mask``: a pixel is kept only where the
+    (minimum) warped error is strictly below the (minimum) error of the *unwarped* source(s) against ``I_t``
+    (monodepth2 ``automask``; no tie-breaking noise, so a pixel whose warp changes nothing is dropped): static
+    scenes, objects moving with the camera and textureless regions do not pull the depth.
 
     Scale ``s`` (0 = full resolution) 2x2-average-pools the depth and both images ``s`` times and uses
     ``resize_intrinsics(K, 2^-s, 2^-s)`` (exact for area pooling under the pixel-centre convention); the
@@ -205,6 +230,9 @@ def photometric_term(
         num_scales: pyramid levels (1 = full resolution only, the default).
         exclude_sparse: also drop pixels with a sparse measurement from the photometric mask (Ma et al.).
         padding_mode, min_depth: passed to :func:`metacomp_lite.geometry.warp`.
+        auto_mask: monodepth2's auto-mask (above).
+        min_reprojection: monodepth2's per-pixel minimum over the sources I_{t-1}, I_{t+1} (above); needs
+            ``D["image_next"]`` and ``T_t_to_next`` ``(B,4,4)``.
         reduction: over the batch.
 
     Returns:
@@ -216,6 +244,15 @@ def photometric_term(
     _check_4d(src, "D['image_prev']")
     if tgt.shape != src.shape:
         raise ValueError(f"D['image'] must match D['image_prev'] {tuple(src.shape)}, got {tuple(tgt.shape)}")
+    sources = [(src, T_t_to_s)]
+    if min_reprojection:
+        if D.get("image_next") is None or T_t_to_next is None:
+            raise ValueError("photometric_term(min_reprojection=True) needs D['image_next'] (I_{t+1}) and "
+                             "T_t_to_next (a training triplet; online adaptation has no next frame)")
+        if D["image_next"].shape != src.shape:
+            raise ValueError(f"D['image_next'] must match D['image_prev'] {tuple(src.shape)}, got "
+                             f"{tuple(D['image_next'].shape)}")
+        sources.append((D["image_next"], T_t_to_next))
     keep = None
     if exclude_sparse:
         keep = (D["sparse"] <= 0).to(depth.dtype)
@@ -225,17 +262,36 @@ def photometric_term(
             f = 2**s
             if depth.shape[-2] // f < 2 or depth.shape[-1] // f < 2:
                 raise ValueError(f"num_scales={num_scales} too large for a {tuple(depth.shape[-2:])} image")
-            d_s = F.avg_pool2d(depth, f)
-            src_s, tgt_s = F.avg_pool2d(src, f), F.avg_pool2d(tgt, f)
+            d_s, tgt_s = F.avg_pool2d(depth, f), F.avg_pool2d(tgt, f)
+            srcs_s = [(F.avg_pool2d(img, f), T) for img, T in sources]
             K_s = resize_intrinsics(K, 1.0 / f, 1.0 / f)
             # a low-res pixel is kept only if its whole window was kept (Ma et al.'s rule)
             keep_s = None if keep is None else (F.avg_pool2d(keep, f) > 1 - 1e-6).to(depth.dtype)
         else:
-            d_s, src_s, tgt_s, K_s, keep_s = depth, src, tgt, K, keep
-        warped, valid = warp(src_s, d_s, T_t_to_s, K_s, padding_mode=padding_mode, min_depth=min_depth)
+            d_s, srcs_s, tgt_s, K_s, keep_s = depth, sources, tgt, K, keep
+        if not (auto_mask or min_reprojection):  # the paper's loss, computed exactly as before these options
+            warped, valid = warp(srcs_s[0][0], d_s, T_t_to_s, K_s, padding_mode=padding_mode, min_depth=min_depth)
+            if keep_s is not None:
+                valid = valid * keep_s
+            terms.append(loss_ph(warped, tgt_s, valid, alpha=alpha, reduction="none"))
+            continue
+        errors, valids = [], []
+        for img, T in srcs_s:
+            warped, valid = warp(img, d_s, T, K_s, padding_mode=padding_mode, min_depth=min_depth)
+            errors.append(photometric_error(warped, tgt_s, alpha=alpha))
+            valids.append(valid)
+        # out of view in one source: that source cannot be the minimum (+inf there; the union mask zeroes the rest)
+        masked = [torch.where(v > 0, e, torch.full_like(e, float("inf"))) for e, v in zip(errors, valids)]
+        reproj = torch.stack(masked, 0).amin(0)
+        valid = torch.stack(valids, 0).amax(0)
+        reproj = torch.where(valid > 0, reproj, torch.zeros_like(reproj))
+        if auto_mask:
+            with torch.no_grad():
+                identity = torch.stack([photometric_error(img, tgt_s, alpha=alpha) for img, _ in srcs_s], 0).amin(0)
+                valid = valid * (reproj.detach() < identity).to(valid.dtype)
         if keep_s is not None:
             valid = valid * keep_s
-        terms.append(loss_ph(warped, tgt_s, valid, alpha=alpha, reduction="none"))
+        terms.append(_reduce(_masked_item_mean(reproj, valid.to(reproj.dtype)), "none"))
     per_item = torch.stack(terms, dim=0).mean(dim=0)
     return _reduce(per_item, reduction)
 
@@ -304,6 +360,8 @@ def loss_f(
     exclude_sparse: bool = False,
     padding_mode: str = "zeros",
     min_depth: float = 1e-3,
+    auto_mask: bool = False,
+    min_reprojection: bool = False,
     reduction: str = "mean",
     check_image_range: bool = True,
     return_terms: bool = False,
@@ -319,6 +377,8 @@ def loss_f(
         num_scales: photometric pyramid levels (1 = full resolution only).
         exclude_sparse: drop LiDAR pixels from the photometric mask (Ma et al.; default off).
         padding_mode, min_depth: passed to the warp.
+        auto_mask, min_reprojection: monodepth2's photometric options (:func:`photometric_term`; default off);
+            ``min_reprojection`` needs ``D["image_next"]`` and ``out["T_t_to_next"]``.
         reduction: over the batch items: ``"mean"`` | ``"sum"`` (Algorithm 1's L_in) | ``"none"``.
         check_image_range: raise ValueError if an image leaves [0, 1] (e.g. a 0-255 image).
         return_terms: also return the components.
@@ -335,7 +395,8 @@ def loss_f(
     sd = loss_sd(P, D["sparse"], reduction=reduction)
     ph = photometric_term(
         P, D, out["T_t_to_s"], alpha=alpha, num_scales=num_scales, exclude_sparse=exclude_sparse,
-        padding_mode=padding_mode, min_depth=min_depth, reduction=reduction,
+        padding_mode=padding_mode, min_depth=min_depth, auto_mask=auto_mask, min_reprojection=min_reprojection,
+        T_t_to_next=out.get("T_t_to_next"), reduction=reduction,
     )
     sm = loss_sm(P, reduction=reduction)
     total = w_sd * sd + w_ph * ph + w_sm * sm
@@ -353,6 +414,8 @@ def loss_c(
     exclude_sparse: bool = False,
     padding_mode: str = "zeros",
     min_depth: float = 1e-3,
+    auto_mask: bool = False,
+    min_reprojection: bool = False,
     reduction: str = "mean",
     check_image_range: bool = True,
     return_terms: bool = False,
@@ -378,7 +441,8 @@ def loss_c(
     csd = loss_sd(C, D["sparse"], reduction=reduction)
     cph = photometric_term(
         C, D, out["T_t_to_s"], alpha=alpha, num_scales=num_scales, exclude_sparse=exclude_sparse,
-        padding_mode=padding_mode, min_depth=min_depth, reduction=reduction,
+        padding_mode=padding_mode, min_depth=min_depth, auto_mask=auto_mask, min_reprojection=min_reprojection,
+        T_t_to_next=out.get("T_t_to_next"), reduction=reduction,
     )
     total = w_csd * csd + w_cph * cph
     return _finish(total, {"csd": csd, "cph": cph}, return_terms)
@@ -399,6 +463,8 @@ def loss_fc(
     exclude_sparse: bool = False,
     padding_mode: str = "zeros",
     min_depth: float = 1e-3,
+    auto_mask: bool = False,
+    min_reprojection: bool = False,
     reduction: str = "mean",
     check_image_range: bool = True,
     return_terms: bool = False,
@@ -413,7 +479,8 @@ def loss_fc(
     """
     common = dict(
         alpha=alpha, num_scales=num_scales, exclude_sparse=exclude_sparse, padding_mode=padding_mode,
-        min_depth=min_depth, reduction=reduction, return_terms=True,
+        min_depth=min_depth, auto_mask=auto_mask, min_reprojection=min_reprojection, reduction=reduction,
+        return_terms=True,
     )
     if out.get("coarse") is None:
         raise ValueError("loss_fc: out['coarse'] is None (model without CoarseNet); use loss_f instead")

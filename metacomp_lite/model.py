@@ -41,7 +41,7 @@ DEFAULT_MODEL_CONFIG: dict[str, Any] = {
     "output": "linear",  # DepthNet output: linear (Ma: gain * y) | residual (coarse * exp(gain * y), y = 0 at init)
     "residual_gain": 0.1,  # log-depth gain of output="residual"
     "residual_floor": 0.5,  # metres; output="residual" corrects max(coarse, floor)
-    "depth_input": "dense",  # DepthNet depth input: dense (coarse map) | dense+sparse (coarse and sparse maps)
+    "depth_input": "dense",  # DepthNet depth input: dense (coarse map) | dense+sparse | dense+confidence | dense+sparse+confidence
     "pose_layers": 18,  # PoseNet ResNet depth (monodepth2: 18)
     "pose_width": 1.0,  # PoseNet channel multiplier
     "pose_norm": None,  # PoseNet norm; None = same as "norm"
@@ -106,18 +106,24 @@ class MetaCompModel(nn.Module):
         return self.coarse_net(sparse)
 
     def forward_depth(self, image: torch.Tensor, depth_in: torch.Tensor,
-                      sparse: torch.Tensor | None = None) -> torch.Tensor:
+                      sparse: torch.Tensor | None = None, confidence: torch.Tensor | None = None) -> torch.Tensor:
         """DepthNet alone.
 
         Args:
             image: ``(B,3,H,W)`` RGB in [0, 1].
             depth_in: ``(B,1,H,W)`` metres: the coarse depth (or the sparse depth when ``use_coarse=False``).
-            sparse: ``(B,1,H,W)`` metres, the sparse input (used by ``depth_input="dense+sparse"`` only).
+            sparse: ``(B,1,H,W)`` metres, the sparse input (used by the ``depth_input`` s with ``sparse`` only).
+            confidence: ``(B,1,H,W)`` in [0, 1], CoarseNet's confidence (the ``depth_input`` s with ``confidence``
+                only). None there: CoarseNet's confidence of ``sparse`` is computed here, without gradient
+                (callers that pass a coarse map as an input: the online scoring, DML's second step).
 
         Returns:
             ``(B,1,H,W)`` final depth ``P_t`` in metres.
         """
-        return self.depth_net(image, depth_in, sparse)
+        if confidence is None and "confidence" in self.depth_net.depth_input:
+            with torch.no_grad():
+                confidence = self.forward_coarse(sparse)[1]
+        return self.depth_net(image, depth_in, sparse, confidence)
 
     def forward_pose(self, image_prev: torch.Tensor, image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """PoseNet alone.
@@ -164,7 +170,7 @@ class MetaCompModel(nn.Module):
             out["coarse"], out["confidence"] = self.forward_coarse(D["sparse"])
         if "depth" in parts:
             depth_in = out["coarse"] if self.use_coarse else D["sparse"]
-            out["depth"] = self.forward_depth(D["image"], depth_in, D["sparse"])
+            out["depth"] = self.forward_depth(D["image"], depth_in, D["sparse"], out["confidence"])
         if "pose" in parts:
             out["T_t_to_s"], out["pose_vec"] = self.forward_pose(D["image_prev"], D["image"])
         return out

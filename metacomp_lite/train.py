@@ -44,6 +44,24 @@ from .runs import (StopOnInterrupt, TrainingInterrupted, append_loss, check_same
 from .utils import resolve_device, seed_everything, to_device
 
 METHODS = ("lf", "bml", "dml")
+LR_SCHEDULES = ("constant", "cosine")
+
+
+def lr_at(step: int, total: int, lr: float, schedule: str = "constant", final: float = 0.0) -> float:
+    """The learning rate of the update that follows ``step`` completed steps of a run of ``total`` steps.
+
+    ``"constant"``: ``lr``. ``"cosine"``: ``final * lr + (lr - final * lr) (1 + cos(pi step / total)) / 2``, i.e.
+    ``lr`` at step 0 and ``final * lr`` at step ``total`` (``final``: the end as a fraction of ``lr``; 0 = to zero).
+    """
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+    if schedule == "constant":
+        return float(lr)
+    if total <= 0:
+        raise ValueError(f"lr_at: total must be > 0 steps, got {total}")
+    frac = min(max(step / total, 0.0), 1.0)
+    low = float(final) * float(lr)
+    return low + (float(lr) - low) * 0.5 * (1.0 + math.cos(math.pi * frac))
 
 
 class FrameCache:
@@ -98,6 +116,9 @@ def baseline_step(model: torch.nn.Module, optimizer: torch.optim.Optimizer, batc
     optimizer.zero_grad(set_to_none=True)
     D = pair_t(batch)
     out = model(D) if amp is None else amp_forward(model, D, amp)
+    if loss_kwargs.get("min_reprojection"):  # monodepth2's second source I_{t+1}, with its own pose
+        D["image_next"] = batch["image_next"]
+        out["T_t_to_next"] = model.forward_pose(batch["image_next"], batch["image"])[0]
     if grad_reduce is None:
         loss, terms = loss_f(out, D, return_terms=True, **loss_kwargs)
     else:
@@ -128,7 +149,7 @@ def amp_forward(model: torch.nn.Module, D: dict[str, Any], dtype: torch.dtype) -
         coarse, conf = model.forward_coarse(D["sparse"])
         depth_in = coarse
     with torch.autocast(device_type=dev_type, dtype=dtype):
-        depth = model.forward_depth(D["image"], depth_in, D["sparse"])
+        depth = model.forward_depth(D["image"], depth_in, D["sparse"], conf)
         _, vec = model.forward_pose(D["image_prev"], D["image"])
     vec = vec.float()
     return {"depth": depth.float(), "coarse": coarse, "confidence": conf, "T_t_to_s": pose_vec_to_mat(vec),
@@ -168,7 +189,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
           loss_kwargs: dict[str, Any] | None = None, progress: bool = True,
           stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None,
           amp: bool | str = False, augment: dict[str, float] | None = None,
-          inner_rule: str = "paper", inner_floor: float = DEF.INNER_FLOOR, init_continue: bool = False) -> Path:
+          inner_rule: str = "paper", inner_floor: float = DEF.INNER_FLOOR, init_continue: bool = False,
+          lr_schedule: str = "constant", lr_final: float = 0.0) -> Path:
     """Train one model and return its run folder.
 
     Args:
@@ -180,6 +202,11 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         steps / epochs: length of training (steps wins when both are given; an epoch = all triplets once).
         batch_size: triplets per step.
         lr: Adam learning rate (baseline: the paper's 1e-4; meta: the outer rate beta).
+        lr_schedule: ``"constant"`` (default, the paper's) or ``"cosine"`` (:func:`lr_at`: from ``lr`` at step 0 to
+            ``lr_final * lr`` at the run's last step, counted over the whole run including a continued checkpoint's
+            steps, so a continuation follows the schedule of the run it continues). In ``config.json`` only when
+            not constant.
+        lr_final: the cosine schedule's end, a fraction of ``lr``.
         alpha: inner rate of BML/DML (the paper's SGD: 1e-7; the adam rule: the online rate; ignored by ``lf``).
         first_order: FOMAML instead of second-order MAML (BML/DML).
         inner_rule: the form of BML/DML's inner step (:data:`metacomp_lite.meta.INNER_RULES`):
@@ -251,6 +278,10 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         if not init_from:
             raise ValueError("init_continue continues a checkpoint: give init_from=<run>/checkpoints/step-N")
         config["init_continue"] = True
+    if lr_schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
+    if lr_schedule != "constant":  # likewise only when on
+        config["lr_schedule"] = {"name": lr_schedule, "final": float(lr_final)}
     if augment:  # likewise only when on
         config["augment"] = {k: float(v) for k, v in sorted(dict(augment).items())}
     if keep_steps:
@@ -319,6 +350,9 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             batch = to_device(default_collate([ds[i] for i in idx]), dev)
             if augment:  # drawn for the global batch; this rank applies the draws of its slice [lo, hi)
                 batch = augment_triplets(batch, seed=seed, step=step, first=lo, total=batch_size, **augment)
+            if lr_schedule != "constant":
+                for group in optimizer.param_groups:
+                    group["lr"] = lr_at(step, total, lr, lr_schedule, lr_final)
             info = step_fn(model, optimizer, batch, alpha=alpha, first_order=first_order, kw=kw,
                            inner_rule=inner_rule, inner_floor=inner_floor, **dp)
             if dist_on:

@@ -66,6 +66,22 @@ def test_dense_plus_sparse_input_needs_the_sparse_map():
     assert (a - b).abs().max() > 0  # the second channel is used
 
 
+@pytest.mark.parametrize("depth_input", ["dense+confidence", "dense+sparse+confidence"])
+def test_confidence_input_uses_coarsenets_confidence(depth_input):
+    # linear output: the residual one is the identity at init whatever the input
+    model = build_model(**TINY_MODEL, depth_input=depth_input, seed=0)
+    image, sparse = _pair()
+    coarse, conf = model.forward_coarse(sparse)
+    assert model.depth_net.conv1_d[0].in_channels == 1 + depth_input.count("+")
+    with pytest.raises(ValueError, match="confidence"):
+        model.depth_net(image, coarse, sparse)
+    a = model.depth_net(image, coarse, sparse, conf)
+    assert (a - model.depth_net(image, coarse, sparse, torch.zeros_like(conf))).abs().max() > 0  # the channel is used
+    # the model's own forward passes CoarseNet's confidence; forward_depth without one computes the same
+    torch.testing.assert_close(model({"image": image, "sparse": sparse}, parts=("depth",))["depth"], a)
+    torch.testing.assert_close(model.forward_depth(image, coarse, sparse), a)
+
+
 def test_learning_curve_scores_each_kept_checkpoint_as_the_evaluation_tool_does(smoke_worlds, tmp_path):
     data = {"kind": "vkitti2", "root": str(smoke_worlds / "vkitti2"),
             "options": {"sparse_density": 0.05, "conditions": ["clone"]}}

@@ -288,3 +288,88 @@ def test_split_loss_kwargs_gives_loss_fc_its_parts():
     kw = {"w_sd": 0.5, "w_ph": 3.0, "w_csd": 2.0, "w_cph": 0.7, "alpha": 0.6, "lam": 0.25}
     f_kw, c_kw, lam = split_loss_kwargs(kw)
     torch.testing.assert_close(loss_fc(out, D, **kw), loss_f(out, D, **f_kw) + lam * loss_c(out, D, **c_kw))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# monodepth2's photometric options: auto-mask and minimum reprojection (off by default)
+# ---------------------------------------------------------------------------------------------------------
+def _two_sources(batch=2, h=10, w=12):
+    out, D = _pair(batch=batch, h=h, w=w)
+    g = _gen(11)
+    D["image_next"] = torch.rand(batch, 3, h, w, dtype=DT, generator=g)
+    # a larger sideways motion than I_{t-1}'s, so that the two sources' in-view masks differ
+    out["T_t_to_next"] = pose_vec_to_mat(torch.tensor([[-0.02, 0.01, 0.0, -0.4, 0.05, -0.1]], dtype=DT).expand(batch, 6))
+    return out, D
+
+
+def _errors(depth, src, T, D, alpha):
+    from metacomp_lite.losses import photometric_error
+
+    warped, valid = warp(src, depth, T, D["K"])
+    return photometric_error(warped, D["image"], alpha=alpha), valid
+
+
+@pytest.mark.parametrize("alpha", [0.0, defaults.SSIM_ALPHA])
+def test_min_reprojection_is_the_elementwise_min_of_the_two_single_source_errors(alpha):
+    out, D = _two_sources()
+    P = out["depth"]
+    e_prev, v_prev = _errors(P, D["image_prev"], out["T_t_to_s"], D, alpha)
+    e_next, v_next = _errors(P, D["image_next"], out["T_t_to_next"], D, alpha)
+    assert (v_prev != v_next).any()  # the case that needs the union mask is exercised
+    inf = torch.full_like(e_prev, float("inf"))
+    both = torch.minimum(torch.where(v_prev > 0, e_prev, inf), torch.where(v_next > 0, e_next, inf))
+    union = torch.maximum(v_prev, v_next)
+    expected = torch.stack([both[i][union[i] > 0].mean() for i in range(P.shape[0])]).mean()
+    _, t = loss_f(out, D, alpha=alpha, min_reprojection=True, return_terms=True)
+    torch.testing.assert_close(t["ph"], expected)
+    # never above either single-source loss on the pixels both see
+    _, t_prev = loss_f(out, D, alpha=alpha, return_terms=True)
+    assert t["ph"] < t_prev["ph"]
+
+
+def test_min_reprojection_with_the_same_source_twice_is_the_single_source_loss():
+    out, D = _pair()
+    D["image_next"], out["T_t_to_next"] = D["image_prev"], out["T_t_to_s"]
+    _, t1 = loss_f(out, D, return_terms=True)
+    _, t2 = loss_f(out, D, min_reprojection=True, return_terms=True)
+    torch.testing.assert_close(t2["ph"], t1["ph"])
+    g1 = torch.autograd.grad(loss_f(out, D), out["depth"])[0]
+    g2 = torch.autograd.grad(loss_f(out, D, min_reprojection=True), out["depth"])[0]
+    torch.testing.assert_close(g2, g1)
+
+
+def test_min_reprojection_needs_the_next_frame():
+    out, D = _pair()
+    with pytest.raises(ValueError, match="image_next"):
+        loss_f(out, D, min_reprojection=True)
+
+
+@pytest.mark.parametrize("min_reprojection", [False, True])
+def test_auto_mask_keeps_a_pixel_iff_its_warped_error_is_below_the_identity_error(min_reprojection):
+    from metacomp_lite.losses import photometric_error
+
+    out, D = _two_sources()
+    P, a = out["depth"], defaults.SSIM_ALPHA
+    e_prev, v_prev = _errors(P, D["image_prev"], out["T_t_to_s"], D, a)
+    ident = photometric_error(D["image_prev"], D["image"], alpha=a)
+    err, valid = e_prev, v_prev
+    if min_reprojection:
+        e_next, v_next = _errors(P, D["image_next"], out["T_t_to_next"], D, a)
+        inf = torch.full_like(e_prev, float("inf"))
+        err = torch.minimum(torch.where(v_prev > 0, e_prev, inf), torch.where(v_next > 0, e_next, inf))
+        valid = torch.maximum(v_prev, v_next)
+        ident = torch.minimum(ident, photometric_error(D["image_next"], D["image"], alpha=a))
+    keep = (valid > 0) & (err < ident)
+    assert keep.any() and ((valid > 0) & ~keep).any()  # the mask drops some in-view pixels and keeps others
+    expected = torch.stack([err[i][keep[i]].mean() for i in range(P.shape[0])]).mean()
+    _, t = loss_f(out, D, auto_mask=True, min_reprojection=min_reprojection, return_terms=True)
+    torch.testing.assert_close(t["ph"], expected)
+
+
+def test_auto_mask_drops_a_static_scene_seen_by_a_static_camera():
+    out, D = _pair(batch=1)
+    D["image_prev"] = D["image"].clone()
+    out["T_t_to_s"] = torch.eye(4, dtype=DT)[None]
+    _, t = loss_f(out, D, auto_mask=True, return_terms=True)
+    assert t["ph"].item() == 0.0  # warped error = identity error everywhere: no pixel kept, no gradient
+    assert torch.autograd.grad(loss_f(out, D, auto_mask=True, w_sd=0, w_sm=0), out["depth"])[0].abs().max() == 0

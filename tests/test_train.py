@@ -122,3 +122,18 @@ def test_pickle_and_foreign_checkpoints_are_refused(tmp_path):
     garbage.write_bytes(b"\x80\x04not safetensors at all")
     with pytest.raises(ValueError, match="not a safetensors file"):
         checkpoint.load_weights(garbage)
+
+
+def test_cosine_lr_schedule_hits_its_endpoints_and_decreases():
+    from metacomp_lite.train import lr_at
+
+    total, lr = 300, 1e-3
+    assert lr_at(0, total, lr, "cosine") == pytest.approx(lr)
+    assert lr_at(total, total, lr, "cosine") == pytest.approx(0.0, abs=1e-18)
+    assert lr_at(total, total, lr, "cosine", final=0.1) == pytest.approx(1e-4)
+    assert lr_at(total // 2, total, lr, "cosine", final=0.1) == pytest.approx((1e-3 + 1e-4) / 2)
+    seq = [lr_at(s, total, lr, "cosine") for s in range(total + 1)]
+    assert all(a > b for a, b in zip(seq, seq[1:]))
+    assert all(lr_at(s, total, lr) == lr for s in (0, 7, total))  # constant: the default
+    with pytest.raises(ValueError, match="lr_schedule"):
+        lr_at(0, total, lr, "linear")

@@ -33,7 +33,11 @@ from metacomp_lite.nets.resnet import (
     zero_init_residual_,
 )
 
-__all__ = ["DepthNet", "IMAGE_MEAN", "IMAGE_STD"]
+__all__ = ["DEPTH_INPUTS", "DepthNet", "IMAGE_MEAN", "IMAGE_STD"]
+
+#: DepthNet's depth inputs: the dense map (CoarseNet's, or the sparse map without CoarseNet), optionally with the
+#: sparse map (metres / depth_scale) and CoarseNet's confidence ([0, 1]) as further channels of the depth branch.
+DEPTH_INPUTS = ("dense", "dense+sparse", "dense+confidence", "dense+sparse+confidence")
 
 #: Image normalisation (monodepth2's): (x - 0.45) / 0.225 for x in [0, 1].
 IMAGE_MEAN = 0.45
@@ -86,8 +90,10 @@ class DepthNet(nn.Module):
             and the image pathway can only refine it (docs/decisions.md, "Competent pre-trained models").
         residual_gain: the log-depth gain of ``"residual"`` (0.1: a unit of y is a 10 % change of depth).
         residual_floor: metres; the reference map of ``"residual"`` is ``max(depth, residual_floor)``.
-        depth_input: ``"dense"`` (default: the one depth map given, CoarseNet's or the sparse map) or
-            ``"dense+sparse"``: the sparse map too, as a second depth channel (Ma feeds the sparse map).
+        depth_input: one of :data:`DEPTH_INPUTS`: ``"dense"`` (default: the one depth map given, CoarseNet's or
+            the sparse map), ``"dense+sparse"`` (the sparse map too, as a second depth channel; Ma feeds the
+            sparse map), ``"dense+confidence"`` (CoarseNet's confidence in [0, 1] as a second channel) or
+            ``"dense+sparse+confidence"`` (both: three channels).
     """
 
     def __init__(
@@ -124,8 +130,8 @@ class DepthNet(nn.Module):
         self.init, self.pad_multiple = init, int(pad_multiple)
         if output not in ("linear", "residual"):
             raise ValueError(f"DepthNet: output must be 'linear' or 'residual', got {output!r}")
-        if depth_input not in ("dense", "dense+sparse"):
-            raise ValueError(f"DepthNet: depth_input must be 'dense' or 'dense+sparse', got {depth_input!r}")
+        if depth_input not in DEPTH_INPUTS:
+            raise ValueError(f"DepthNet: depth_input must be one of {DEPTH_INPUTS}, got {depth_input!r}")
         if not (residual_gain > 0 and math.isfinite(residual_gain)) or not residual_floor > 0:
             raise ValueError(f"DepthNet: residual_gain and residual_floor must be > 0, got "
                              f"{residual_gain!r}, {residual_floor!r}")
@@ -135,7 +141,7 @@ class DepthNet(nn.Module):
         c_d, c_img = scaled(16, width), scaled(48, width)
         c1, c2, c3, c4 = (scaled(c, width) for c in (64, 128, 256, 512))
         d_norm = "batch" if norm == "batch" else "none"
-        self.conv1_d = _ConvNormAct(2 if depth_input == "dense+sparse" else 1, c_d, 3, norm=d_norm)
+        self.conv1_d = _ConvNormAct(1 + depth_input.count("+"), c_d, 3, norm=d_norm)
         self.conv1_img = _ConvNormAct(3, c_img, 3, norm=norm)
         n1, n2, n3, n4 = BLOCKS_PER_STAGE[layers]
         self.layer1 = make_stage(c_d + c_img, c1, n1, stride=1, norm=norm)
@@ -173,13 +179,17 @@ class DepthNet(nn.Module):
             nn.init.zeros_(self.convtf.bias)
 
     # ------------------------------------------------------------------ forward
-    def forward(self, image: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(self, image: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor | None = None,
+                confidence: torch.Tensor | None = None) -> torch.Tensor:
         """Predict dense depth.
 
         Args:
             image: ``(B, 3, H, W)`` RGB in [0, 1].
             depth: ``(B, 1, H, W)`` metres (sparse with 0 = none, or CoarseNet's dense map).
-            sparse: ``(B, 1, H, W)`` metres, 0 = none; required by ``depth_input="dense+sparse"``, else ignored.
+            sparse: ``(B, 1, H, W)`` metres, 0 = none; required by the ``depth_input`` s with ``sparse``, else
+                ignored.
+            confidence: ``(B, 1, H, W)`` in [0, 1], CoarseNet's; required by the ``depth_input`` s with
+                ``confidence``, else ignored.
 
         Returns:
             ``(B, 1, H, W)`` depth in metres (linear output, may be <= 0 early in training unless
@@ -197,11 +207,16 @@ class DepthNet(nn.Module):
         ph, pw = (-h) % self.pad_multiple, (-w) % self.pad_multiple
         x_img = (image - IMAGE_MEAN) / IMAGE_STD
         x_d = depth / self.depth_scale
-        if self.depth_input == "dense+sparse":
+        if "sparse" in self.depth_input:
             if sparse is None or sparse.shape != depth.shape:
-                raise ValueError("DepthNet(depth_input='dense+sparse') needs sparse (B,1,H,W) of depth's shape, got "
-                                 f"{None if sparse is None else tuple(sparse.shape)}")
+                raise ValueError(f"DepthNet(depth_input={self.depth_input!r}) needs sparse (B,1,H,W) of depth's "
+                                 f"shape, got {None if sparse is None else tuple(sparse.shape)}")
             x_d = torch.cat((x_d, sparse / self.depth_scale), 1)
+        if "confidence" in self.depth_input:
+            if confidence is None or confidence.shape != depth.shape:
+                raise ValueError(f"DepthNet(depth_input={self.depth_input!r}) needs confidence (B,1,H,W) of depth's "
+                                 f"shape, got {None if confidence is None else tuple(confidence.shape)}")
+            x_d = torch.cat((x_d, confidence), 1)
         if ph or pw:
             x_img = F.pad(x_img, (0, pw, 0, ph), mode="replicate")
             x_d = F.pad(x_d, (0, pw, 0, ph), mode="replicate")

@@ -1,0 +1,203 @@
+"""What limits DepthNet: one factor at a time, measured on the kitti-like *train* videos (never the reported ones).
+
+Every factor is a named set of overrides of the quick profile's L_f run (vkitti-like source, seed 0): profile
+keys (``model.width``, ``train.lf.steps``, ...), options of the source data (``scenes``, ``conditions``,
+``max_frames``), loss options (``w_sm``, ``auto_mask``, ``min_reprojection``) and extra keywords of
+:func:`metacomp_lite.train.train` (``lr_schedule``). Each run is trained into its own folder
+``OUT/runs/<factor>=<value>-<hash of its overrides>`` (a finished run is reused, an interrupted one resumes from
+its checkpoint: the script is resumable) and scored without online adaptation on the first ``--max-frames`` frames
+of every kitti-like train video: the final depth, the same model's CoarseNet map and the nearest fill of the input.
+
+    OMP_NUM_THREADS=1 .venv/bin/python scripts/depthnet_factors.py results/factors [--only NAME ...] [--curve]
+
+Writes ``OUT/factors.csv`` (one row per run: factor, value, steps, train CPU seconds, seconds per step, RMSE / MAE
+of the final depth and of CoarseNet only (mm), nearest-fill RMSE / MAE, the overrides as JSON) and, with
+``--curve``, ``OUT/curves.csv`` (every kept checkpoint of the width runs: step, train CPU seconds at that step,
+RMSE / MAE final and CoarseNet only) for :func:`metacomp_lite.figures.capacity_figure`. Logs to ``OUT/factors.log``.
+Single-threaded (one core), CPU: bit-deterministic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+from metacomp_lite import specs  # noqa: E402
+from metacomp_lite.checkpoint import load_weights  # noqa: E402
+from metacomp_lite.data import load_sequences  # noqa: E402
+from metacomp_lite.model import build_model  # noqa: E402
+from metacomp_lite.online import evaluate  # noqa: E402
+from metacomp_lite.profiles import resolve  # noqa: E402
+from metacomp_lite.references import evaluate_reference  # noqa: E402
+from metacomp_lite.train import train  # noqa: E402
+
+SEED = 0
+
+# name -> (factor, value, overrides); overrides: {"profile": {dotted: v}, "data": {...}, "loss": {...}, "train": {...}}
+# Order = priority: the cheap factors first (300 steps, width 1/8), the wide nets last.
+FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
+    "base": ("base", "quick", {}),
+    "sm0.01": ("smoothness w_sm", "0.01", {"loss": {"w_sm": 0.01}}),
+    "sm1": ("smoothness w_sm", "1.0", {"loss": {"w_sm": 1.0}}),
+    "automask": ("photometric mask", "auto-mask", {"loss": {"auto_mask": True}}),
+    "minreproj": ("photometric mask", "min reprojection", {"loss": {"min_reprojection": True}}),
+    "automask+minreproj": ("photometric mask", "auto-mask + min reprojection",
+                           {"loss": {"auto_mask": True, "min_reprojection": True}}),
+    "cosine": ("lr schedule", "cosine to 0", {"train": {"lr_schedule": "cosine"}}),
+    "lr3e-3cos": ("lr schedule", "3e-3 cosine", {"profile": {"train.lf.lr": 3e-3}, "train": {"lr_schedule": "cosine"}}),
+    "in-conf": ("depth input", "coarse + confidence", {"profile": {"model.depth_input": "dense+confidence"}}),
+    "in-sparse-conf": ("depth input", "coarse + sparse + confidence",
+                       {"profile": {"model.depth_input": "dense+sparse+confidence"}}),
+    "scenes3": ("source scenes", "3 of 9", {"data": {"scenes": ["Scene01", "Scene02", "Scene06"]}}),
+    "clone-only": ("source conditions", "clone only (1 of 6)", {"data": {"conditions": ["clone"]}}),
+    "frames12": ("source frames", "12 of 24 per video", {"data": {"max_frames": 12}}),
+    "steps600": ("training steps", "600", {"profile": {"train.lf.steps": 600}}),
+    "width0.25": ("width", "1/4", {"profile": {"model.width": 0.25}}),
+    "width0.5": ("width", "1/2 (150 steps)", {"profile": {"model.width": 0.5, "train.lf.steps": 150}}),
+}
+WIDTH_RUNS = ("base", "width0.25", "width0.5")
+
+COLUMNS = ["name", "factor", "value", "steps", "train_cpu_s", "train_wall_s", "s_per_step", "rmse_final", "mae_final",
+           "rmse_coarse", "mae_coarse", "rmse_nearest", "mae_nearest", "gain_vs_coarse_pct", "overrides"]
+
+log = logging.getLogger("depthnet_factors")
+
+
+def _key(overrides: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(overrides, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def run_arguments(ctx: specs.Context, name: str, out: Path) -> dict[str, Any]:
+    """The keywords of :func:`train` for factor run ``name``: the quick L_f run with the factor's overrides."""
+    _, _, ov = FACTORS[name]
+    prof = resolve("quick", **ov.get("profile", {}))
+    data = specs.source_spec(ctx, "vkitti2", None)
+    data["options"].update(ov.get("data", {}))
+    kw = specs.train_arguments(prof, method="lf", data=data, out_dir=out / "runs" / f"{name}-{_key(ov)}",
+                               seed=SEED, device="cpu")
+    kw["keep_steps"] = tuple(range(50, kw["steps"] + 1, 50))
+    if ov.get("loss"):
+        kw["loss_kwargs"] = dict(ov["loss"])
+    kw.update(ov.get("train", {}))
+    kw["progress"] = False
+    return kw
+
+
+def _wall_seconds(run: Path, step: int | None = None) -> float:
+    """Train wall seconds up to ``step`` (default: the end), summed over the run's sessions (losses.csv)."""
+    with open(run / "losses.csv") as f:
+        rows = list(csv.DictReader(f))
+    total, prev = 0.0, 0.0
+    for r in rows:  # "seconds" restarts at 0 on resume; single-threaded, wall = CPU time of one core
+        s = float(r["seconds"])
+        total += s - prev if s >= prev else s
+        prev = s
+        if step is not None and int(r["step"]) >= step:
+            break
+    return total
+
+
+def score(weights: Path, config: dict[str, Any], seqs: list[Any], max_frames: int) -> dict[str, float]:
+    model = build_model(**config)
+    model.load_state_dict(load_weights(weights), strict=True)
+    model.eval()
+    kw = dict(mode="none", preset="kitti", max_frames=max_frames, device="cpu")
+    fin = evaluate(model, seqs, **kw)["overall"]
+    coarse = evaluate(model, seqs, output="coarse", **kw)["overall"]
+    return {"rmse_final": fin["rmse"], "mae_final": fin["mae"], "rmse_coarse": coarse["rmse"],
+            "mae_coarse": coarse["mae"]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("out", help="results folder: its data/ (notebook 01 or `metacomp prepare`) and the runs")
+    ap.add_argument("--only", nargs="*", help="factor run names (default: all, in priority order)")
+    ap.add_argument("--max-frames", type=int, default=24, help="first frames of each kitti-like train video")
+    ap.add_argument("--curve", action="store_true", help="also score every kept checkpoint of the width runs")
+    ap.add_argument("--list", action="store_true", help="print the factor runs and exit")
+    args = ap.parse_args()
+    if args.list:
+        for name, (factor, value, ov) in FACTORS.items():
+            print(f"{name:22s} {factor:20s} {value:30s} {json.dumps(ov)}")
+        return
+    torch.set_num_threads(1)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s",
+                        handlers=[logging.FileHandler(out / "factors.log"), logging.StreamHandler(sys.stdout)])
+    ctx = specs.context("quick", out, device="cpu", progress=False)
+    spec, preset = specs.target_spec(ctx, "kitti")
+    seqs = load_sequences(spec["kind"], spec["root"], **{**spec["options"], "split": "train"})
+    log.info("%d kitti-like train videos (%s), first %d frames each", len(seqs), [s.name for s in seqs],
+             args.max_frames)
+    near = evaluate_reference(seqs, "nearest", preset, max_frames=args.max_frames)["overall"]
+    table_path = out / "factors.csv"
+    done: dict[str, dict[str, Any]] = {}
+    if table_path.exists():
+        with open(table_path) as f:
+            done = {r["name"]: r for r in csv.DictReader(f)}
+    for name in args.only or list(FACTORS):
+        factor, value, ov = FACTORS[name]
+        kw = run_arguments(ctx, name, out)
+        run = Path(kw["out_dir"])
+        if name not in done or not (run / "final.json").exists():
+            log.info("train %s (%s = %s): %s", name, factor, value, json.dumps(ov))
+            resumed = (run / "losses.csv").exists()
+            t0 = time.process_time()
+            train(**kw)
+            cpu = time.process_time() - t0  # one thread: the CPU seconds of the training (other load excluded)
+            wall = _wall_seconds(run)
+            if resumed:  # an earlier session trained part of it: its CPU time is estimated from its wall time
+                cpu = wall
+            log.info("  trained in %.1f CPU s, %.1f s wall", cpu, wall)
+            cfg = json.loads((run / "config.json").read_text())["model_config"]
+            res = score(run / "model.safetensors", cfg, seqs, args.max_frames)
+            done[name] = {"name": name, "factor": factor, "value": value, "steps": kw["steps"],
+                          "train_cpu_s": round(cpu, 1), "train_wall_s": round(wall, 1),
+                          "s_per_step": round(cpu / kw["steps"], 3),
+                          **{k: round(v, 1) for k, v in res.items()},
+                          "rmse_nearest": round(near["rmse"], 1), "mae_nearest": round(near["mae"], 1),
+                          "gain_vs_coarse_pct": round(100 * (1 - res["rmse_final"] / res["rmse_coarse"]), 2),
+                          "overrides": json.dumps(ov, sort_keys=True)}
+            log.info("  %s", {k: done[name][k] for k in COLUMNS[3:13]})
+            with open(table_path, "w", newline="") as f:  # rewritten after every run: resumable
+                w = csv.DictWriter(f, fieldnames=COLUMNS)
+                w.writeheader()
+                w.writerows(done.values())
+    if args.curve:
+        rows = []
+        for name in WIDTH_RUNS:
+            kw = run_arguments(ctx, name, out)
+            run = Path(kw["out_dir"])
+            if not (run / "final.json").exists():
+                continue
+            cfg = json.loads((run / "config.json").read_text())["model_config"]
+            row = done.get(name, {})
+            ratio = float(row["train_cpu_s"]) / _wall_seconds(run) if row.get("train_cpu_s") else 1.0
+            for step in kw["keep_steps"]:
+                res = score(run / "checkpoints" / f"step-{step:07d}" / "model.safetensors", cfg, seqs, args.max_frames)
+                rows.append({"name": name, "width": cfg["width"], "step": step,
+                             # CPU seconds at a checkpoint: its wall seconds times the run's CPU / wall ratio
+                             "train_cpu_s": round(ratio * _wall_seconds(run, step), 1), **{k: round(v, 1) for k, v in res.items()},
+                             "rmse_nearest": round(near["rmse"], 1)})
+                log.info("curve %s step %d: %s", name, step, rows[-1])
+        with open(out / "curves.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+
+
+if __name__ == "__main__":
+    main()
