@@ -1,0 +1,67 @@
+"""Properties of metacomp_lite.capacity: DepthNet's gain per target from the store, the capacity figure."""
+
+from __future__ import annotations
+
+import math
+
+import pandas as pd
+import pytest
+
+from metacomp_lite.capacity import depthnet_gain, figure_capacity, figure_depthnet_gain, write_capacity_figure
+
+CONDS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
+
+
+def _row(label, rmse, *, source, target, train_density=0.05, test_density=math.nan, condition="", seed=0):
+    return {"key": f"{label}-{source}-{target}-{condition}-{seed}", "label": label, "method": label,
+            "use_coarse": True, "oa": False, "source": source, "train_density": train_density, "target": target,
+            "test_density": test_density, "condition": condition, "seed": seed, "mae": rmse / 3, "rmse": rmse,
+            "imae": 1.0, "irmse": 1.0, "n_videos": 1, "n_frames": 10, "skipped": 0, "frames_csv": "", "run_dir": "",
+            "seconds": 1.0}
+
+
+def _store():
+    rows = []
+    for seed, final in ((0, 900.0), (1, 700.0)):  # Table I at two seeds: mean final 800, coarse 1000
+        rows += [_row("L_f", final, source="vkitti2", target="kitti", seed=seed),
+                 _row("CoarseNet only (L_f)", 1000.0, source="vkitti2", target="kitti", seed=seed)]
+    rows += [_row("nearest", 1200.0, source="none", target="kitti", train_density=math.nan),
+             _row("classical", 1100.0, source="none", target="kitti", train_density=math.nan)]
+    for i, c in enumerate(CONDS):  # Table V: final worse than coarse by 10 % on average
+        rows += [_row("L_f", 1100.0 + 10 * i, source="kitti", target="vkitti2", train_density=math.nan,
+                      test_density=0.05, condition=c),
+                 _row("CoarseNet only (L_f)", 1000.0 + 10 * i, source="kitti", target="vkitti2",
+                      train_density=math.nan, test_density=0.05, condition=c),
+                 _row("nearest", 1050.0, source="none", target="vkitti2", train_density=math.nan, test_density=0.05,
+                      condition=c)]
+    return pd.DataFrame(rows)
+
+
+def test_gain_is_one_minus_final_over_coarse_per_target_averaged_over_seeds_and_conditions():
+    g = depthnet_gain(_store()).set_index(["target", "metric"])
+    t1 = g.loc[("Table I: kitti-like val", "rmse")]
+    assert t1["final"] == pytest.approx(800.0) and t1["coarse"] == pytest.approx(1000.0)
+    assert t1["gain_pct"] == pytest.approx(20.0) and t1["final_over_nearest"] == pytest.approx(800 / 1200)
+    assert t1["classical"] == pytest.approx(1100.0)
+    assert g.loc[("Table I: kitti-like val", "mae"), "final"] == pytest.approx(800.0 / 3)
+    t5 = g.loc[("Table V: kitti -> vkitti-like Scene01", "rmse")]
+    assert t5["final"] == pytest.approx(1125.0) and t5["coarse"] == pytest.approx(1025.0)
+    assert t5["gain_pct"] < 0  # DepthNet worse than its input map there
+    assert math.isnan(g.loc[("Table I: real KITTI", "rmse"), "final"])  # not in the store: NaN, no invented number
+    fig = figure_depthnet_gain(depthnet_gain(_store()))
+    assert len(fig.axes) == 2
+
+
+def test_capacity_figure_writes_png_pdf_and_the_curve_with_its_provenance(tmp_path):
+    curves = pd.DataFrame([{"name": n, "width": w, "step": s, "train_cpu_s": c * s, "rmse_final": 3000 - s,
+                            "mae_final": 1000.0, "rmse_coarse": 3000.0, "mae_coarse": 1100.0, "rmse_nearest": 3300.0}
+                           for n, w, c in (("base", 0.125, 0.3), ("width0.25", 0.25, 0.9)) for s in (50, 100)])
+    assert len(figure_capacity(curves).axes[0].get_lines()) == 5  # 2 widths x (final, coarse) + nearest
+    src = tmp_path / "curves.csv"
+    curves.to_csv(src, index=False)
+    paths = write_capacity_figure(src, tmp_path / "figs")
+    assert sorted(p.suffix for p in paths) == [".csv", ".pdf", ".png"]
+    text = (tmp_path / "figs" / "figure_capacity.csv").read_text()
+    assert text.startswith("# ") and "depthnet_factors.py" in text.splitlines()[0]
+    back = pd.read_csv(tmp_path / "figs" / "figure_capacity.csv", comment="#")
+    pd.testing.assert_frame_equal(back, curves)
