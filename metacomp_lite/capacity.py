@@ -119,11 +119,11 @@ def figure_capacity(curves: pd.DataFrame, *, metric: str = "rmse") -> Figure:
     near = curves.get(f"{metric}_nearest")
     if near is not None and len(near):
         ax.axhline(float(near.iloc[0]), color="0.15", linestyle="--", label="nearest fill")
-    ax.set_xscale("log")
+    ax.set_xlim(left=0)
     ax.set_xlabel("training CPU seconds (one core)")
     ax.set_ylabel(f"{metric.upper()} (mm), kitti-like train videos")
     ax.set_title("DepthNet capacity: error against training compute")
-    ax.grid(alpha=0.3, which="both")
+    ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     return fig
 

@@ -45,7 +45,8 @@ from metacomp_lite.train import train  # noqa: E402
 
 SEED = 0
 
-# name -> (factor, value, overrides); overrides: {"profile": {dotted: v}, "data": {...}, "loss": {...}, "train": {...}}
+# name -> (factor, value, overrides); overrides: {"profile": {dotted: v}, "data": {...}, "loss": {...}, "train": {...},
+# "source": "vkitti2" (default) | "void" | "kitti", "root": a data root relative to OUT}
 # Order = priority: the cheap factors first (300 steps, width 1/8), the wide nets last.
 FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "base": ("base", "quick", {}),
@@ -63,9 +64,23 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "scenes3": ("source scenes", "3 of 9", {"data": {"scenes": ["Scene01", "Scene02", "Scene06"]}}),
     "clone-only": ("source conditions", "clone only (1 of 6)", {"data": {"conditions": ["clone"]}}),
     "frames12": ("source frames", "12 of 24 per video", {"data": {"max_frames": 12}}),
+    # a larger vkitti-like world (OUT/data_big: 18 scenes x 48 frames, the same generator and seed): more frames per
+    # video, or more scenes, for the same 300 steps (the quick run sees ~1 epoch of the 9 x 6 x 22 triplets)
+    "frames48": ("source frames", "48 per video (9 scenes)", {"root": "data_big/vkitti2",
+                                                             "data": {"scenes": list(range(1, 10))}}),
+    "scenes18": ("source scenes", "18 (24 frames each)", {"root": "data_big/vkitti2", "data": {"max_frames": 24}}),
     "steps600": ("training steps", "600", {"profile": {"train.lf.steps": 600}}),
     "width0.25": ("width", "1/4", {"profile": {"model.width": 0.25}}),
-    "width0.5": ("width", "1/2 (150 steps)", {"profile": {"model.width": 0.5, "train.lf.steps": 150}}),
+    "width0.5": ("width", "1/2 (100 steps)", {"profile": {"model.width": 0.5, "train.lf.steps": 100}}),
+    # the two that helped, together
+    "width0.25+frames48": ("combination", "width 1/4 + 48 frames per video", {
+        "profile": {"model.width": 0.25}, "root": "data_big/vkitti2", "data": {"scenes": list(range(1, 10))}}),
+    # Table II's domain gap: the same L_f run pre-trained on the void-like world, residual (the CPU profiles) and
+    # Ma's linear output (the paper profile's), and the linear output on the vkitti-like source for the ratio
+    "void": ("source (Table II)", "void-like, residual", {"source": "void"}),
+    "void-linear": ("source (Table II)", "void-like, linear output", {"source": "void",
+                                                                      "profile": {"model.output": "linear"}}),
+    "linear": ("output", "linear (Ma's)", {"profile": {"model.output": "linear"}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 
@@ -83,8 +98,10 @@ def run_arguments(ctx: specs.Context, name: str, out: Path) -> dict[str, Any]:
     """The keywords of :func:`train` for factor run ``name``: the quick L_f run with the factor's overrides."""
     _, _, ov = FACTORS[name]
     prof = resolve("quick", **ov.get("profile", {}))
-    data = specs.source_spec(ctx, "vkitti2", None)
+    data = specs.source_spec(ctx, ov.get("source", "vkitti2"), None)
     data["options"].update(ov.get("data", {}))
+    if "root" in ov:
+        data["root"] = str(out / ov["root"])
     kw = specs.train_arguments(prof, method="lf", data=data, out_dir=out / "runs" / f"{name}-{_key(ov)}",
                                seed=SEED, device="cpu")
     kw["keep_steps"] = tuple(range(50, kw["steps"] + 1, 50))
@@ -107,6 +124,24 @@ def _wall_seconds(run: Path, step: int | None = None) -> float:
         if step is not None and int(r["step"]) >= step:
             break
     return total
+
+
+def _cpu_from_log(done: dict[str, dict[str, Any]], log_path: Path) -> None:
+    """Rows written by the first version of this script held wall seconds as ``train_cpu_s``: move them to
+    ``train_wall_s`` and take the CPU seconds from the log line ``trained in X CPU s`` that followed the run."""
+    lines = log_path.read_text().splitlines() if log_path.exists() else []
+    for name, row in done.items():
+        if row.get("train_wall_s"):
+            continue
+        cpu = None
+        for i, line in enumerate(lines):
+            if f" train {name} (" in line:
+                nxt = next((ln for ln in lines[i + 1:] if "trained in" in ln), None)
+                if nxt is not None:
+                    cpu = float(nxt.split("trained in")[1].split()[0])
+        if cpu is not None:
+            row["train_wall_s"], row["train_cpu_s"] = row["train_cpu_s"], round(cpu, 1)
+            row["s_per_step"] = round(cpu / float(row["steps"]), 3)
 
 
 def score(weights: Path, config: dict[str, Any], seqs: list[Any], max_frames: int) -> dict[str, float]:
@@ -148,6 +183,7 @@ def main() -> None:
     if table_path.exists():
         with open(table_path) as f:
             done = {r["name"]: r for r in csv.DictReader(f)}
+        _cpu_from_log(done, out / "factors.log")
     for name in args.only or list(FACTORS):
         factor, value, ov = FACTORS[name]
         kw = run_arguments(ctx, name, out)
