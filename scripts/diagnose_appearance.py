@@ -57,6 +57,8 @@ def main() -> None:
     ap.add_argument("out", help="results folder with data/ (the worlds) and runs/")
     ap.add_argument("--scene", default="Scene02", help="a vkitti-like scene Table V does not report (not Scene01)")
     ap.add_argument("--run", nargs="*", default=[], help="further run folders to diagnose")
+    ap.add_argument("--in-domain", action="store_true",
+                    help="also score each run on the kitti-like train videos it was trained on (final vs coarse)")
     args = ap.parse_args()
     if args.scene in ("Scene01", "01", "1"):
         raise SystemExit("Scene01 is Table V's reported scene: diagnose on another one")
@@ -66,6 +68,17 @@ def main() -> None:
     train(**{**spec["kwargs"], "progress": False})
     runs = {"L_f (Table V)": Path(spec["out_dir"]), **{Path(r).name: Path(r) for r in args.run}}
     preset = EVAL_PRESETS["vkitti2"]
+    if args.in_domain:  # what the same DepthNet does on its own (kitti-like, LiDAR-input) training videos
+        from metacomp_lite.online import evaluate  # noqa: PLC0415
+
+        kspec, kpreset = specs.target_spec(ctx, "kitti")
+        kseqs = load_sequences(kspec["kind"], kspec["root"], **{**kspec["options"], "split": "train"})
+        for label, run in runs.items():
+            net = load_trained(run, device="cpu").eval()
+            fin = evaluate(net, kseqs, mode="none", preset=kpreset, device="cpu")["overall"]
+            coa = evaluate(net, kseqs, mode="none", preset=kpreset, device="cpu", output="coarse")["overall"]
+            print(f"{label}: kitti-like train videos, final {fin['rmse']:.1f} / {fin['mae']:.1f} mm, CoarseNet only "
+                  f"{coa['rmse']:.1f} / {coa['mae']:.1f} mm (RMSE / MAE), gain {100 * (1 - fin['rmse'] / coa['rmse']):.2f} %")
     rows = []
     for label, run in runs.items():
         net = load_trained(run, device="cpu").eval()
