@@ -13,7 +13,8 @@ of every kitti-like train video: the final depth, the same model's CoarseNet map
 Writes ``OUT/factors.csv`` (one row per run: factor, value, steps, train CPU seconds, seconds per step, RMSE / MAE
 of the final depth and of CoarseNet only (mm), nearest-fill RMSE / MAE, the overrides as JSON) and, with
 ``--curve``, ``OUT/curves.csv`` (every kept checkpoint of the width runs: step, train CPU seconds at that step,
-RMSE / MAE final and CoarseNet only) for :func:`metacomp_lite.figures.capacity_figure`. Logs to ``OUT/factors.log``.
+RMSE / MAE final and CoarseNet only) for :func:`metacomp_lite.capacity.write_capacity_figure`. Logs to
+``OUT/factors.log``.
 Single-threaded (one core), CPU: bit-deterministic.
 """
 
@@ -102,6 +103,8 @@ def run_arguments(ctx: specs.Context, name: str, out: Path) -> dict[str, Any]:
     data["options"].update(ov.get("data", {}))
     if "root" in ov:
         data["root"] = str(out / ov["root"])
+        if ov["root"] == "data_big/vkitti2":
+            _big_world(out)
     kw = specs.train_arguments(prof, method="lf", data=data, out_dir=out / "runs" / f"{name}-{_key(ov)}",
                                seed=SEED, device="cpu")
     kw["keep_steps"] = tuple(range(50, kw["steps"] + 1, 50))
@@ -124,6 +127,15 @@ def _wall_seconds(run: Path, step: int | None = None) -> float:
         if step is not None and int(r["step"]) >= step:
             break
     return total
+
+
+def _big_world(out: Path) -> None:
+    """``OUT/data_big``: the quick vkitti-like world with 18 scenes of 48 frames (same generator and seed; ~35 s,
+    87 MB); reused when its manifest matches."""
+    from data_prep.worlds import generate_all  # noqa: PLC0415
+
+    spec = {**resolve("quick")["data"]["vkitti2"], "scenes": 18, "frames": 48}
+    generate_all(out / "data_big", {"vkitti2": spec}, seed=0)
 
 
 def _cpu_from_log(done: dict[str, dict[str, Any]], log_path: Path) -> None:
