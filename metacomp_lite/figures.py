@@ -57,6 +57,14 @@ FIGURE_TEXT = {
     "figure_online": "Online adaptation on a target video (paper Fig. 3, Eq. 7): each frame is scored first, then "
                      "PoseNet gives T_t, CoarseNet is updated by L_c and DepthNet and PoseNet by L_f (gamma); the "
                      "model is reset to the pre-trained weights at the start of every video.",
+    "figure_depthnet_gain": "What DepthNet adds (not in the paper): the final depth of the L_f model beside its own "
+                            "CoarseNet map, without OA, per target (Table I kitti-like and real, Table II, Table V's "
+                            "mean over conditions), RMSE and MAE in mm; the nearest and classical fills as marks "
+                            "([figure_depthnet_gain.csv](figure_depthnet_gain.csv); docs/decisions.md, \"Competent "
+                            "pre-trained models\").",
+    "figure_capacity": "Capacity (not in the paper): RMSE (mm) on the kitti-like train videos against the CPU seconds "
+                       "of training, for DepthNet widths 1/8, 1/4, 1/2 (scripts/depthnet_factors.py; "
+                       "[figure_capacity.csv](figure_capacity.csv) states its provenance).",
     "figure_meta_budget": "Meta-learning's budget (notebook 10, not in the paper): BML+OA - L_f+OA and DML+OA - L_f+OA "
                           "in RMSE (mm) at three shares of the same updates made by meta-training (13 %, the "
                           "profile's, 100 %), with the interval over the seeds; the grey band is the noise floor of "

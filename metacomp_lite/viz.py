@@ -376,6 +376,11 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
     refs = reference_curves_for(ctx, target="kitti", seed=seed)
     made["figure_5"] = figure_5_from(curves, video="short", references=refs)
     made["figure_6"] = figure_6_from(curves, video="long", references=refs)
+    from . import capacity  # noqa: PLC0415 - what DepthNet adds over its CoarseNet map, per target (no OA)
+    gain = capacity.depthnet_gain(read_store(ctx))
+    if gain[["final", "coarse"]].notna().any(axis=None):
+        atomic.write_text(out / "figure_depthnet_gain.csv", gain.to_csv(index=False))
+        made["figure_depthnet_gain"] = capacity.figure_depthnet_gain(gain)
     paths = {}
     for name, fig in made.items():
         if fig is not None:
@@ -384,8 +389,9 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
             if show:
                 show_figure(fig)
     from .meta_budget import FIGURE_NAME  # noqa: PLC0415 - written by notebook 10 (make meta-budget), kept if there
-    if (out / f"{FIGURE_NAME}.png").exists():
-        paths[FIGURE_NAME] = str(out / FIGURE_NAME)
+    for kept in (FIGURE_NAME, "figure_capacity"):  # written by notebook 10 / scripts/depthnet_factors.py, if there
+        if (out / f"{kept}.png").exists():
+            paths[kept] = str(out / kept)
     return paths
 
 

@@ -88,6 +88,13 @@ fig_curve = curves.plot_learning_curve(curve, levels)
 curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)
 
 # %% [markdown]
+# **What DepthNet adds over its own CoarseNet map** on every target is drawn by notebook 09
+# (`paper_figures/figure_depthnet_gain`, from the no-OA cells that notebooks 05-08 score): on the kitti-like train
+# videos it is 2-5 % of RMSE whatever the factor tried (width, source frames, loss terms, schedule;
+# `scripts/depthnet_factors.py`, docs/decisions.md, "Competent pre-trained models"), and the capacity curve
+# (`paper_figures/figure_capacity`) sets it against the CPU seconds of training per width.
+
+# %% [markdown]
 # ## A few predictions against the ground truth (source domain)
 
 # %%

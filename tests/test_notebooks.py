@@ -83,7 +83,8 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
         for stem in ("table_1", "table_2", "table_3", "table_4", "table_5"):
             for ext in ("csv", "md", "tex"):
                 assert (figs / f"{stem}.{ext}").stat().st_size > 0, f"{stem}.{ext}"
-        for stem in ("figure_4", "figure_5", "figure_6", "figure_network", "figure_dml", "figure_online"):
+        for stem in ("figure_4", "figure_5", "figure_6", "figure_network", "figure_dml", "figure_online",
+                     "figure_depthnet_gain"):
             assert (figs / f"{stem}.png").stat().st_size > 0 and (figs / f"{stem}.pdf").stat().st_size > 0
         readme = (figs / "README.md").read_text()
         assert "table_1" in readme
