@@ -39,3 +39,13 @@ def smoke_worlds(tmp_path_factory):
     spec = {k: v for k, v in get_profile("smoke")["data"].items() if k in ("vkitti2", "kitti", "void")}
     generate_all(out, spec, seed=0)
     return out
+
+
+@pytest.fixture(scope="module")
+def videos(smoke_worlds):
+    """The smoke world's kitti-like val videos, read into memory (the online tests' videos)."""
+    from metacomp_lite.data import load_sequences
+    from fixtures import ListSequence
+
+    seqs = load_sequences("kitti", smoke_worlds / "kitti", split="val")
+    return [ListSequence(s.name, [s[i] for i in range(len(s))]) for s in seqs]

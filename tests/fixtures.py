@@ -357,3 +357,25 @@ def kitti_raw_0013_tiny(dst: Path) -> dict[str, Any]:
         pts.tofile(out / drive / "velodyne_points" / "data" / f"{jpg.stem}.bin")
         frames.append(int(jpg.stem))
     return {"root": Path(dst), "date_dir": out, "drive_dir": out / drive, "frames": frames}
+
+
+def grab_adapted_copies(monkeypatch) -> list:
+    """Record every ``torch.nn.Module`` that ``metacomp_lite.online`` deep-copies (adapt_online adapts one copy of
+    the model): patches ``online.copy.deepcopy`` through ``monkeypatch`` and returns the list the copies go to."""
+    import copy
+
+    import torch
+
+    from metacomp_lite import online
+
+    grabbed: list = []
+    real_copy = copy.deepcopy
+
+    def grab(obj, *a, **k):
+        out = real_copy(obj, *a, **k)
+        if isinstance(obj, torch.nn.Module):
+            grabbed.append(out)
+        return out
+
+    monkeypatch.setattr(online.copy, "deepcopy", grab)
+    return grabbed

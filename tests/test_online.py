@@ -10,24 +10,15 @@ import pytest
 import torch
 
 from metacomp_lite import online
-from metacomp_lite.data import load_sequences
 from metacomp_lite.losses import loss_f
 from metacomp_lite.metrics import depth_metrics
 from metacomp_lite.model import build_model
 from metacomp_lite.online import EVAL_PRESETS, adapt_online, evaluate
 
-from fixtures import ListSequence
+from fixtures import ListSequence, grab_adapted_copies
 from conftest import TINY_MODEL
 
 LR = 1e-3
-
-
-
-
-@pytest.fixture(scope="module")
-def videos(smoke_worlds):
-    seqs = load_sequences("kitti", smoke_worlds / "kitti", split="val")
-    return [ListSequence(s.name, [s[i] for i in range(len(s))]) for s in seqs]
 
 
 @pytest.fixture(scope="module")
@@ -254,16 +245,7 @@ def _max_diff(a, b):
 
 def adapted(model, seq, mode, weights, monkeypatch):
     """adapt_online on ``seq`` (every frame); returns (the adapted copy's parameters at the end, the kept depth)."""
-    grabbed = []
-    real_copy = copy.deepcopy
-
-    def grab(obj, *a, **k):
-        out = real_copy(obj, *a, **k)
-        if isinstance(obj, torch.nn.Module):
-            grabbed.append(out)
-        return out
-
-    monkeypatch.setattr(online.copy, "deepcopy", grab)
+    grabbed = grab_adapted_copies(monkeypatch)
     f_w, c_w, lam = weights
     # the paper's weights are not passed: adapt_online's own defaults must be them
     kw = None if weights is WEIGHTS["paper"] else {**f_w, **c_w, "lam": lam}

@@ -3,26 +3,17 @@ each one changes, pinned to the bit after every frame, and the reset back to the
 
 from __future__ import annotations
 
-import copy
-
 import pytest
 import torch
 
 from metacomp_lite import cli, online
-from metacomp_lite.data import load_sequences
 from metacomp_lite.model import build_model
 from metacomp_lite.online import adapt_online, mad_blocks, rule_parameters
 
 from conftest import TINY_MODEL
-from fixtures import ListSequence
+from fixtures import ListSequence, grab_adapted_copies
 
 LR = 1e-3
-
-
-@pytest.fixture(scope="module")
-def videos(smoke_worlds):
-    seqs = load_sequences("kitti", smoke_worlds / "kitti", split="val")
-    return [ListSequence(s.name, [s[i] for i in range(len(s))]) for s in seqs]
 
 
 @pytest.fixture(scope="module")
@@ -42,16 +33,8 @@ def _params(m):
 
 def run_watched(model, seq, mode, monkeypatch, **kw):
     """adapt_online, with the adapted copy's parameters recorded after every frame: (rows, [params after frame i])."""
-    grabbed, after = [], []
-    real_copy = copy.deepcopy
-
-    def grab(obj, *a, **k):
-        out = real_copy(obj, *a, **k)
-        if isinstance(obj, torch.nn.Module):
-            grabbed.append(out)
-        return out
-
-    monkeypatch.setattr(online.copy, "deepcopy", grab)
+    after = []
+    grabbed = grab_adapted_copies(monkeypatch)
     try:
         rows, _ = adapt_online(model, seq, mode, LR, device="cpu", explode_ratio=None,
                                on_frame=lambda _: after.append(_params(grabbed[0])), **kw)
