@@ -187,7 +187,7 @@ def _check_table(df: pd.DataFrame, table: str) -> None:
 
 
 def _check_claims(claims: pd.DataFrame) -> None:
-    """A verdict per claim, on our numbers (holds / fails / tie, by the paired bootstrap CI) and on the paper's. Only
+    """A verdict per claim, on our numbers (holds / fails / tie, by the paired intervals) and on the paper's. Only
     claim 6 (every density of Table III) may lack cells at the smoke profile, whose grid is smaller than the
     paper's, and the real-frame claims may lack units (one seed, few videos)."""
     ids = list(claims["id"])
@@ -196,7 +196,9 @@ def _check_claims(claims: pd.DataFrame) -> None:
     for _, c in claims.iterrows():
         allowed = {"holds", "fails", "tie"} | ({"n/a"} if c["id"] == "6" or c["id"].endswith("r") else set())
         assert c["ours"] in allowed, (c["id"], c["ours"], c["evidence"])
-        assert c["paper"] in {"holds", "fails"}, (c["id"], c["paper"])
+        # claim 8 (DML+OA against the simpler online rules of S2) is ours, not the paper's: the paper has no verdict
+        paper_allowed = {"holds", "fails"} | ({"n/a (not enough cells)"} if c["id"].startswith("8") else set())
+        assert c["paper"] in paper_allowed, (c["id"], c["paper"])
         assert c["evidence"], c["id"]
 
 
