@@ -42,12 +42,12 @@ def meta_budget_frame(store: pd.DataFrame, shares: Mapping[str, float], *, colum
     where = dict(source="vkitti2", target="kitti", train_density=TRAIN_DENSITY, test_density=None, condition="")
     control = C.unit_values(select(st, CONTROL_ROW, **where), column)
     nf = noise_floor(table_supplementary(store))
+    floor = nf["rel"] * float(control.mean()) if np.isfinite(nf["rel"]) and len(control) else None
     recs = []
     for method in ("bml", "dml"):
         for variant, share in sorted(shares.items(), key=lambda kv: kv[1]):
             label = row_label(method, True, True, variant)
             units = C.unit_values(select(st, label, **where), column)
-            floor = nf["rel"] * float(control.mean()) if np.isfinite(nf["rel"]) and len(control) else None
             cmp = C.compare(units, control, name_a=label, name_b=CONTROL_ROW, floor=floor)
             recs.append({"method": method.upper(), "variant": variant, "share": float(share), "label": label,
                          "diff": cmp["diff"], "lo": cmp["lo"], "hi": cmp["hi"], "rel": cmp["rel"],

@@ -15,7 +15,7 @@ import pandas as pd
 from . import claims as C
 from . import paper_numbers as P
 from .table import CONDITION_TITLES, MEAN_COL, METRIC_TITLES, MISSING, STD_COL, Table, UnitGetter, fmt, unit_getter
-from .tables import build_tables, noise_floor, rule_rows
+from .tables import CONTROL_ROW, build_tables, noise_floor, rule_rows
 
 __all__ = ["claims", "claims_from_tables", "claims_frame", "verdict_text", "noise_floors", "power_analysis",
            "NOT_ENOUGH_CELLS"]
@@ -275,7 +275,6 @@ def power_analysis(tables: Mapping[str, Table], *, rows: tuple[str, ...] = POWER
     videos), the smallest mean difference the seed-level interval detects at 95 % with 80 % power
     (:func:`metacomp_lite.claims.detectable_effect`), in mm and in % of the control. Frames enter through the video
     component (a video's value is the mean of its frames). One row per comparison; empty without the table."""
-    from .tables import CONTROL_ROW  # noqa: PLC0415
     t = tables.get("table_s1")
     recs = []
     if t is None:

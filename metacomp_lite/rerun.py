@@ -64,7 +64,7 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
     verdicts = verdict_changes(claims_from_tables(ta, real=real), claims_from_tables(tb, real=real))
     cells = cell_moves(ta, tb)
     moves = {}
-    rmse = cells[cells["column"].isin(["RMSE"]) | ~cells["column"].isin(["MAE", "iRMSE", "iMAE"])]
+    rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE"])]  # RMSE, and the density / condition columns
     for name, part in rmse.groupby("table"):
         mag = part["rel"].abs()
         moves[name] = {"median": float(mag.median()), "max": float(mag.max()), "cells": int(len(part))}
