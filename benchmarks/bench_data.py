@@ -3,7 +3,7 @@
 For each world (vkitti-like: every condition is a frame, so a scene of N frames under six conditions is 6N
 frames; kitti-like; void-like) the profile's whole world spec is generated into a temporary folder (rendering
 and writing the files, as ``data_prep.worlds.generate_all`` does) and its wall time is divided by the number
-of frames written. The reference is one L_f baseline step (:func:`metacomp_lite.train.baseline_step`) on a
+of frames written. The reference is one L_f baseline step (:func:`metacomp_lite.method.train.baseline_step`) on a
 synthetic batch at the profile's batch size and resolution, divided by the batch size. All four are timed
 round-robin; a ratio is the median over rounds of the ratio within a round. Goal: generation per frame
 <= 0.1 x training step per frame.
@@ -26,7 +26,7 @@ import torch  # noqa: E402
 
 import common  # noqa: E402
 from data_prep.worlds import generate_kitti, generate_vkitti2, generate_void  # noqa: E402
-from metacomp_lite.train import baseline_step  # noqa: E402
+from metacomp_lite.method.train import baseline_step  # noqa: E402
 
 NAME = "bench_data"
 WORLDS: dict[str, Callable[..., dict[str, Any]]] = {"vkitti2": generate_vkitti2, "kitti": generate_kitti,

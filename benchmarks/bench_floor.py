@@ -1,4 +1,4 @@
-"""Benchmark "Floor" (issue 17 item 1): each step kind against the floor of the work it must do.
+"""Benchmark "Floor" (docs/decisions.md, "DML step 2"): each step kind against the floor of the work it must do.
 
 On the same synthetic inputs at the profile's sizes (a training batch of the profile's batch size; one frame for the
 online steps), timed round-robin in one run, this measures the **parts**:
@@ -12,11 +12,11 @@ online steps), timed round-robin in one run, this measures the **parts**:
   L_{f+c}, then the gradient of <g, v>) minus one forward + backward of L_{f+c};
 - ``inference``: CoarseNet then DepthNet under no_grad, one frame (``online.predict``);
 
-and the **steps**: the L_f step (:func:`metacomp_lite.train.baseline_step`), the BML / DML meta steps second and first
-order (the profile's inner rule and rate), and one adapted frame of :func:`metacomp_lite.online.adapt_online` per
+and the **steps**: the L_f step (:func:`metacomp_lite.method.train.baseline_step`), the BML / DML meta steps second and first
+order (the profile's inner rule and rate), and one adapted frame of :func:`metacomp_lite.method.online.adapt_online` per
 mode (``lf``, ``bml``, ``dml``; its ``seconds`` column). A step's **floor** is the sum of the parts it must run
 (``FLOORS``: e.g. an L_f step = coarse + depth + pose + photometric + adam; a second-order DML step = two inner
-passes + the outer pass + the double backward + adam); its **overhead** = step / floor. Target (issue 17): <= 1.3.
+passes + the outer pass + the double backward + adam); its **overhead** = step / floor. Target: <= 1.3.
 Frames per second of each online mode (1 / its adapted-frame time) are printed too.
 
 Run: ``python benchmarks/bench_floor.py --profile quick`` (CPU); ``--device cuda --height 352 --width 1216`` on a GPU.
@@ -36,11 +36,11 @@ import torch  # noqa: E402
 
 import bench_online  # noqa: E402
 import common  # noqa: E402
-from metacomp_lite import online  # noqa: E402
-from metacomp_lite.data import pair_t  # noqa: E402
-from metacomp_lite.losses import loss_fc, photometric_term  # noqa: E402
-from metacomp_lite.meta import bml_step, dml_step, parameters_of  # noqa: E402
-from metacomp_lite.train import baseline_step  # noqa: E402
+from metacomp_lite.method import online  # noqa: E402
+from metacomp_lite.method.data import pair_t  # noqa: E402
+from metacomp_lite.method.losses import loss_fc, photometric_term  # noqa: E402
+from metacomp_lite.method.meta import bml_step, dml_step, parameters_of  # noqa: E402
+from metacomp_lite.method.train import baseline_step  # noqa: E402
 
 NAME = "bench_floor"
 TARGET_OVERHEAD = 1.3
@@ -102,7 +102,7 @@ def _parts(model: torch.nn.Module, batch: dict[str, Any], frame: dict[str, Any],
     vec = [torch.randn_like(p) for p in params.values()]
 
     def loss_in() -> torch.Tensor:
-        from metacomp_lite.meta import forward_with  # noqa: PLC0415
+        from metacomp_lite.method.meta import forward_with  # noqa: PLC0415
 
         return loss_fc(forward_with(model, params, D), D, reduction="sum")
 

@@ -1,12 +1,12 @@
-"""Diagnostic "Inner step" (issue 13 item 2): how far one inner step of BML / DML moves each parameter group, beside
+"""Diagnostic "Inner step" (docs/decisions.md, "Inner update rule"): how far one inner step of BML / DML moves each parameter group, beside
 one online step, and how much the BML and DML meta-gradients differ, under each inner update rule.
 
-The measurement is :func:`metacomp_lite.diagnostics.inner_step_diagnostic` (notebook 04 shows it on the trained
+The measurement is :func:`metacomp_lite.study.inner_step_diagnostic.inner_step_diagnostic` (notebook 04 shows it on the trained
 models); this script runs it on one synthetic triplet batch at the profile's sizes (quick: 64x224, batch 4, width
 0.125, with CoarseNet) and the profile's model, first trained for ``--warm-steps`` L_f Adam steps on that batch (0
 keeps the initial weights; ``--weights`` starts from a checkpoint instead), for each rule of ``--rules``: ``paper``
 (SGD at the paper's 1e-7, the profile's variant "paper"), ``matched`` and ``adam`` (the profiles' rule, at the
-profile's inner rate = its online rate gamma), and writes the JSON. Targets (issue 13): inner / online displacement
+profile's inner rate = its online rate gamma), and writes the JSON. Targets: inner / online displacement
 within 3x per group; BML and DML meta-gradients differing by >= 1 %. Nothing is timed.
 
 Run: ``python benchmarks/bench_inner_step.py --profile quick`` (about a minute on one core)."""
@@ -23,9 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch  # noqa: E402
 
 import common  # noqa: E402
-from metacomp_lite import diagnostics as D  # noqa: E402
-from metacomp_lite.meta import INNER_RULES, parameters_of  # noqa: E402
-from metacomp_lite.train import baseline_step  # noqa: E402
+from metacomp_lite.study import inner_step_diagnostic as D  # noqa: E402
+from metacomp_lite.method.meta import INNER_RULES, parameters_of  # noqa: E402
+from metacomp_lite.method.train import baseline_step  # noqa: E402
 
 NAME = "inner_step"
 GROUPS = D.GROUPS
@@ -60,7 +60,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     rate = {"paper": alpha_paper, "matched": gamma, "adam": float(prof["train"]["bml"]["alpha"])}
     model = common.bench_model(prof, seed=seed, model_width=model_width, device=dev)
     if weights:
-        from metacomp_lite import checkpoint  # noqa: PLC0415
+        from metacomp_lite.method import checkpoint  # noqa: PLC0415
 
         wpath = Path(weights)
         model.load_state_dict(checkpoint.load_weights(wpath / "model.safetensors" if wpath.is_dir() else wpath,

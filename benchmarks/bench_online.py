@@ -1,10 +1,10 @@
 """Benchmark "Online adaptation": one adapted frame (``dml`` and ``lf``) over plain inference on the same frame.
 
-The adapted frame is timed as :func:`metacomp_lite.online.adapt_online` itself times it (its per-frame
+The adapted frame is timed as :func:`metacomp_lite.method.online.adapt_online` itself times it (its per-frame
 ``seconds`` column: batching, the pre-update prediction, the adaptation step(s), scoring) on an in-memory
 video of identical synthetic frames at the profile's resolution, with the profile's online learning rate and
 steps per frame; frame 0 of each video is not adapted and is left out. Inference is
-``metacomp_lite.online.predict`` (CoarseNet then DepthNet, no PoseNet) under ``torch.no_grad`` in eval mode
+``metacomp_lite.method.online.predict`` (CoarseNet then DepthNet, no PoseNet) under ``torch.no_grad`` in eval mode
 on the same frame. ``none``-mode frames of ``adapt_online`` (inference plus scoring) are reported for
 information. The contenders run round-robin, one video each per round; a ratio is the median over rounds
 of the ratio of the round's median frame times. Goals: dml frame <= 3.5 x inference, lf frame <= 3.0 x
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch  # noqa: E402
 
 import common  # noqa: E402
-from metacomp_lite import online  # noqa: E402
+from metacomp_lite.method import online  # noqa: E402
 
 NAME = "bench_online"
 

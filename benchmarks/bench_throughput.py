@@ -1,11 +1,11 @@
-"""Benchmark "Throughput": what makes an L_f training step (:func:`metacomp_lite.train.baseline_step`) faster on
+"""Benchmark "Throughput": what makes an L_f training step (:func:`metacomp_lite.method.train.baseline_step`) faster on
 this machine's CPU cores, at the profile's sizes, on a synthetic triplet batch.
 
 Contenders (each from its own copy of the same initial model, with its own Adam(foreach=True) as ``train``
 uses; "1t" = one torch thread):
 
 * ``eager_1t``: the reference, what one grid worker runs (contiguous tensors, eager, 1 thread, deterministic
-  mode as :func:`metacomp_lite.utils.seed_everything` sets it);
+  mode as :func:`metacomp_lite.method.utils.seed_everything` sets it);
 * ``eager_Nt``: the same in this process with ``--threads`` threads;
 * ``workers_Nx1``: ``--threads`` worker processes of 1 thread each, each running independent steps at the
   same time (how the grid trains runs side by side, scheduler._schedule); the sample is the aggregate
@@ -52,8 +52,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch  # noqa: E402
 
 import common  # noqa: E402
-from metacomp_lite.losses import require_unit_range  # noqa: E402
-from metacomp_lite.train import baseline_step  # noqa: E402
+from metacomp_lite.method.losses import require_unit_range  # noqa: E402
+from metacomp_lite.method.train import baseline_step  # noqa: E402
 
 NAME = "bench_throughput"
 RANGE_CHECK_CALLS = 20  # calls of require_unit_range per timed sample (one call is ~0.1 ms)

@@ -1,7 +1,7 @@
 """Benchmark "Training": BML and DML meta-step time over the baseline step, and the peak memory of DML training.
 
-Speed: one baseline step (:func:`metacomp_lite.train.baseline_step`), one BML step and one DML step
-(:func:`metacomp_lite.meta.bml_step` / :func:`~metacomp_lite.meta.dml_step`), each second order and first
+Speed: one baseline step (:func:`metacomp_lite.method.train.baseline_step`), one BML step and one DML step
+(:func:`metacomp_lite.method.meta.bml_step` / :func:`~metacomp_lite.method.meta.dml_step`), each second order and first
 order, on the same synthetic triplet batch at the profile's batch size and resolution, with the profile's
 inner rule and rate alpha. Each contender has its own copy of the same initial model and its own Adam; the five are
 timed round-robin, and a ratio is the median over rounds of the ratio within a round. Goals: meta step
@@ -9,7 +9,7 @@ timed round-robin, and a ratio is the median over rounds of the ratio within a r
 
 Memory: a fresh subprocess builds the model, the batch and Adam, runs a few DML steps (the profile's order)
 and reports its peak resident memory (``VmHWM`` of /proc/self/status, else ``ru_maxrss``). A real training
-run also keeps every decoded training frame in memory (:class:`metacomp_lite.train.FrameCache`); that cache is
+run also keeps every decoded training frame in memory (:class:`metacomp_lite.method.train.FrameCache`); that cache is
 measured on one decoded vkitti-like frame at the profile's size and multiplied by the profile's frame count.
 Goal: peak RSS + full frame cache <= 4 GiB. The paper's size (ResNet-34 width 1, batch 8, 352x1216) is tried
 only with ``--paper-memory`` (it does not finish a step in seconds on a CPU), under a time limit and an RSS cap.
@@ -34,8 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch  # noqa: E402
 
 import common  # noqa: E402
-from metacomp_lite.meta import bml_step, dml_step  # noqa: E402
-from metacomp_lite.train import baseline_step  # noqa: E402
+from metacomp_lite.method.meta import bml_step, dml_step  # noqa: E402
+from metacomp_lite.method.train import baseline_step  # noqa: E402
 
 NAME = "bench_train"
 CONTENDERS = ("lf", "bml_2nd", "bml_1st", "dml_2nd", "dml_1st")
@@ -126,7 +126,7 @@ def measure_memory(spec: dict[str, Any], *, timeout: float = 600.0, rss_cap_gib:
 
 
 def frame_cache_bytes(prof: dict[str, Any], *, seed: int = 0) -> tuple[int, int, int] | None:
-    """Memory of :class:`metacomp_lite.train.FrameCache` once it holds the profile's whole vkitti-like world.
+    """Memory of :class:`metacomp_lite.method.train.FrameCache` once it holds the profile's whole vkitti-like world.
 
     One frame is generated at the profile's size, read back with ``load_sequences`` (as training reads it),
     and its tensors' bytes are multiplied by the number of frames of the world (scenes x frames x conditions).
@@ -135,7 +135,7 @@ def frame_cache_bytes(prof: dict[str, Any], *, seed: int = 0) -> tuple[int, int,
         ``(total bytes, bytes per frame, frames)``, or None when the profile has no vkitti-like world.
     """
     from data_prep.worlds import generate_vkitti2
-    from metacomp_lite.data import load_sequences
+    from metacomp_lite.method.data import load_sequences
 
     spec = prof["data"].get("vkitti2")
     if not spec:

@@ -27,12 +27,12 @@ from typing import Any, Callable
 import torch
 import torch.nn.functional as F
 
-from metacomp_lite import atomic
-from metacomp_lite.model import build_model
-from metacomp_lite.profiles import get_profile
-from metacomp_lite.utils import resolve_device, seed_everything
+from metacomp_lite.method import atomic
+from metacomp_lite.method.model import build_model
+from metacomp_lite.study.profiles import get_profile
+from metacomp_lite.method.utils import resolve_device, seed_everything
 
-#: The goals of docs/benchmarks (issues "Data", "Training", "Online adaptation"): every value must be <= max.
+#: The goals of docs/benchmarks (sections "Data", "Training", "Online adaptation" of docs/decisions.md, "Benchmarks"): every value must be <= max.
 GOALS: dict[str, dict[str, Any]] = {
     "gen_vkitti2_over_lf_frame": {"max": 0.1, "unit": "ratio"},
     "gen_kitti_over_lf_frame": {"max": 0.1, "unit": "ratio"},
@@ -59,7 +59,7 @@ def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     ``--device``, ``--seed``, and overrides of the profile's model width, training/online resolution and batch
     size (for a tiny smoke run; the JSON records the values used).
     """
-    parser.add_argument("--profile", default="quick", help="profile of metacomp_lite.profiles (default quick)")
+    parser.add_argument("--profile", default="quick", help="profile of metacomp_lite.study.profiles (default quick)")
     parser.add_argument("--out", default=str(Path(__file__).resolve().parent / "results"),
                         help="folder for <name>.json (default benchmarks/results)")
     parser.add_argument("--repeats", type=int, default=3, help="timed rounds (median over them; default 3)")
@@ -89,7 +89,7 @@ def settings_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def setup(*, threads: int = 2, seed: int = 0, device: str = "cpu") -> torch.device:
-    """Fix the thread count and seed everything as :func:`metacomp_lite.train.train` does.
+    """Fix the thread count and seed everything as :func:`metacomp_lite.method.train.train` does.
 
     ``seed_everything`` also turns on ``torch.use_deterministic_algorithms`` (what a training run uses), so
     the timed code runs in the same mode as in the real pipeline.
@@ -202,7 +202,7 @@ def synthetic_batch(batch: int, height: int, width: int, *, seed: int = 0, densi
 
 
 class FrameSequence:
-    """An in-memory sequence (the interface of :func:`metacomp_lite.data.load_sequences`'s sequences):
+    """An in-memory sequence (the interface of :func:`metacomp_lite.method.data.load_sequences`'s sequences):
     ``name``, ``len`` and items; here ``n`` copies of one frame (identical frames: same cost every frame)."""
 
     def __init__(self, frame: dict[str, Any], n: int, name: str = "synthetic") -> None:
@@ -433,11 +433,11 @@ def cli_main(doc: str, run: Callable[..., dict[str, Any]], argv: list[str] | Non
 def inner_rule_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
     """The ``inner_rule`` / ``inner_floor`` keywords of ``bml_step`` / ``dml_step`` from a profile's BML/DML
     hyper-parameters (the rule the profile trains with)."""
-    from metacomp_lite.defaults import INNER_FLOOR  # noqa: PLC0415
+    from metacomp_lite.method.defaults import INNER_FLOOR  # noqa: PLC0415
 
     return {"inner_rule": hp.get("inner_rule", "paper"), "inner_floor": float(hp.get("inner_floor", INNER_FLOOR))}
 
 
 def load_profile(name: str) -> dict[str, Any]:
-    """:func:`metacomp_lite.profiles.get_profile` (kept here so every script resolves profiles alike)."""
+    """:func:`metacomp_lite.study.profiles.get_profile` (kept here so every script resolves profiles alike)."""
     return get_profile(name)

@@ -13,11 +13,11 @@ For each frame of one drive:
    does not land inside the object's silhouette with a much larger depth than their neighbours; KITTI-DC removed
    them by comparing with stereo, which a single scan lacks.
 4. **Sparse input** = the raw projection of every ``sparse_rings_every``-th laser ring (ring ids recovered from the
-   scan order, :func:`metacomp_lite.sparsify.ring_ids_from_scan_order`), *not* outlier-filtered -- like KITTI's
+   scan order, :func:`metacomp_lite.method.sparsify.ring_ids_from_scan_order`), *not* outlier-filtered -- like KITTI's
    ``velodyne_raw``, which keeps the parallax outliers.
 5. Crop (bottom, horizontally centred) and downscale: the kept 3-D points are projected again with the adjusted
    matrix ``P' = A . P_rect_02`` (``A`` = crop then resize, pixel-centre convention, via
-   :func:`metacomp_lite.geometry.crop_intrinsics` / :func:`~metacomp_lite.geometry.resize_intrinsics`) and
+   :func:`metacomp_lite.method.geometry.crop_intrinsics` / :func:`~metacomp_lite.method.geometry.resize_intrinsics`) and
    z-buffered at the output resolution -- depth maps are never resampled. Images are resized with
    ``cv2.INTER_AREA``. The default 352x1232 crop of 1242x375 downscaled by 5.5 gives exactly 64x224.
 
@@ -37,8 +37,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from metacomp_lite import atomic
-from metacomp_lite.data.io import (
+from metacomp_lite.method import atomic
+from metacomp_lite.method.data.io import (
     BadFileError,
     calib_array,
     check_finite,
@@ -47,9 +47,9 @@ from metacomp_lite.data.io import (
     write_calib_file,
     write_depth_png,
 )
-from metacomp_lite.data.oxts import drive_camera_poses, read_timestamps, velo_to_camera
-from metacomp_lite.geometry import crop_intrinsics, resize_intrinsics
-from metacomp_lite.sparsify import ring_ids_from_scan_order
+from metacomp_lite.method.data.oxts import drive_camera_poses, read_timestamps, velo_to_camera
+from metacomp_lite.method.geometry import crop_intrinsics, resize_intrinsics
+from metacomp_lite.method.sparsify import ring_ids_from_scan_order
 
 __all__ = [
     "convert_kitti_raw",
@@ -363,10 +363,10 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
         outlier_abs_m: absolute depth margin of the rule, metres.
         filter_sparse: also remove the parallax outliers from the sparse input (KITTI's velodyne_raw keeps them).
         frames: frame ids to convert (default: all).
-        seam_azimuth_deg, wrap_jump_deg: ring recovery (:func:`~metacomp_lite.sparsify.ring_ids_from_scan_order`).
+        seam_azimuth_deg, wrap_jump_deg: ring recovery (:func:`~metacomp_lite.method.sparsify.ring_ids_from_scan_order`).
         accumulate: ground truth from the scans of the ``k`` neighbouring frames on each side (``2k + 1`` scans,
             fewer at the ends of the drive), moved into frame t with the OXTS camera poses
-            (:func:`metacomp_lite.data.oxts.drive_camera_poses`), each neighbour's points kept only where they agree
+            (:func:`metacomp_lite.method.data.oxts.drive_camera_poses`), each neighbour's points kept only where they agree
             with frame t's own scan (:func:`consistent_with_scan`), then the parallax-outlier rule on the union.
             0: the frame's own scan only. None: ``ACCUMULATE_DEFAULTS["k"]`` when the drive has OXTS packets and
             ``calib_imu_to_velo.txt``, else 0 (the summary records the k used). The sparse input is always the

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from metacomp_lite import atomic
-from metacomp_lite.data import load_sequences
-from metacomp_lite.specs import Context
+from metacomp_lite.method import atomic
+from metacomp_lite.method.data import load_sequences
+from metacomp_lite.study.run_specs import Context
 
 from .worlds import generate_all
 

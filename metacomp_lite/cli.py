@@ -3,11 +3,11 @@
     metacomp prepare synthetic --profile P --out DIR          data_prep.worlds.generate_all
     metacomp prepare kitti-raw --raw DIR --out DIR            data_prep.kitti_raw.convert_kitti_raw
     metacomp train --method {lf,bml,dml} [--no-coarse] --data KIND:ROOT --profile P --out RUN_DIR
-                                                              metacomp_lite.train.train
+                                                              metacomp_lite.method.train.train
     metacomp adapt --checkpoint RUN_DIR --data KIND:ROOT [--target T] --mode MODE --out DIR
           (MODE: none, lf, bml, dml; the simpler rules norm, decoder, mad)
-                                                              metacomp_lite.online.evaluate
-    metacomp reproduce --profile P --out DIR                  metacomp_lite.pipeline.reproduce
+                                                              metacomp_lite.method.online.evaluate
+    metacomp reproduce --profile P --out DIR                  metacomp_lite.reproduce.reproduce
 
 ``--data KIND:ROOT`` takes ``vkitti2:``, ``kitti:`` or ``void:`` followed by the root of a tree in that
 dataset's layout (a real dataset or one written by ``metacomp prepare``). ``prepare`` is the only command that
@@ -39,8 +39,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from .defaults import TRAIN_DENSITY
-from .profiles import profile_names
+from .method.defaults import TRAIN_DENSITY
+from .study.profiles import profile_names
 
 KINDS = ("kitti", "vkitti2", "void")
 #: ``adapt --target``: the target protocols of the tables (experiments.target_spec) and the data kind each reads.
@@ -105,7 +105,7 @@ def cmd_prepare(args: argparse.Namespace) -> int:
     if args.what == "synthetic":
         from data_prep.worlds import generate_all
 
-        from .profiles import get_profile
+        from .study.profiles import get_profile
 
         spec = {k: v for k, v in get_profile(args.profile)["data"].items() if k in ("vkitti2", "kitti", "void")}
         if not spec:
@@ -122,7 +122,7 @@ def cmd_prepare(args: argparse.Namespace) -> int:
 
 
 def _is_main() -> bool:
-    from . import distributed
+    from .method import distributed
 
     return distributed.is_main()
 
@@ -141,7 +141,7 @@ def train_plan(args: argparse.Namespace) -> list[dict[str, Any]]:
     starts meta-training from an L_f run and neither ``--init-from`` nor ``--from-scratch`` is given), then the
     asked run. The flags that override the profile (``--steps``, ``--lr``, ...) apply to the asked run only."""
     from . import experiments as X
-    from .profiles import get_profile
+    from .study.profiles import get_profile
 
     prof = get_profile(args.profile)
     kind, root = args.data
@@ -174,8 +174,8 @@ def train_plan(args: argparse.Namespace) -> list[dict[str, Any]]:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from . import distributed
-    from .train import train
+    from .method import distributed
+    from .method.train import train
 
     plan = train_plan(args)
     if args.dry_run:
@@ -199,7 +199,7 @@ def adapt_plan(args: argparse.Namespace) -> dict[str, Any]:
     """What ``metacomp adapt`` evaluates: {"data" (load_sequences spec), "preset", "lr", "steps_per_frame",
     "max_frames", "target"}. With ``--target`` the videos are read exactly as the tables read them."""
     from . import experiments as X
-    from .profiles import get_profile
+    from .study.profiles import get_profile
 
     prof = get_profile(args.profile)
     kind, root = args.data
@@ -225,8 +225,8 @@ def adapt_plan(args: argparse.Namespace) -> dict[str, Any]:
 
 def checkpoint_provenance(run_dir: str | Path) -> dict[str, Any]:
     """The checkpoint an evaluation used: its resolved path, the hash of its config.json, method and CoarseNet."""
-    from . import atomic
-    from .utils import config_hash
+    from .method import atomic
+    from .method.utils import config_hash
 
     run = Path(run_dir)
     cfg = atomic.read_json(run / "config.json")
@@ -236,11 +236,11 @@ def checkpoint_provenance(run_dir: str | Path) -> dict[str, Any]:
 
 
 def cmd_adapt(args: argparse.Namespace) -> int:
-    from . import distributed
-    from .data import load_sequences
-    from .evaluation_io import check_output_dir, evaluation_identity
-    from .online import evaluate
-    from .runs import load_trained
+    from .method import distributed
+    from .method.data import load_sequences
+    from .method.evaluation_io import check_output_dir, evaluation_identity
+    from .method.online import evaluate
+    from .method.runs import load_trained
 
     plan = adapt_plan(args)
     data = plan["data"]
@@ -280,7 +280,7 @@ def cmd_adapt(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------------------ reproduce
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .pipeline import NotebookFailed, reproduce
+    from .reproduce import NotebookFailed, reproduce
 
     roots = {"vkitti2": args.vkitti2_root, "kitti": args.kitti_root, "void": args.void_root}
     try:
@@ -296,7 +296,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def _profile_arg(p: argparse.ArgumentParser, what: str) -> None:
     names = profile_names()
     p.add_argument("--profile", default="quick", choices=names, metavar="PROFILE",
-                   help=f"{what}: one of {', '.join(names)} (default quick; metacomp_lite/profiles.py)")
+                   help=f"{what}: one of {', '.join(names)} (default quick; metacomp_lite/study/profiles.py)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -420,7 +420,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv  # accepted anywhere on the line, before or after the subcommand
     args = build_parser().parse_args([a for a in argv if a != "--debug"])
-    from . import distributed
+    from .method import distributed
 
     joined_before = distributed.is_initialized()
     try:

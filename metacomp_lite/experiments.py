@@ -1,13 +1,19 @@
 """The paper grid: the cells of Tables I-V and of the supplementary table, and their evaluation.
 
-Each ``cells_table_N`` lists the cells of one table (keywords of :func:`metacomp_lite.specs.cell_spec`) and
-``run_table_N`` evaluates them (:func:`metacomp_lite.scheduler.evaluate_cells`: cached training runs, cached
+Each ``cells_table_N`` lists the cells of one table (keywords of :func:`metacomp_lite.study.run_specs.cell_spec`) and
+``run_table_N`` evaluates them (:func:`metacomp_lite.study.scheduler.evaluate_cells`: cached training runs, cached
 evaluations, the tidy result store). Densities are fractions of pixels (None = native).
 
 This module is also the notebooks' one entry to the grid: it re-exports the context and specs
-(:mod:`metacomp_lite.specs`), the scheduler (:mod:`metacomp_lite.scheduler`) and the store
-(:mod:`metacomp_lite.store`) under the names the notebooks, the CLI and the tests use (``X.context``,
+(:mod:`metacomp_lite.study.run_specs`), the scheduler (:mod:`metacomp_lite.study.scheduler`) and the store
+(:mod:`metacomp_lite.study.result_store`) under the names the notebooks, the CLI and the tests use (``X.context``,
 ``X.evaluate_cells``, ``X.read_store`` ...). Data preparation is :func:`data_prep.prepare.prepare_data`.
+
+What the notebooks show and write is reached from here too, one namespace per kind, so that a notebook needs this one
+import: ``X.views`` (:mod:`metacomp_lite.reporting.notebook_views`: samples, losses, predictions, saving a notebook's
+outputs), ``X.report`` (:mod:`metacomp_lite.reporting.report_writer`: the paper's tables and claims, their files),
+``X.curves`` (:mod:`metacomp_lite.study.learning_curves`), ``X.pose`` (:mod:`metacomp_lite.study.pose_check`),
+``X.budget`` (:mod:`metacomp_lite.reporting.meta_budget`) and ``X.figures`` (:mod:`metacomp_lite.reporting.paper_figures`).
 """
 
 from __future__ import annotations
@@ -16,16 +22,22 @@ from typing import Any
 
 import pandas as pd
 
-from .data import load_sequences
-from .defaults import CONDITIONS, TEST_DENSITY, TRAIN_DENSITY
-from .paper_numbers import FIG4_LABELS
-from .scheduler import evaluate_cell, evaluate_cells, train_model, train_models, train_named  # noqa: F401
-from .specs import (REAL_KITTI_DRIVES, REAL_KITTI_SAMPLE, REPO_ROOT, VARIANT_TAGS,  # noqa: F401
-                    Context, cell_spec, context, online_rule, reference_label, reference_spec, require_data, row_label,
-                    rule_label, run_spec, source_spec, target_spec, train_arguments, variant_methods, variant_overrides,
-                    warm_start_step)
-from .store import (FILL_REFERENCES, REFERENCE_SOURCE, STORE_COLUMNS, frames_of, load_predictions,  # noqa: F401
-                    profile_name, read_store)
+from .method.data import load_sequences
+from .reporting import meta_budget as budget  # noqa: F401 - the notebooks' namespaces (module docstring)
+from .reporting import notebook_views as views  # noqa: F401
+from .reporting import report_writer as report  # noqa: F401
+from .study import learning_curves as curves  # noqa: F401
+from .study import pose_check as pose  # noqa: F401
+from .reporting import paper_figures as figures  # noqa: F401
+from .method.defaults import CONDITIONS, TEST_DENSITY, TRAIN_DENSITY
+from .reporting.paper_numbers import FIG4_LABELS
+from .study.scheduler import evaluate_cell, evaluate_cells, train_model, train_models, train_named  # noqa: F401
+from .study.run_specs import (REAL_KITTI_DRIVES, REAL_KITTI_SAMPLE, REPO_ROOT, VARIANT_TAGS, Context,  # noqa: F401
+                              cell_spec, context, online_rule, reference_label, reference_spec, require_data, row_label,
+                              rule_label, run_spec, source_spec, target_spec, train_arguments, variant_methods,
+                              variant_overrides, warm_start_step)
+from .study.result_store import (FILL_REFERENCES, REFERENCE_SOURCE, STORE_COLUMNS, frames_of,  # noqa: F401
+                                 load_predictions, profile_name, read_store)
 
 
 def curve_sets(ctx: Context, *, max_frames: int | None = None) -> dict[str, tuple[list[Any], str]]:
@@ -33,7 +45,7 @@ def curve_sets(ctx: Context, *, max_frames: int | None = None) -> dict[str, tupl
 
     ``source``: the first vkitti-like scene under ``clone`` at the training density (5 %), a scene the models
     train on; ``target (train videos)``: the kitti-like train split (its LiDAR input), which no table reports.
-    Returns ``{name: (sequences, preset)}`` for :func:`metacomp_lite.curves.learning_curve`.
+    Returns ``{name: (sequences, preset)}`` for :func:`metacomp_lite.study.learning_curves.learning_curve`.
     """
     src = source_spec(ctx, "vkitti2", TRAIN_DENSITY)
     require_data(ctx, [src["root"], ctx.roots["kitti"]])
@@ -65,7 +77,7 @@ def _grid_seeds(ctx: Context, seeds: list[int] | None) -> list[int]:
 def reference_cells(*, seeds: list[int], targets: tuple[str, ...] = ("kitti",), source: str = "vkitti2",
                     train_density: float | None = TRAIN_DENSITY, test_density: float | None = None,
                     conditions: tuple[str | None, ...] = (None,)) -> list[dict[str, Any]]:
-    """The reference rows of a table (issue 12): ``nearest`` and ``classical`` on each target (and condition), and
+    """The reference rows of a table (docs/decisions.md, "Reference rows"): ``nearest`` and ``classical`` on each target (and condition), and
     ``CoarseNet only`` of the L_f, BML and DML models of the table's cells (every seed), without OA."""
     cells: list[dict[str, Any]] = []
     for target in targets:

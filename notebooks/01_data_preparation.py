@@ -51,14 +51,13 @@ SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
 from data_prep.prepare import prepare_data
-from metacomp_lite import viz
 
 # %% [markdown]
 # ## Build (or validate) the data of the profile
 
 # %%
 manifest = prepare_data(ctx, seed=SEED)
-viz.manifest_table(manifest)
+X.views.manifest_table(manifest)
 
 # %% [markdown]
 # ## Sample frames of each domain and condition
@@ -66,10 +65,10 @@ viz.manifest_table(manifest)
 # vkitti-like scene under its six conditions (same depth, different appearance).
 
 # %%
-fig_domains = viz.show_domains(ctx)
+fig_domains = X.views.show_domains(ctx)
 
 # %%
-fig_conditions = viz.show_conditions(ctx)
+fig_conditions = X.views.show_conditions(ctx)
 
 # %% [markdown]
 # ## Densities and depth ranges
@@ -77,16 +76,16 @@ fig_conditions = viz.show_conditions(ctx)
 # depth per domain (KITTI-like: up to 80 m; VOID-like: 0.2–5 m).
 
 # %%
-stats = viz.domain_statistics(ctx)
+stats = X.views.domain_statistics(ctx)
 stats.groupby("domain")[["sparse_density", "gt_density", "depth_min", "depth_max"]].mean()
 
 # %%
-fig_hist = viz.density_histograms(stats)
+fig_hist = X.views.density_histograms(stats)
 
 # %% [markdown]
 # ## Write the manifest and the figures
 
 # %%
-viz.save_outputs(ctx, "01_data_preparation", figures={"domains": fig_domains, "conditions": fig_conditions,
-                                                      "histograms": fig_hist},
-                 tables={"frame_statistics": stats}, data={"manifest": manifest})
+X.views.save_outputs(ctx, "01_data_preparation", figures={"domains": fig_domains, "conditions": fig_conditions,
+                                                           "histograms": fig_hist},
+                      tables={"frame_statistics": stats}, data={"manifest": manifest})

@@ -45,8 +45,6 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import viz
-
 # %%
 # both models in one call, so that they train side by side (profile "workers")
 runs = X.train_named(ctx, {
@@ -59,7 +57,7 @@ runs
 # ## Loss curves
 
 # %%
-fig_loss = viz.plot_loss_curves(runs)
+fig_loss = X.views.plot_loss_curves(runs)
 
 # %% [markdown]
 # ## Learning curve: error without adaptation against training step
@@ -76,15 +74,13 @@ fig_loss = viz.plot_loss_curves(runs)
 # %%
 import pandas as pd
 
-from metacomp_lite import curves
-
 curve_sets = X.curve_sets(ctx)
 curve = pd.concat([
-    curves.learning_curve(runs["L_f"], curve_sets, max_frames=ctx.profile["curve"]["max_frames"]),
-    curves.learning_curve(runs["L_f(-)"], curve_sets, max_frames=ctx.profile["curve"]["max_frames"],
-                          label=curves.NO_COARSE_ROW)], ignore_index=True)
-levels = curves.reference_levels(curve_sets, max_frames=ctx.profile["curve"]["max_frames"])
-fig_curve = curves.plot_learning_curve(curve, levels)
+    X.curves.learning_curve(runs["L_f"], curve_sets, max_frames=ctx.profile["curve"]["max_frames"]),
+    X.curves.learning_curve(runs["L_f(-)"], curve_sets, max_frames=ctx.profile["curve"]["max_frames"],
+                             label=X.curves.NO_COARSE_ROW)], ignore_index=True)
+levels = X.curves.reference_levels(curve_sets, max_frames=ctx.profile["curve"]["max_frames"])
+fig_curve = X.curves.plot_learning_curve(curve, levels)
 curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)
 
 # %% [markdown]
@@ -99,12 +95,12 @@ curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)
 # ## A few predictions against the ground truth (source domain)
 
 # %%
-fig_pred = viz.show_predictions(ctx, runs, domain="vkitti2")
+fig_pred = X.views.show_predictions(ctx, runs, domain="vkitti2")
 
 # %%
-viz.save_outputs(ctx, "02_baseline_training",
-                 figures={"loss_curves": fig_loss, "predictions": fig_pred, "learning_curve": fig_curve},
-                 data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": viz.final_losses(runs),
-                       "learning_curve": curve.to_dict(orient="records"),
-                       "references": levels.to_dict(orient="records")})
-curves.save_figure(fig_curve, FIGURES_DIR, "figure_learning_curve", data=curve, references=levels)
+X.views.save_outputs(ctx, "02_baseline_training",
+                      figures={"loss_curves": fig_loss, "predictions": fig_pred, "learning_curve": fig_curve},
+                      data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": X.views.final_losses(runs),
+                                 "learning_curve": curve.to_dict(orient="records"),
+                                 "references": levels.to_dict(orient="records")})
+X.curves.save_figure(fig_curve, FIGURES_DIR, "figure_learning_curve", data=curve, references=levels)

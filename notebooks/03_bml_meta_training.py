@@ -51,8 +51,6 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import viz
-
 # %%
 runs = X.train_named(ctx, {
     "BML(-)": dict(method="bml", use_coarse=False, source="vkitti2", train_density=0.05, seed=SEED),
@@ -64,11 +62,11 @@ runs
 # ## Loss curves: inner loss on $D_t$ and outer loss on $D_{t+1}$
 
 # %%
-fig_loss = viz.plot_loss_curves(runs)
+fig_loss = X.views.plot_loss_curves(runs)
 
 # %%
-fig_pred = viz.show_predictions(ctx, runs, domain="vkitti2")
+fig_pred = X.views.show_predictions(ctx, runs, domain="vkitti2")
 
 # %%
-viz.save_outputs(ctx, "03_bml_meta_training", figures={"loss_curves": fig_loss, "predictions": fig_pred},
-                 data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": viz.final_losses(runs)})
+X.views.save_outputs(ctx, "03_bml_meta_training", figures={"loss_curves": fig_loss, "predictions": fig_pred},
+                      data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": X.views.final_losses(runs)})

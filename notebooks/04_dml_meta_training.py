@@ -41,8 +41,6 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import viz
-
 # %%
 runs = X.train_named(ctx, {"DML": dict(method="dml", use_coarse=True, source="vkitti2", train_density=0.05, seed=SEED)})
 runs
@@ -59,19 +57,19 @@ runs
 # per group, one inner step beside one online step, and the two meta-gradients (targets: within 3x; >= 1 % apart).
 
 # %%
-diagnostic = viz.inner_step_diagnostic(ctx, runs["DML"])
+diagnostic = X.views.inner_step_diagnostic(ctx, runs["DML"])
 diagnostic["frame"].round(4)
 
 # %%
 diagnostic["targets"]
 
 # %%
-fig_loss = viz.plot_loss_curves(runs)
+fig_loss = X.views.plot_loss_curves(runs)
 
 # %%
-fig_pred = viz.show_predictions(ctx, runs, domain="vkitti2")
+fig_pred = X.views.show_predictions(ctx, runs, domain="vkitti2")
 
 # %%
-viz.save_outputs(ctx, "04_dml_meta_training", figures={"loss_curves": fig_loss, "predictions": fig_pred},
-                 data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": viz.final_losses(runs),
-                       "inner_step_diagnostic": {"rows": diagnostic["rows"], "targets": diagnostic["targets"]}})
+X.views.save_outputs(ctx, "04_dml_meta_training", figures={"loss_curves": fig_loss, "predictions": fig_pred},
+                      data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": X.views.final_losses(runs),
+                                 "inner_step_diagnostic": {"rows": diagnostic["rows"], "targets": diagnostic["targets"]}})

@@ -22,8 +22,8 @@
 # $\mathcal{L}_f$).
 #
 # Rows (a)–(j) of Table I on the kitti-like videos and on the two real KITTI videos, and below them the reference rows
-# (issue 12), scored by the same tool on the same frames: `nearest` (each pixel takes the depth of the nearest
-# sparse point), `classical` (the morphological fill of Ku et al. 2018, `metacomp_lite.references`) and
+# (docs/decisions.md, "Reference rows"), scored by the same tool on the same frames: `nearest` (each pixel takes the depth of the nearest
+# sparse point), `classical` (the morphological fill of Ku et al. 2018, `metacomp_lite.study.reference_fills`) and
 # `CoarseNet only (X)` (the coarse map of method X's model, without OA). They are not ranked with the paper's rows.
 
 # %% tags=["parameters"]
@@ -48,8 +48,6 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import report, viz
-
 # %%
 # Table I (the paper's rows and the reference rows) and the supplementary variants (first-order BML / DML), in one
 # call so that every missing model is trained side by side
@@ -57,17 +55,15 @@ cells = X.evaluate_cells(ctx, X.cells_table_1(ctx, seeds=SEEDS) + X.cells_supple
 cells[["label", "target", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
 
 # %%
-references = cells[cells["label"].isin(report.REFERENCE_ROWS)]
+references = cells[cells["label"].isin(X.report.REFERENCE_ROWS)]
 references[["label", "target", "seed", "rmse", "mae", "irmse", "imae"]]
 
 # %%
-from metacomp_lite import report
-
-t1 = report.table_1(X.read_store(ctx), target="kitti")
+t1 = X.report.table_1(X.read_store(ctx), target="kitti")
 t1.display
 
 # %%
-t1_real = report.table_1(X.read_store(ctx), target="kitti_real")
+t1_real = X.report.table_1(X.read_store(ctx), target="kitti_real")
 t1_real.display
 
 # %% [markdown]
@@ -79,7 +75,7 @@ t1_real.display
 # beside the noise-floor control L_f-NULL (L_f continued with a 1e-7 weight jitter: training noise alone).
 
 # %%
-supplementary = report.table_supplementary(X.read_store(ctx))
+supplementary = X.report.table_supplementary(X.read_store(ctx))
 print(supplementary.summary)
 supplementary.display
 
@@ -91,14 +87,12 @@ supplementary.display
 # weights adapted on frames < t, which also score frame t's depth). Translation error metric (`t_err_m`) and up to
 # the video's least-squares scale (`t_err_scaled_m`; on CPU PoseNet's steps are a few % of the true ones, so the
 # scaled error is the one to read); `t_dir_deg` and `scale` separate direction from length. Models of the first
-# seed, Table I's L_f, BML and DML with CoarseNet (`metacomp_lite.pose_check`).
+# seed, Table I's L_f, BML and DML with CoarseNet (`metacomp_lite.study.pose_check`).
 
 # %%
-from metacomp_lite import pose_check
-
-pose_frames = pose_check.pose_check(ctx, seed=SEEDS[0])
-pose_summary = pose_check.pose_table(pose_frames)
-fig_pose = pose_check.figure_pose(pose_frames)
+pose_frames = X.pose.pose_check(ctx, seed=SEEDS[0])
+pose_summary = X.pose.pose_table(pose_frames)
+fig_pose = X.pose.figure_pose(pose_frames)
 pose_summary
 
 # %% [markdown]
@@ -116,38 +110,36 @@ pose_summary
 # %%
 import time
 
-from metacomp_lite import figures
-
 t0 = time.perf_counter()
 rule_cells = X.run_rules(ctx)
 s2_seconds = time.perf_counter() - t0
 print(f"S2: {len(rule_cells)} cells in {s2_seconds:.0f} s (evaluations {rule_cells['seconds'].sum():.0f} s)")
-s2 = report.table_rules(X.read_store(ctx), "kitti")
+s2 = X.report.table_rules(X.read_store(ctx), "kitti")
 print(s2.summary)
 s2.display
 
 # %%
-s2_real = report.table_rules(X.read_store(ctx), "kitti_real")
+s2_real = X.report.table_rules(X.read_store(ctx), "kitti_real")
 print(s2_real.summary)
 s2_real.display
 
 # %%
-fig_s2 = figures.figure_rules(s2)
+fig_s2 = X.figures.figure_rules(s2)
 
 # %% [markdown]
 # ## RMSE against the adaptation step (the panels of Fig. 5 on the short video, the curve of Fig. 6 on the long one)
 
 # %%
-curves = viz.curves_for(ctx, target="kitti", seed=SEEDS[0])
-ref_curves = viz.reference_curves_for(ctx, target="kitti", seed=SEEDS[0])  # horizontal lines: the reference rows
-fig5 = viz.figure_5_from(curves, video="short", references=ref_curves)
-fig6 = viz.figure_6_from(curves, video="long", references=ref_curves)
+curves = X.views.curves_for(ctx, target="kitti", seed=SEEDS[0])
+ref_curves = X.views.reference_curves_for(ctx, target="kitti", seed=SEEDS[0])  # horizontal lines: the reference rows
+fig5 = X.views.figure_5_from(curves, video="short", references=ref_curves)
+fig6 = X.views.figure_6_from(curves, video="long", references=ref_curves)
 
 # %%
-viz.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6, "posenet_oxts": fig_pose,
-                                                   "fig_s2": fig_s2},
-                 tables={"table_1": t1.numeric, "table_1_real": t1_real.numeric, "cells": cells,
-                         "table_s1": supplementary.numeric, "table_s2": s2.numeric, "table_s2_real": s2_real.numeric,
-                         "rule_cells": rule_cells, "references": references, "posenet_oxts": pose_summary,
-                         "posenet_oxts_frames": pose_frames},
-                 data={"table_s2_seconds": round(s2_seconds, 1)})
+X.views.save_outputs(ctx, "05_online_adaptation", figures={"fig5": fig5, "fig6": fig6, "posenet_oxts": fig_pose,
+                                                        "fig_s2": fig_s2},
+                      tables={"table_1": t1.numeric, "table_1_real": t1_real.numeric, "cells": cells,
+                              "table_s1": supplementary.numeric, "table_s2": s2.numeric, "table_s2_real": s2_real.numeric,
+                              "rule_cells": rule_cells, "references": references, "posenet_oxts": pose_summary,
+                              "posenet_oxts_frames": pose_frames},
+                      data={"table_s2_seconds": round(s2_seconds, 1)})

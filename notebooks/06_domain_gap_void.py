@@ -16,7 +16,7 @@
 #
 # The same three methods pre-trained on the void-like indoor world (0.2–5 m, ~0.5 % sparse points, 4:3 images)
 # and adapted online on the kitti-like videos: a large gap in depth range, density, resolution and content.
-# Below the paper's rows, the reference rows (issue 12) on the same frames: `nearest`, `classical` (the same
+# Below the paper's rows, the reference rows (docs/decisions.md, "Reference rows") on the same frames: `nearest`, `classical` (the same
 # fills as Table I: they use no training data) and `CoarseNet only (X)` of the void-pretrained models.
 
 # %% tags=["parameters"]
@@ -41,17 +41,13 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.grid_seeds  # Tables II-V: the profile's grid.seeds (Table I has ctx.seeds)
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import viz
-
 # %%
 cells = X.run_table_2(ctx, seeds=SEEDS)  # the paper's rows and the reference rows
 cells[["label", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
 
 # %%
-from metacomp_lite import report
-
-t2 = report.table_2(X.read_store(ctx))
+t2 = X.report.table_2(X.read_store(ctx))
 t2.display
 
 # %%
-viz.save_outputs(ctx, "06_domain_gap_void", tables={"table_2": t2.numeric, "cells": cells})
+X.views.save_outputs(ctx, "06_domain_gap_void", tables={"table_2": t2.numeric, "cells": cells})

@@ -40,23 +40,19 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.grid_seeds  # Tables II-V: the profile's grid.seeds (Table I has ctx.seeds)
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import viz
-
 # %%
 # one call, so that the models of both tables are trained side by side
 cells = X.evaluate_cells(ctx, X.cells_table_3(ctx, seeds=SEEDS) + X.cells_table_4(ctx, seeds=SEEDS))
 len(cells)
 
 # %%
-from metacomp_lite import report
-
-t3 = report.table_3(X.read_store(ctx))
+t3 = X.report.table_3(X.read_store(ctx))
 t3.display
 
 # %%
-t4 = report.table_4(X.read_store(ctx))
+t4 = X.report.table_4(X.read_store(ctx))
 t4.display
 
 # %%
-viz.save_outputs(ctx, "07_sparsity", tables={"table_3": t3.numeric, "table_4": t4.numeric,
-                                             "cells": cells})
+X.views.save_outputs(ctx, "07_sparsity", tables={"table_3": t3.numeric, "table_4": t4.numeric,
+                                                  "cells": cells})

@@ -17,7 +17,7 @@
 # Models pre-trained on the kitti-like training videos and adapted online on one vkitti-like scene (Scene01)
 # rendered under its six conditions: identical geometry and sparse input, different appearance. The mean and
 # the standard deviation over the six conditions measure accuracy and stability. Below the paper's rows, the
-# reference rows (issue 12) per condition on the same frames: `nearest`, `classical` and `CoarseNet only (X)` of
+# reference rows (docs/decisions.md, "Reference rows") per condition on the same frames: `nearest`, `classical` and `CoarseNet only (X)` of
 # the kitti-pretrained models; none of them sees the image, so they do not change with the condition.
 
 # %% tags=["parameters"]
@@ -42,17 +42,13 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.grid_seeds  # Tables II-V: the profile's grid.seeds (Table I has ctx.seeds)
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import viz
-
 # %%
 cells = X.run_table_5(ctx, seeds=SEEDS)  # the paper's rows and the reference rows
 cells[["label", "condition", "seed", "rmse", "skipped"]]
 
 # %%
-from metacomp_lite import report
-
-t5 = report.table_5(X.read_store(ctx))
+t5 = X.report.table_5(X.read_store(ctx))
 t5.display
 
 # %%
-viz.save_outputs(ctx, "08_appearance", tables={"table_5": t5.numeric, "cells": cells})
+X.views.save_outputs(ctx, "08_appearance", tables={"table_5": t5.numeric, "cells": cells})

@@ -42,27 +42,23 @@ ctx = X.context(PROFILE, OUT_DIR, device=DEVICE, seed=SEED,
 SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
-from metacomp_lite import viz
-
 # %%
-from metacomp_lite import report
-
 store = X.read_store(ctx)
 print(f"{len(store)} evaluations in the store")
 
 # %%
-tables = report.write_tables(store, FIGURES_DIR)
-claims = report.claims(store)
-viz.claims_frame(claims)
+tables = X.report.write_tables(store, FIGURES_DIR)
+claims = X.report.claims(store)
+X.views.claims_frame(claims)
 
 # %%
 t1 = tables["tables"]["table_1"]
 t1.display[t1.display["Method"].str.startswith("[ref]")]  # the reference rows of Table I
 
 # %%
-figures = viz.paper_figures(ctx, FIGURES_DIR, seed=SEEDS[0])
+figures = X.views.paper_figures(ctx, FIGURES_DIR, seed=SEEDS[0])
 sorted(figures)
 
 # %%
-readme = viz.paper_readme(ctx, FIGURES_DIR, tables=tables, claims=claims, figures=figures)
+readme = X.views.paper_readme(ctx, FIGURES_DIR, tables=tables, claims=claims, figures=figures)
 print(readme)

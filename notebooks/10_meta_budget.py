@@ -48,9 +48,6 @@ SEEDS = ctx.seeds
 SHARES = {v: X.meta_share(ctx, v) for v in X.META_BUDGET_VARIANTS}
 print(f"profile {PROFILE}: seeds {SEEDS}; meta-training's shares {SHARES}; results in {ctx.out}")
 
-from metacomp_lite import meta_budget as MB
-from metacomp_lite import viz
-
 # %% [markdown]
 # ## The cells: every share of BML and DML with OA, the control and the null row, at every seed
 
@@ -63,10 +60,10 @@ rows[["label", "seed", "rmse", "mae"]].sort_values(["label", "seed"])
 # ## The curve (below 0: lower RMSE than the control; the grey band: the noise floor)
 
 # %%
-frame = MB.meta_budget_frame(X.read_store(ctx), SHARES)
-written = MB.write_meta_budget(frame, FIGURES_DIR)
+frame = X.budget.meta_budget_frame(X.read_store(ctx), SHARES)
+written = X.budget.write_meta_budget(frame, FIGURES_DIR)
 frame[["method", "share", "diff", "lo", "hi", "floor", "verdict"]]
 
 # %%
-viz.save_outputs(ctx, "10_meta_budget", figures={"meta_budget": written["fig"]}, tables={"meta_budget": frame},
-                 data={"shares": SHARES, "texts": frame["text"].tolist()})
+X.views.save_outputs(ctx, "10_meta_budget", figures={"meta_budget": written["fig"]}, tables={"meta_budget": frame},
+                      data={"shares": SHARES, "texts": frame["text"].tolist()})

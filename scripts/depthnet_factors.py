@@ -3,7 +3,7 @@
 Every factor is a named set of overrides of the quick profile's L_f run (vkitti-like source, seed 0): profile
 keys (``model.width``, ``train.lf.steps``, ...), options of the source data (``scenes``, ``conditions``,
 ``max_frames``), loss options (``w_sm``, ``auto_mask``, ``min_reprojection``) and extra keywords of
-:func:`metacomp_lite.train.train` (``lr_schedule``). Each run is trained into its own folder
+:func:`metacomp_lite.method.train.train` (``lr_schedule``). Each run is trained into its own folder
 ``OUT/runs/<factor>=<value>-<hash of its overrides>`` (a finished run is reused, an interrupted one resumes from
 its checkpoint: the script is resumable) and scored without online adaptation on the first ``--max-frames`` frames
 of every kitti-like train video: the final depth, the same model's CoarseNet map and the nearest fill of the input.
@@ -13,7 +13,7 @@ of every kitti-like train video: the final depth, the same model's CoarseNet map
 Writes ``OUT/factors.csv`` (one row per run: factor, value, steps, train CPU seconds, seconds per step, RMSE / MAE
 of the final depth and of CoarseNet only (mm), nearest-fill RMSE / MAE, the overrides as JSON) and, with
 ``--curve``, ``OUT/curves.csv`` (every kept checkpoint of the width runs: step, train CPU seconds at that step,
-RMSE / MAE final and CoarseNet only) for :func:`metacomp_lite.capacity.write_capacity_figure`. Logs to
+RMSE / MAE final and CoarseNet only) for :func:`metacomp_lite.reporting.depthnet_figures.write_capacity_figure`. Logs to
 ``OUT/factors.log``.
 Single-threaded (one core), CPU: bit-deterministic.
 """
@@ -35,14 +35,14 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import torch  # noqa: E402
 
-from metacomp_lite import specs  # noqa: E402
-from metacomp_lite.checkpoint import load_weights  # noqa: E402
-from metacomp_lite.data import load_sequences  # noqa: E402
-from metacomp_lite.model import build_model  # noqa: E402
-from metacomp_lite.online import evaluate  # noqa: E402
-from metacomp_lite.profiles import resolve  # noqa: E402
-from metacomp_lite.references import evaluate_reference  # noqa: E402
-from metacomp_lite.train import train  # noqa: E402
+from metacomp_lite.study import run_specs as specs  # noqa: E402
+from metacomp_lite.method.checkpoint import load_weights  # noqa: E402
+from metacomp_lite.method.data import load_sequences  # noqa: E402
+from metacomp_lite.method.model import build_model  # noqa: E402
+from metacomp_lite.method.online import evaluate  # noqa: E402
+from metacomp_lite.study.profiles import resolve  # noqa: E402
+from metacomp_lite.study.reference_fills import evaluate_reference  # noqa: E402
+from metacomp_lite.method.train import train  # noqa: E402
 
 SEED = 0
 

@@ -3,7 +3,7 @@
 Table V pre-trains on the kitti-like train split and scores vkitti-like Scene01 under six conditions. This script
 reads a vkitti-like scene that Table V does not report (default ``Scene02``, one of the source scenes of Table I;
 never Scene01) under every condition, at the evaluated 5 % binomial density, and scores the Table V L_f model
-(trained here by :func:`metacomp_lite.specs.run_spec` exactly as the grid trains it, or reused) without
+(trained here by :func:`metacomp_lite.study.run_specs.run_spec` exactly as the grid trains it, or reused) without
 adaptation, with the evaluation preset's range and clamps:
 
 - per condition: RMSE (mm) of the final depth, of CoarseNet only, of the final depth with a grey image (the image
@@ -31,13 +31,13 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from metacomp_lite import specs  # noqa: E402
-from metacomp_lite.data import load_sequences  # noqa: E402
-from metacomp_lite.defaults import CONDITIONS, TEST_DENSITY  # noqa: E402
-from metacomp_lite.online import EVAL_PRESETS  # noqa: E402
-from metacomp_lite.references import nearest_fill  # noqa: E402
-from metacomp_lite.runs import load_trained  # noqa: E402
-from metacomp_lite.train import train  # noqa: E402
+from metacomp_lite.study import run_specs as specs  # noqa: E402
+from metacomp_lite.method.data import load_sequences  # noqa: E402
+from metacomp_lite.method.defaults import CONDITIONS, TEST_DENSITY  # noqa: E402
+from metacomp_lite.method.online import EVAL_PRESETS  # noqa: E402
+from metacomp_lite.study.reference_fills import nearest_fill  # noqa: E402
+from metacomp_lite.method.runs import load_trained  # noqa: E402
+from metacomp_lite.method.train import train  # noqa: E402
 
 BINS = ((0.0, 10.0), (10.0, 20.0), (20.0, 40.0), (40.0, 80.0))
 
@@ -69,7 +69,7 @@ def main() -> None:
     runs = {"L_f (Table V)": Path(spec["out_dir"]), **{Path(r).name: Path(r) for r in args.run}}
     preset = EVAL_PRESETS["vkitti2"]
     if args.in_domain:  # what the same DepthNet does on its own (kitti-like, LiDAR-input) training videos
-        from metacomp_lite.online import evaluate  # noqa: PLC0415
+        from metacomp_lite.method.online import evaluate  # noqa: PLC0415
 
         kspec, kpreset = specs.target_spec(ctx, "kitti")
         kseqs = load_sequences(kspec["kind"], kspec["root"], **{**kspec["options"], "split": "train"})

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from metacomp_lite import specs
-from metacomp_lite.data import load_sequences
-from metacomp_lite.online import EVAL_PRESETS, predict
-from metacomp_lite.references import nearest_fill
-from metacomp_lite.runs import load_trained
+from metacomp_lite.study import run_specs as specs
+from metacomp_lite.method.data import load_sequences
+from metacomp_lite.method.online import EVAL_PRESETS, predict
+from metacomp_lite.study.reference_fills import nearest_fill
+from metacomp_lite.method.runs import load_trained
 
 
 def error_by_support(pred: np.ndarray, gt: np.ndarray, sparse: np.ndarray, preset: dict) -> dict[str, float]:

@@ -1,4 +1,4 @@
-"""Compare two runs of the same profile verdict by verdict and cell by cell (metacomp_lite.rerun.compare_runs).
+"""Compare two runs of the same profile verdict by verdict and cell by cell (metacomp_lite.reporting.rerun_verdicts.compare_runs).
 
     .venv/bin/python scripts/rerun_check.py results/quick-default results/quick-avx2 --out results/rerun_check
 
@@ -16,9 +16,9 @@ import json
 import sys
 from pathlib import Path
 
-from metacomp_lite import atomic
-from metacomp_lite.rerun import compare_runs
-from metacomp_lite.store import read_store
+from metacomp_lite.method import atomic
+from metacomp_lite.reporting.rerun_verdicts import compare_runs
+from metacomp_lite.study.result_store import read_store
 
 
 def main(argv: list[str] | None = None) -> int:

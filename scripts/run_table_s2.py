@@ -16,9 +16,10 @@ import json
 import time
 from pathlib import Path
 
-from metacomp_lite import atomic, figures
+from metacomp_lite.method import atomic
+from metacomp_lite.reporting import paper_figures as figures
 from metacomp_lite import experiments as X
-from metacomp_lite import report
+from metacomp_lite.reporting import report_writer as report
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -26,10 +26,10 @@ from pathlib import Path
 
 import torch
 
-from metacomp_lite import specs
-from metacomp_lite.data import load_sequences
-from metacomp_lite.online import evaluate
-from metacomp_lite.runs import load_trained
+from metacomp_lite.study import run_specs as specs
+from metacomp_lite.method.data import load_sequences
+from metacomp_lite.method.online import evaluate
+from metacomp_lite.method.runs import load_trained
 
 #: The candidates: (rule, mode, steps_per_frame, reset_ratio, rates). lf at k = 1 is the rule whose gamma = 1e-3 was
 #: selected before (its row checks that choice on the same model); the reset ratio is selected at that gamma.

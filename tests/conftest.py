@@ -33,7 +33,7 @@ def one_thread():
 def smoke_worlds(tmp_path_factory):
     """The three procedural worlds at the smoke profile's sizes (vkitti2, kitti, void), in their real layouts."""
     from data_prep.worlds import generate_all
-    from metacomp_lite.profiles import get_profile
+    from metacomp_lite.study.profiles import get_profile
 
     out = tmp_path_factory.mktemp("worlds")
     spec = {k: v for k, v in get_profile("smoke")["data"].items() if k in ("vkitti2", "kitti", "void")}
@@ -44,7 +44,7 @@ def smoke_worlds(tmp_path_factory):
 @pytest.fixture(scope="module")
 def videos(smoke_worlds):
     """The smoke world's kitti-like val videos, read into memory (the online tests' videos)."""
-    from metacomp_lite.data import load_sequences
+    from metacomp_lite.method.data import load_sequences
     from fixtures import ListSequence
 
     seqs = load_sequences("kitti", smoke_worlds / "kitti", split="val")

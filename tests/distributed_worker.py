@@ -7,7 +7,7 @@ PLAN.json keys, each optional, run in this order:
 - ``steps64``: float64 step-level check: ``{"data", "model_config", "batch_size", "steps", "lr", "alpha",
   "methods", "out"}``; every rank runs :func:`float64_steps` on its slice of each global batch and writes its
   weights and last gradients to ``out/<method>-rank<r>.safetensors``;
-- ``train``: a list of :func:`metacomp_lite.train.train` keyword dicts (``stop_after`` included: a later entry
+- ``train``: a list of :func:`metacomp_lite.method.train.train` keyword dicts (``stop_after`` included: a later entry
   with the same ``out_dir`` resumes it);
 - ``evaluate``: a list of ``{"run", "data": {kind, root, options}, "mode", "out_dir", ...}`` run with
   ``evaluate(..., distributed=True)``;
@@ -30,11 +30,11 @@ from typing import Any
 import torch
 from torch.utils.data import default_collate
 
-from metacomp_lite import distributed
-from metacomp_lite.checkpoint import save_weights
-from metacomp_lite.meta import bml_step, dml_step
-from metacomp_lite.model import build_model
-from metacomp_lite.train import baseline_step, load_training_data
+from metacomp_lite.method import distributed
+from metacomp_lite.method.checkpoint import save_weights
+from metacomp_lite.method.meta import bml_step, dml_step
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.train import baseline_step, load_training_data
 
 
 def float64_steps(method: str, spec: dict[str, Any], *, lo: int, hi: int,
@@ -81,14 +81,14 @@ def main(plan_path: str) -> int:
                          {**{f"w.{k}": v for k, v in w.items()}, **{f"g.{k}": v for k, v in g.items()}})
 
     for kw in plan.get("train", []):
-        from metacomp_lite.train import train
+        from metacomp_lite.method.train import train
 
         train(**kw)
 
     for ev in plan.get("evaluate", []):
-        from metacomp_lite.data import load_sequences
-        from metacomp_lite.online import evaluate
-        from metacomp_lite.train import load_trained
+        from metacomp_lite.method.data import load_sequences
+        from metacomp_lite.method.online import evaluate
+        from metacomp_lite.method.train import load_trained
 
         ev = dict(ev)
         data = ev.pop("data")

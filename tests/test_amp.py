@@ -9,8 +9,8 @@ import json
 import pytest
 import torch
 
-from metacomp_lite import checkpoint
-from metacomp_lite.train import resolve_amp, train
+from metacomp_lite.method import checkpoint
+from metacomp_lite.method.train import resolve_amp, train
 
 from conftest import TINY_MODEL, one_thread
 

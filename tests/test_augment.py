@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from metacomp_lite.augment import augment_triplets
-from metacomp_lite.geometry import warp
+from metacomp_lite.method.augment import augment_triplets
+from metacomp_lite.method.geometry import warp
 
 
 def _batch(b=4, h=12, w=20, seed=0):

@@ -1,4 +1,4 @@
-"""Properties of metacomp_lite.capacity: DepthNet's gain per target from the store, the capacity figure."""
+"""Properties of metacomp_lite.reporting.depthnet_figures: DepthNet's gain per target from the store, the capacity figure."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import pandas as pd
 import pytest
 
-from metacomp_lite.capacity import depthnet_gain, figure_capacity, figure_depthnet_gain, write_capacity_figure
+from metacomp_lite.reporting.depthnet_figures import depthnet_gain, figure_capacity, figure_depthnet_gain, write_capacity_figure
 
 CONDS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
 

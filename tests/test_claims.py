@@ -1,4 +1,4 @@
-"""The statistics that decide the claims (metacomp_lite.claims): each piece against a hand computation."""
+"""The statistics that decide the claims (metacomp_lite.reporting.statistics): each piece against a hand computation."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from metacomp_lite import claims as C
+from metacomp_lite.reporting import statistics as C
 
 
 def test_bootstrap_ci_is_the_percentile_interval_of_resampled_means():

@@ -1,4 +1,4 @@
-"""The ``metacomp`` command as a researcher meets it (issue 15): one resolver and one protocol with the notebooks,
+"""The ``metacomp`` command as a researcher meets it: one resolver and one protocol with the notebooks,
 errors as one line in command-line spelling, Ctrl-C that says how to resume, provenance in ``summary.json``.
 
 The bad-input rows (failing data, corrupt checkpoints, pickles, read-only output) are in tests/test_robustness.py's
@@ -16,10 +16,11 @@ import pandas as pd
 import pytest
 import torch
 
-from metacomp_lite import atomic, checkpoint, cli
+from metacomp_lite.method import atomic, checkpoint
+from metacomp_lite import cli
 from metacomp_lite import experiments as X
-from metacomp_lite import train as train_mod
-from metacomp_lite.profiles import get_profile, profile_names
+from metacomp_lite.method import train as train_mod
+from metacomp_lite.study.profiles import get_profile, profile_names
 
 from conftest import TINY_MODEL
 
@@ -261,7 +262,7 @@ def test_adapt_summary_records_checkpoint_data_mode_rate_commit_and_versions(tin
     summary = atomic.read_json(out / "summary.json")
     prov = summary["provenance"]
     assert prov["checkpoint"]["path"] == str(run.resolve()) and prov["checkpoint"]["method"] == "lf"
-    from metacomp_lite.utils import config_hash
+    from metacomp_lite.method.utils import config_hash
 
     assert prov["checkpoint"]["config_hash"] == config_hash(atomic.read_json(run / "config.json"))
     assert prov["data"] == {"kind": "kitti", "root": str(root.resolve()), "options": {"split": "val"}}

@@ -1,4 +1,4 @@
-"""Learning curves and DepthNet's residual output: the properties issue 12's fix rests on."""
+"""Learning curves and DepthNet's residual output: the properties docs/decisions.md, "Competent pre-trained models" rests on."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import pandas as pd
 import pytest
 import torch
 
-from metacomp_lite import checkpoint
-from metacomp_lite.curves import kept_steps, learning_curve, plot_learning_curve, reference_levels
-from metacomp_lite.data import load_sequences
-from metacomp_lite.model import build_model
-from metacomp_lite.online import evaluate
-from metacomp_lite.references import evaluate_reference
-from metacomp_lite.train import train
+from metacomp_lite.method import checkpoint
+from metacomp_lite.study.learning_curves import kept_steps, learning_curve, plot_learning_curve, reference_levels
+from metacomp_lite.method.data import load_sequences
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.online import evaluate
+from metacomp_lite.study.reference_fills import evaluate_reference
+from metacomp_lite.method.train import train
 
 from conftest import TINY_MODEL
 
@@ -111,7 +111,7 @@ def test_learning_curve_scores_each_kept_checkpoint_as_the_evaluation_tool_does(
 
 
 def test_a_no_coarse_run_drawn_beside_the_baseline_gets_its_own_line_and_a_log_axis_when_far_above():
-    from metacomp_lite.curves import NO_COARSE_ROW
+    from metacomp_lite.study.learning_curves import NO_COARSE_ROW
 
     base = pd.DataFrame({"step": [50, 100] * 2, "set": "target", "row": ["final"] * 2 + ["CoarseNet only"] * 2,
                          "rmse": [2700.0, 2650.0, 2800.0, 2790.0], "mae": [1000.0, 990.0, 1100.0, 1090.0]})

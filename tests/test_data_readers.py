@@ -1,4 +1,4 @@
-"""metacomp_lite.data: the three layouts decode right, transforms keep K consistent, errors name the file."""
+"""metacomp_lite.method.data: the three layouts decode right, transforms keep K consistent, errors name the file."""
 
 from __future__ import annotations
 
@@ -7,14 +7,14 @@ import pytest
 import torch
 from torch.utils.data import DataLoader
 
-from metacomp_lite.data import TripletDataset, load_sequences, pair_t, pair_t1
+from metacomp_lite.method.data import TripletDataset, load_sequences, pair_t, pair_t1
 
 try:
     from fixtures import (truncate_file, write_kitti_selection, write_kitti_tree, write_png16, write_vkitti2_tree,
                           write_void_tree)
 except ImportError:  # tests/ collected as a package
-    from tests.fixtures import (truncate_file, write_kitti_selection, write_kitti_tree, write_png16,
-                                write_vkitti2_tree, write_void_tree)
+    from tests.fixtures import (truncate_file, write_kitti_selection, write_kitti_tree, write_png16, write_vkitti2_tree,
+                                write_void_tree)
 
 DRIVE = "2011_09_26_drive_0001_sync"
 

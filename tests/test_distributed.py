@@ -27,10 +27,10 @@ import pandas as pd
 import pytest
 import torch
 
-from metacomp_lite import checkpoint
-from metacomp_lite.distributed import assign_videos, shard_bounds
-from metacomp_lite.model import build_model
-from metacomp_lite.train import train
+from metacomp_lite.method import checkpoint
+from metacomp_lite.method.distributed import assign_videos, shard_bounds
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.train import train
 
 from conftest import TINY_MODEL, one_thread
 from distributed_worker import float64_steps
@@ -188,9 +188,9 @@ def test_resume_under_torchrun_is_bit_identical(ddp_job):
 
 @pytest.mark.distributed
 def test_distributed_evaluation_writes_the_single_process_tables(ddp_job, smoke_worlds, tmp_path):
-    from metacomp_lite.data import load_sequences
-    from metacomp_lite.online import evaluate
-    from metacomp_lite.train import load_trained
+    from metacomp_lite.method.data import load_sequences
+    from metacomp_lite.method.online import evaluate
+    from metacomp_lite.method.train import load_trained
 
     kw = _eval_kwargs(smoke_worlds)
     data = kw.pop("data")

@@ -1,4 +1,4 @@
-"""The top floor (issue 16 item 6): run keys, the cell cache, the seeds of a context, the scheduler's dependency
+"""The top floor: run keys, the cell cache, the seeds of a context, the scheduler's dependency
 order and the viz helpers the notebooks call."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pandas as pd
 import pytest
 
 from metacomp_lite import experiments as X
-from metacomp_lite import scheduler as S
-from metacomp_lite.profiles import get_profile
+from metacomp_lite.study import scheduler as S
+from metacomp_lite.study.profiles import get_profile
 
 
 def _ctx(tmp_path, profile="quick", **changes):
@@ -119,7 +119,7 @@ def test_a_meta_run_never_starts_before_the_lf_run_it_continues(tmp_path, monkey
 
 
 def test_viz_claims_frame_is_the_reports():
-    from metacomp_lite import report, viz  # noqa: PLC0415
+    from metacomp_lite.reporting import report_writer as report, notebook_views as viz  # noqa: PLC0415
 
     claims = [{"id": "1", "claim": "c", "table": "Table I", "verdict": "tie", "holds": None, "evidence": "e",
                "means": "m", "paper_holds": True, "paper_evidence": "p"}]
@@ -134,8 +134,8 @@ def test_viz_inner_step_diagnostic_on_a_continued_run(smoke_worlds, tmp_path, me
     every group within 3x of the online step and separates BML from DML, one row per rule and method."""
     from conftest import TINY_MODEL  # noqa: PLC0415
 
-    from metacomp_lite import viz  # noqa: PLC0415
-    from metacomp_lite.train import train  # noqa: PLC0415
+    from metacomp_lite.reporting import notebook_views as viz  # noqa: PLC0415
+    from metacomp_lite.method.train import train  # noqa: PLC0415
 
     data = {"kind": "vkitti2", "root": str(smoke_worlds / "vkitti2"), "options": {"conditions": ["clone"]}}
     kw = dict(data=data, model_config={**TINY_MODEL, "use_coarse": True}, batch_size=2, lr=1e-3, seed=0,

@@ -1,4 +1,4 @@
-"""Fair controls (issue 13 item 3): meta-training warm-started with ``init_continue`` continues the L_f run's
+"""Fair controls: meta-training warm-started with ``init_continue`` continues the L_f run's
 checkpoint (its weights, Adam state, step count, so its batches and augmentation draws), so that the L_f run itself
 is the control of BML / DML: the same warm start, optimiser state, batches and number of updates."""
 
@@ -7,9 +7,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from metacomp_lite import atomic, checkpoint
-from metacomp_lite.model import build_model
-from metacomp_lite.train import train
+from metacomp_lite.method import atomic, checkpoint
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.train import train
 
 from conftest import TINY_MODEL
 
@@ -62,7 +62,7 @@ def test_the_noise_floor_control_is_the_continued_run_with_its_weights_moved_by_
     """The null row: L_f continued from the same checkpoint with ``init_jitter=1e-7``. Its starting weights are
     the checkpoint's moved by about 1e-7 relative (zeros stay zero); it is a different run (config, hash) that
     ends near, but not at, the uninterrupted L_f."""
-    from metacomp_lite.train import jitter_weights
+    from metacomp_lite.method.train import jitter_weights
     torch.manual_seed(0)
     model = build_model(**{**TINY_MODEL, "use_coarse": True})
     before = {k: v.clone() for k, v in model.state_dict().items()}

@@ -6,8 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from metacomp_lite import figures as F
-from metacomp_lite import report
+from metacomp_lite.reporting import paper_figures as F
+from metacomp_lite.reporting import report_writer as report
 
 
 def _frames(lengths: dict[str, int], seed: int = 0) -> pd.DataFrame:

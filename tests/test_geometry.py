@@ -1,4 +1,4 @@
-"""Properties of metacomp_lite.geometry: Rodrigues, projection, warping, intrinsics bookkeeping."""
+"""Properties of metacomp_lite.method.geometry: Rodrigues, projection, warping, intrinsics bookkeeping."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from scipy.spatial.transform import Rotation
 
-from metacomp_lite.geometry import (
+from metacomp_lite.method.geometry import (
     backproject,
     crop_intrinsics,
     invert_pose,

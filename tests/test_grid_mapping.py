@@ -15,9 +15,9 @@ import pytest
 import torch
 
 from metacomp_lite import experiments as X
-from metacomp_lite import scheduler as S
-from metacomp_lite import paper_numbers as P
-from metacomp_lite.online import MODES
+from metacomp_lite.study import scheduler as S
+from metacomp_lite.reporting import paper_numbers as P
+from metacomp_lite.method.online import MODES
 
 #: row label -> (training method, CoarseNet, online adaptation mode)
 EXPECTED = {

@@ -1,4 +1,4 @@
-"""The inner update rule of BML / DML (issue 13): "paper" is the literal SGD step, "matched" moves every parameter
+"""The inner update rule of BML / DML: "paper" is the literal SGD step, "matched" moves every parameter
 group as far as the first Adam step of online adaptation (gamma * sqrt(n)), and under it DML's step 1 and BML's
 inner step move their groups by a stated minimum."""
 
@@ -9,10 +9,10 @@ import math
 import pytest
 import torch
 
-from metacomp_lite.data import pair_t
-from metacomp_lite.meta import (ADAM_EPS, INNER_RULES, bml_inner, bml_outer_loss, dml_inner, dml_outer_loss, parameters_of,
-                                sgd_update)
-from metacomp_lite.model import build_model
+from metacomp_lite.method.data import pair_t
+from metacomp_lite.method.meta import (ADAM_EPS, INNER_RULES, bml_inner, bml_outer_loss, dml_inner, dml_outer_loss,
+                                       parameters_of, sgd_update)
+from metacomp_lite.method.model import build_model
 
 from conftest import TINY_MODEL
 
@@ -127,7 +127,7 @@ def test_matched_rule_moves_each_group_as_adams_first_step(setup):
     """The displacement the matched rule rehearses: one Adam step from fresh moments; equal per group (PoseNet's
     zero-initialised output layer leaves most of its gradient exactly 0 at first: those elements stay, as in Adam)."""
     model, params, batch = setup
-    from metacomp_lite.losses import loss_fc  # noqa: PLC0415
+    from metacomp_lite.method.losses import loss_fc  # noqa: PLC0415
     D = pair_t(batch)
     adam = _adam_first_step(model, params, lambda net: loss_fc(net(D), D))
     fast, _ = bml_inner(model, params, D, alpha=GAMMA, inner_rule="matched", reduction="mean")
@@ -209,8 +209,8 @@ def test_rule_tells_bml_and_dml_apart(setup, rule):
 def test_train_records_the_rule_only_when_not_the_default(smoke_worlds, tmp_path):
     """config.json (hence the run hash) of a "paper" run is unchanged; another rule is recorded; an unknown rule is
     an error before anything is written."""
-    from metacomp_lite import atomic  # noqa: PLC0415
-    from metacomp_lite.train import train  # noqa: PLC0415
+    from metacomp_lite.method import atomic  # noqa: PLC0415
+    from metacomp_lite.method.train import train  # noqa: PLC0415
 
     data = {"kind": "vkitti2", "root": str(smoke_worlds / "vkitti2"), "options": {"conditions": ["clone"]}}
     kw = dict(method="dml", data=data, model_config={**TINY_MODEL, "use_coarse": True}, steps=1, batch_size=2,
@@ -230,7 +230,7 @@ def test_profiles_use_the_adam_rule_at_the_online_rate():
     """Every profile's BML/DML inner step is the adam rule at the profile's online rate gamma; the paper's SGD at
     1e-7 is the variant "paper"; the resolver passes the rule, its floor and the continued warm start to train()."""
     from metacomp_lite import experiments as X  # noqa: PLC0415
-    from metacomp_lite.profiles import PROFILES  # noqa: PLC0415
+    from metacomp_lite.study.profiles import PROFILES  # noqa: PLC0415
 
     for name, prof in PROFILES.items():
         for method in ("bml", "dml"):
@@ -282,7 +282,7 @@ def test_adam_rule_is_adams_first_step_above_the_median(setup):
     """Above its group's median |g| every weight takes torch Adam's first step (lr * sign(g)); below it moves less,
     in the same direction; no weight moves by more than gamma."""
     model, params, batch = setup
-    from metacomp_lite.losses import loss_fc  # noqa: PLC0415
+    from metacomp_lite.method.losses import loss_fc  # noqa: PLC0415
     D = pair_t(batch)
     net = build_model(use_coarse=True, **TINY_MODEL)
     net.load_state_dict({k: v.detach() for k, v in params.items()}, strict=False)

@@ -15,12 +15,12 @@ from scipy.spatial.transform import Rotation
 from data_prep.kitti_raw import convert_kitti_raw, transform_points
 from conftest import TINY_MODEL
 from fixtures import kitti_raw_0013_tiny
-from metacomp_lite.data import BadFileError, load_sequences
-from metacomp_lite.data.io import read_calib_file
-from metacomp_lite.data.oxts import (EARTH_RADIUS_M, OXTS_FIELDS, camera_poses, drive_camera_poses, imu_to_camera,
-                                     oxts_imu_poses, read_oxts_packets, read_timestamps, relative_motion, rotation_rpy,
-                                     velo_to_camera)
-from metacomp_lite.pose_check import motion_errors
+from metacomp_lite.method.data import BadFileError, load_sequences
+from metacomp_lite.method.data.io import read_calib_file
+from metacomp_lite.method.data.oxts import (EARTH_RADIUS_M, OXTS_FIELDS, camera_poses, drive_camera_poses,
+                                            imu_to_camera, oxts_imu_poses, read_oxts_packets, read_timestamps,
+                                            relative_motion, rotation_rpy, velo_to_camera)
+from metacomp_lite.study.pose_check import motion_errors
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_0013 = REPO.parent / "shared" / "data" / "kitti_raw_0013"
@@ -293,8 +293,8 @@ def test_posenet_check_reads_the_weights_that_score_each_frame():
     frame 2 sees the weights after one update; the ground truth is the OXTS motion of the committed drive."""
     import torch
 
-    from metacomp_lite.model import build_model
-    from metacomp_lite.pose_check import figure_pose, pose_table, posenet_errors
+    from metacomp_lite.method.model import build_model
+    from metacomp_lite.study.pose_check import figure_pose, pose_table, posenet_errors
 
     (seq,) = load_sequences("kitti", SAMPLE, sequences=[DRIVE], downscale=2, max_frames=4, resample_density=0.05)
     model = build_model(seed=0, **TINY_MODEL, use_coarse=True).eval()

@@ -12,9 +12,9 @@ import pytest
 
 from data_prep.kitti_raw import (convert_kitti_raw, load_raw_calibration, project_points, read_velodyne_bin,
                                  velo_to_image_matrix)
-from metacomp_lite.data import load_sequences
-from metacomp_lite.data.io import calib_array, read_calib_file
-from metacomp_lite.sparsify import ring_ids_from_scan_order
+from metacomp_lite.method.data import load_sequences
+from metacomp_lite.method.data.io import calib_array, read_calib_file
+from metacomp_lite.method.sparsify import ring_ids_from_scan_order
 
 REPO = Path(__file__).resolve().parents[1]
 SNIPPET = REPO.parent / "shared" / "data" / "kitti_raw_snippet"

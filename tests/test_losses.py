@@ -1,4 +1,4 @@
-"""Properties of metacomp_lite.losses (paper Eq. 1, 4, 5, 6)."""
+"""Properties of metacomp_lite.method.losses (paper Eq. 1, 4, 5, 6)."""
 
 import numpy as np
 import pytest
@@ -6,9 +6,9 @@ import torch
 import torch.nn.functional as F
 from skimage.metrics import structural_similarity
 
-from metacomp_lite import defaults
-from metacomp_lite.geometry import pose_vec_to_mat, resize_intrinsics, warp
-from metacomp_lite.losses import loss_c, loss_f, loss_fc, loss_ph, loss_sd, loss_sm, ssim
+from metacomp_lite.method import defaults
+from metacomp_lite.method.geometry import pose_vec_to_mat, resize_intrinsics, warp
+from metacomp_lite.method.losses import loss_c, loss_f, loss_fc, loss_ph, loss_sd, loss_sm, ssim
 
 DT = torch.float64
 
@@ -266,7 +266,7 @@ def test_image_range_is_checked():
 
 
 def test_split_loss_kwargs_routes_each_keyword_to_the_losses_that_take_it():
-    from metacomp_lite.losses import split_loss_kwargs
+    from metacomp_lite.method.losses import split_loss_kwargs
 
     f_kw, c_kw, lam = split_loss_kwargs({"w_sd": 2.0, "w_cph": 3.0, "alpha": 0.5, "lam": 0.3})
     assert f_kw == {"w_sd": 2.0, "alpha": 0.5} and c_kw == {"w_cph": 3.0, "alpha": 0.5} and lam == 0.3
@@ -277,7 +277,7 @@ def test_split_loss_kwargs_routes_each_keyword_to_the_losses_that_take_it():
 
 def test_split_loss_kwargs_gives_loss_fc_its_parts():
     """L_{f+c} with one dict equals L_f + lam L_c with the routed dicts (the routing loses nothing)."""
-    from metacomp_lite.losses import split_loss_kwargs
+    from metacomp_lite.method.losses import split_loss_kwargs
 
     torch.manual_seed(0)
     D = {"image_prev": torch.rand(1, 3, 16, 24), "image": torch.rand(1, 3, 16, 24),
@@ -303,7 +303,7 @@ def _two_sources(batch=2, h=10, w=12):
 
 
 def _errors(depth, src, T, D, alpha):
-    from metacomp_lite.losses import photometric_error
+    from metacomp_lite.method.losses import photometric_error
 
     warped, valid = warp(src, depth, T, D["K"])
     return photometric_error(warped, D["image"], alpha=alpha), valid
@@ -346,7 +346,7 @@ def test_min_reprojection_needs_the_next_frame():
 
 @pytest.mark.parametrize("min_reprojection", [False, True])
 def test_auto_mask_keeps_a_pixel_iff_its_warped_error_is_below_the_identity_error(min_reprojection):
-    from metacomp_lite.losses import photometric_error
+    from metacomp_lite.method.losses import photometric_error
 
     out, D = _two_sources()
     P, a = out["depth"], defaults.SSIM_ALPHA

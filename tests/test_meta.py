@@ -7,11 +7,11 @@ import math
 import pytest
 import torch
 
-from metacomp_lite.meta import (bml_outer_loss, bml_step, dml_inner, dml_outer_loss, dml_step, forward_with,
-                                parameters_of)
-from metacomp_lite.losses import loss_f, loss_fc
-from metacomp_lite.data import pair_t, pair_t1
-from metacomp_lite.model import build_model
+from metacomp_lite.method.meta import (bml_outer_loss, bml_step, dml_inner, dml_outer_loss, dml_step, forward_with,
+                                       parameters_of)
+from metacomp_lite.method.losses import loss_f, loss_fc
+from metacomp_lite.method.data import pair_t, pair_t1
+from metacomp_lite.method.model import build_model
 
 TINY = {"width": 0.0625, "pose_width": 0.0625, "layers": 18, "pose_layers": 18}
 
@@ -177,7 +177,7 @@ def test_dml_refuses_a_model_without_coarse_net():
 # ------------------------------------------------------------------------------------------------------------------
 from torch.func import functional_call  # noqa: E402
 
-from metacomp_lite.losses import loss_c  # noqa: E402
+from metacomp_lite.method.losses import loss_c  # noqa: E402
 
 # The paper's constants, stated here literally (Sec. IV-B), so that a changed default also changes the reference.
 PAPER_F = {"w_sd": 1.0, "w_ph": 2.0, "w_sm": 0.1, "alpha": 0.85}
@@ -344,7 +344,7 @@ def test_dml_step_2_takes_the_partial_gradient_in_pose(ref_batch):
     total derivative through theta^c' = theta^c - alpha grad L_c(theta^c, theta^p). The two differ only through L_c's
     photometric term, so the check uses L_c = its photometric term alone and a step (alpha = 1) that moves PoseNet by
     ~1e-2, where the total derivative moves it ~1e-4 elsewhere: far outside the tolerance."""
-    from metacomp_lite.meta import group_names
+    from metacomp_lite.method.meta import group_names
 
     model = tiny_model()
     theta = _leaves(model)
@@ -405,7 +405,7 @@ OTHER_CONFIGS = [
 @pytest.mark.parametrize(("algorithm", "config"), OTHER_CONFIGS)
 def test_meta_steps_match_the_reference_for_other_depth_net_configs(algorithm, config, ref_batch):
     """The algorithms do not depend on DepthNet's parameterisation: the reference runs the whole model."""
-    from metacomp_lite.model import DEFAULT_MODEL_CONFIG
+    from metacomp_lite.method.model import DEFAULT_MODEL_CONFIG
 
     if not set(config) <= set(DEFAULT_MODEL_CONFIG):
         pytest.skip(f"no model config key {sorted(set(config) - set(DEFAULT_MODEL_CONFIG))}")

@@ -1,4 +1,4 @@
-"""Properties of metacomp_lite.metrics: units, masks, and the per-video averaging of the paper."""
+"""Properties of metacomp_lite.method.metrics: units, masks, and the per-video averaging of the paper."""
 
 import math
 
@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 import torch
 
-from metacomp_lite.metrics import depth_metrics, overall_means, video_means
+from metacomp_lite.method.metrics import depth_metrics, overall_means, video_means
 
 
 def test_depth_metrics_hand_computation_with_masks():

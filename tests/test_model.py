@@ -1,4 +1,4 @@
-"""Tests of metacomp_lite.model: MetaCompModel, parameter groups, build_model/config."""
+"""Tests of metacomp_lite.method.model: MetaCompModel, parameter groups, build_model/config."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import pytest
 import torch
 from torch.func import functional_call
 
-from metacomp_lite.model import DEFAULT_MODEL_CONFIG, MetaCompModel, build_model
-from metacomp_lite.nets import DepthNet, PoseNet
+from metacomp_lite.method.model import DEFAULT_MODEL_CONFIG, MetaCompModel, build_model
+from metacomp_lite.method.nets import DepthNet, PoseNet
 
 TINY = {"width": 0.125, "pose_width": 0.125}
 KEYS = ("depth", "coarse", "confidence", "T_t_to_s", "pose_vec")

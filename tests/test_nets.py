@@ -1,4 +1,4 @@
-"""Tests of metacomp_lite.nets: NConv2d, CoarseNet, DepthNet, PoseNet."""
+"""Tests of metacomp_lite.method.nets: NConv2d, CoarseNet, DepthNet, PoseNet."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from scipy import ndimage
 from torch.func import functional_call
 from torchvision.models import resnet18, resnet34
 
-from metacomp_lite.nets import CoarseNet, DepthNet, NConv2d, PoseNet
-from metacomp_lite.nets.nconv import inverse_softplus
-from metacomp_lite.nets.resnet import gn_groups
+from metacomp_lite.method.nets import CoarseNet, DepthNet, NConv2d, PoseNet
+from metacomp_lite.method.nets.nconv import inverse_softplus
+from metacomp_lite.method.nets.resnet import gn_groups
 
 
 def _n_params(module: torch.nn.Module) -> int:

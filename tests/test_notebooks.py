@@ -11,9 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from metacomp_lite import paper_numbers as P
-from metacomp_lite.pipeline import ALL_NOTEBOOKS, NOTEBOOK_DIR, NotebookFailed, run_notebook
-from metacomp_lite.profiles import get_profile
+from metacomp_lite.reporting import paper_numbers as P
+from metacomp_lite.reproduce import ALL_NOTEBOOKS, NotebookFailed, run_notebook
+from metacomp_lite.study.run_specs import NOTEBOOK_DIR
+from metacomp_lite.study.profiles import get_profile
 
 PARAMETERS = {"PROFILE": "smoke", "DEVICE": "cpu", "SEED": 0}
 MISSING = "—"  # what the tables print for a cell that is not in the store

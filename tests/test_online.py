@@ -9,11 +9,11 @@ import pandas as pd
 import pytest
 import torch
 
-from metacomp_lite import online
-from metacomp_lite.losses import loss_f
-from metacomp_lite.metrics import depth_metrics
-from metacomp_lite.model import build_model
-from metacomp_lite.online import EVAL_PRESETS, adapt_online, evaluate
+from metacomp_lite.method import online
+from metacomp_lite.method.losses import loss_f
+from metacomp_lite.method.metrics import depth_metrics
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.online import EVAL_PRESETS, adapt_online, evaluate
 
 from fixtures import ListSequence, grab_adapted_copies
 from conftest import TINY_MODEL
@@ -160,7 +160,7 @@ def test_dml_mode_needs_coarse_net(videos):
 # ------------------------------------------------------------------------------------------------------------------
 from torch.func import functional_call  # noqa: E402
 
-from metacomp_lite.losses import loss_c  # noqa: E402
+from metacomp_lite.method.losses import loss_c  # noqa: E402
 
 REF_LR = 1e-3
 REF_ATOL = 1e-10  # float64: the code and the reference agree to ~1e-15 (the comparisons' tolerance)
@@ -300,7 +300,7 @@ def test_the_online_fixture_sees_each_mistake(double_model, double_video, mode, 
 @pytest.mark.parametrize("mode", ["bml", "dml"])
 def test_online_step_matches_the_reference_for_other_depth_net_configs(double_video, monkeypatch, mode, config):
     """Eq. 7 and the bml step do not depend on DepthNet's parameterisation: the reference runs the whole model."""
-    from metacomp_lite.model import DEFAULT_MODEL_CONFIG
+    from metacomp_lite.method.model import DEFAULT_MODEL_CONFIG
 
     if not set(config) <= set(DEFAULT_MODEL_CONFIG):
         pytest.skip(f"no model config key {sorted(set(config) - set(DEFAULT_MODEL_CONFIG))}")

@@ -1,5 +1,5 @@
 """What `adapt` tells a researcher about every frame: an update refused is not a frame dropped, a frame without
-ground truth is counted, and the progress bar counts frames (issue 15, item 12)."""
+ground truth is counted, and the progress bar counts frames."""
 
 from __future__ import annotations
 
@@ -9,11 +9,12 @@ import pandas as pd
 import pytest
 import torch
 
-from metacomp_lite import atomic, cli
-from metacomp_lite import train as train_mod
-from metacomp_lite.data import load_sequences
-from metacomp_lite.model import build_model
-from metacomp_lite.online import STATUSES, evaluate
+from metacomp_lite.method import atomic
+from metacomp_lite import cli
+from metacomp_lite.method import train as train_mod
+from metacomp_lite.method.data import load_sequences
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.online import STATUSES, evaluate
 
 from conftest import TINY_MODEL
 from fixtures import ListSequence, truncate_file, write_kitti_tree

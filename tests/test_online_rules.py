@@ -6,9 +6,10 @@ from __future__ import annotations
 import pytest
 import torch
 
-from metacomp_lite import cli, online
-from metacomp_lite.model import build_model
-from metacomp_lite.online import adapt_online, mad_blocks, rule_parameters
+from metacomp_lite import cli
+from metacomp_lite.method import online
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.online import adapt_online, mad_blocks, rule_parameters
 
 from conftest import TINY_MODEL
 from fixtures import ListSequence, grab_adapted_copies

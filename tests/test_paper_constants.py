@@ -1,6 +1,6 @@
 """The paper's constants (MetaComp, Sec. III and IV-B) and the evaluation presets, stated here literally.
 
-A deliberate change of any of them must change a test: the values live once in metacomp_lite.defaults and the
+A deliberate change of any of them must change a test: the values live once in metacomp_lite.method.defaults and the
 functions take them as defaults, so both the module's values and the functions' effective defaults are checked.
 """
 
@@ -11,13 +11,13 @@ import inspect
 import pytest
 import torch
 
-from metacomp_lite import defaults as D
-from metacomp_lite import online
-from metacomp_lite.geometry import pose_vec_to_mat
-from metacomp_lite.losses import loss_c, loss_f, loss_fc, loss_ph
-from metacomp_lite.meta import bml_inner, bml_outer_loss
-from metacomp_lite.profiles import get_profile
-from metacomp_lite.train import train
+from metacomp_lite.method import defaults as D
+from metacomp_lite.method import online
+from metacomp_lite.method.geometry import pose_vec_to_mat
+from metacomp_lite.method.losses import loss_c, loss_f, loss_fc, loss_ph
+from metacomp_lite.method.meta import bml_inner, bml_outer_loss
+from metacomp_lite.study.profiles import get_profile
+from metacomp_lite.method.train import train
 
 
 def test_the_papers_constants():

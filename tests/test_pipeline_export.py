@@ -1,5 +1,5 @@
 """`make reproduce` leaves every executed notebook, cleaned and capped, beside the tables for readers; the sources
-in notebooks/ stay without outputs (issue 15, item 14)."""
+in notebooks/ stay without outputs."""
 
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ import nbformat
 import numpy as np
 import pytest
 
-from metacomp_lite import atomic, pipeline
-from metacomp_lite import notebook_export as NE
+from metacomp_lite.method import atomic
+from metacomp_lite import reproduce as pipeline
+from metacomp_lite.study import run_specs
+from metacomp_lite.reporting import notebook_export as NE
 
 TINY = "00_tiny"
 
@@ -42,7 +44,7 @@ def _tiny_source(folder: Path) -> Path:
         "img = np.random.default_rng(0).integers(0, 256, size=(600, 600, 3), dtype=np.uint8)\n"
         "display(Image(data=cv2.imencode('.png', img)[1].tobytes()))")
     plot = nbformat.v4.new_code_cell(  # a notebook's figure: a pyplot-free Figure, shown as viz shows them
-        "from matplotlib.figure import Figure\nfrom metacomp_lite.viz import show_figure\n"
+        "from matplotlib.figure import Figure\nfrom metacomp_lite.reporting.notebook_views import show_figure\n"
         "fig = Figure(figsize=(3, 2))\nfig.add_subplot().plot([0, 1], [1, 0])\nassert show_figure(fig)")
     nb.cells = [params, body, plot]
     path = folder / f"{TINY}.ipynb"
@@ -59,7 +61,7 @@ def test_reproduce_exports_each_executed_notebook_with_outputs_and_leaves_the_so
     src_dir.mkdir()
     source = _tiny_source(src_dir)
     before = source.read_bytes()
-    monkeypatch.setattr(pipeline, "NOTEBOOK_DIR", src_dir)
+    monkeypatch.setattr(run_specs, "NOTEBOOK_DIR", src_dir)
     figures = tmp_path / "paper_figures"
     summary = pipeline.reproduce(profile="smoke", out_dir=tmp_path / "out", figures_dir=figures, device="cpu",
                                  notebooks=[TINY])

@@ -1,4 +1,4 @@
-"""Reference rows (issue 12): the fills against hand computations, their evaluation against a hand-scored fixture,
+"""Reference rows: the fills against hand computations, their evaluation against a hand-scored fixture,
 CoarseNet only against scoring forward_coarse directly, and their place in the store, the tables and Figs. 5-6."""
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ import pandas as pd
 import pytest
 import torch
 
-from metacomp_lite import online
-from metacomp_lite import references as REF
-from metacomp_lite import report as R
-from metacomp_lite.metrics import depth_metrics
+from metacomp_lite.method import online
+from metacomp_lite.study import reference_fills as REF
+from metacomp_lite.reporting import report_writer as R
+from metacomp_lite.method.metrics import depth_metrics
 
 from fixtures import ListSequence
 from conftest import TINY_MODEL
@@ -175,7 +175,7 @@ def test_evaluate_reference_frames_options_and_files(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_model():
-    from metacomp_lite.model import build_model
+    from metacomp_lite.method.model import build_model
 
     torch.manual_seed(0)
     return build_model(**TINY_MODEL, use_coarse=True).eval()
@@ -220,7 +220,7 @@ def test_coarsenet_only_under_oa_scores_the_coarse_map_before_each_update(tiny_m
     for i in (0, 1):
         assert rows[i]["rmse"] == pytest.approx(_direct_coarse_rmse(tiny_model, vids[0][i])["rmse"], rel=1e-6)
     with pytest.raises(ValueError, match="no CoarseNet"):
-        from metacomp_lite.model import build_model
+        from metacomp_lite.method.model import build_model
 
         online.adapt_online(build_model(**TINY_MODEL, use_coarse=False), vids[0], "none", output="coarse")
 
@@ -252,7 +252,7 @@ def test_evaluate_cells_stores_a_fill_as_the_tool_scores_it(tmp_path):
     from fixtures import write_kitti_tree
 
     from metacomp_lite import experiments as X
-    from metacomp_lite.data import load_sequences
+    from metacomp_lite.method.data import load_sequences
 
     write_kitti_tree(tmp_path / "kitti", drives={"2011_09_26_drive_0001_sync": range(5, 9)}, size=(24, 40))
     ctx = X.context("smoke", tmp_path / "out", roots={"kitti": tmp_path / "kitti"}, progress=False)
@@ -278,7 +278,7 @@ def _row(label, rmse, *, source="vkitti2", target="kitti", train_density=0.05, t
 
 
 def _table_1_store(extra=()):
-    from metacomp_lite import paper_numbers as P
+    from metacomp_lite.reporting import paper_numbers as P
 
     rows = [_row(lab, 3000.0 - 100 * i) for i, lab in enumerate(P.TABLE_1_ROWS)]  # DML+OA lowest
     rows += [_row("nearest", 500.0, source="none", train_density=math.nan),
@@ -316,7 +316,7 @@ def test_tables_show_reference_rows_below_the_paper_rows_without_ranking_them():
 
 
 def test_table_5_reference_rows_mean_and_std_over_conditions():
-    from metacomp_lite import paper_numbers as P
+    from metacomp_lite.reporting import paper_numbers as P
 
     conds = list(P.CONDITIONS)
     vals = {c: 1000.0 + 10 * i for i, c in enumerate(conds)}
@@ -334,7 +334,7 @@ def test_table_5_reference_rows_mean_and_std_over_conditions():
 
 
 def test_figures_5_and_6_draw_the_references_as_horizontal_lines(tmp_path):
-    from metacomp_lite import figures as F
+    from metacomp_lite.reporting import paper_figures as F
 
     def frames(values):
         return pd.DataFrame({"video": ["s"] * len(values), "index": range(len(values)), "rmse": values})

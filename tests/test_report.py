@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from metacomp_lite import paper_numbers as P
-from metacomp_lite import report as R
+from metacomp_lite.reporting import paper_numbers as P
+from metacomp_lite.reporting import report_writer as R
 
 # the store's columns (metacomp_lite.experiments.STORE_COLUMNS), written out so this test does not import the
 # training stack
@@ -406,8 +406,8 @@ def test_a_lead_within_the_noise_floor_of_the_null_row_is_a_tie():
     to L_f+OA are +3, -3, +1.5 mm: its t interval over the seeds admits 8.3 mm, and claim 4 becomes a tie decided by
     the noise floor. Comparisons within one model (X+OA against X) keep no floor."""
     from scipy import stats
-    from metacomp_lite import tables as TB
-    from metacomp_lite.paper_claims import noise_floors
+    from metacomp_lite.reporting import paper_tables as TB
+    from metacomp_lite.reporting.paper_claims import noise_floors
 
     rows = [row(lab, v, seed=s) for s in range(3) for lab, v in {**T1, "DML": 1484.0, "DML+OA": 1478.0}.items()]
     c = R.claims(store(rows), real=False)
@@ -430,7 +430,7 @@ def test_a_lead_within_the_noise_floor_of_the_null_row_is_a_tie():
 
 
 def test_the_noise_floor_and_the_power_of_the_design_are_written_beside_the_claims(tmp_path):
-    from metacomp_lite import tables as TB
+    from metacomp_lite.reporting import paper_tables as TB
 
     rows = [row(lab, v, seed=s) for s in range(3) for lab, v in {**T1, "DML+OA": 1460.0}.items()]
     for s, off in enumerate((3.0, -3.0, 1.5)):
@@ -453,7 +453,7 @@ def test_the_noise_floor_and_the_power_of_the_design_are_written_beside_the_clai
 
 
 def test_the_rerun_check_counts_changed_verdicts_and_cell_moves():
-    from metacomp_lite.rerun import compare_runs
+    from metacomp_lite.reporting.rerun_verdicts import compare_runs
 
     base = _full_store_rows()
     same = compare_runs(store(base), store(base))

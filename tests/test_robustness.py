@@ -43,13 +43,13 @@ import pandas as pd
 import pytest
 import torch
 
-from metacomp_lite import atomic, checkpoint, online
-from metacomp_lite import train as train_mod
-from metacomp_lite.data import BadFileError, TripletDataset, load_sequences
-from metacomp_lite.losses import loss_c, loss_f, loss_fc
-from metacomp_lite.meta import bml_step, dml_step
-from metacomp_lite.model import build_model
-from metacomp_lite.online import adapt_online
+from metacomp_lite.method import atomic, checkpoint, online
+from metacomp_lite.method import train as train_mod
+from metacomp_lite.method.data import BadFileError, TripletDataset, load_sequences
+from metacomp_lite.method.losses import loss_c, loss_f, loss_fc
+from metacomp_lite.method.meta import bml_step, dml_step
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.online import adapt_online
 
 from fixtures import ListSequence
 from conftest import TINY_MODEL
@@ -58,8 +58,8 @@ try:
     from fixtures import (truncate_file, write_kitti_selection, write_kitti_tree, write_png16, write_vkitti2_tree,
                           write_void_tree)
 except ImportError:  # tests/ collected as a package
-    from tests.fixtures import (truncate_file, write_kitti_selection, write_kitti_tree, write_png16,
-                                write_vkitti2_tree, write_void_tree)
+    from tests.fixtures import (truncate_file, write_kitti_selection, write_kitti_tree, write_png16, write_vkitti2_tree,
+                                write_void_tree)
 
 REPO = Path(__file__).resolve().parents[1]
 DRIVE = "2011_09_26_drive_0001_sync"
@@ -527,7 +527,7 @@ def _tiny_module():
 _CHILD = textwrap.dedent("""
     import os, signal, sys
     import torch
-    from metacomp_lite import atomic, checkpoint
+    from metacomp_lite.method import atomic, checkpoint
     run, where = sys.argv[1], sys.argv[2]
     torch.manual_seed(0)
     m = torch.nn.Linear(3, 2)
@@ -657,7 +657,7 @@ def test_kill_9_in_the_middle_of_a_result_write_keeps_the_old_file(tmp_path):
     target = tmp_path / "summary.json"
     script = textwrap.dedent(f"""
         import os, signal
-        from metacomp_lite import atomic
+        from metacomp_lite.method import atomic
         atomic.write_json({str(target)!r}, {{"rmse": 1.0}})
         with atomic.atomic_path({str(target)!r}) as tmp:
             tmp.write_text('{{"rmse": 2.0, "vid')  # half of the new content
@@ -748,7 +748,7 @@ def _pipeline(out: Path) -> tuple[pd.DataFrame, dict[str, torch.Tensor]]:
     """Smoke kitti data -> 2 steps of L_f training (TINY_MODEL) -> DML online evaluation on the val videos."""
     from data_prep.worlds import generate_all
 
-    from metacomp_lite.profiles import get_profile
+    from metacomp_lite.study.profiles import get_profile
 
     generate_all(out / "data", {"kitti": get_profile("smoke")["data"]["kitti"]}, seed=0)
     run = train_mod.train(method="lf", data={"kind": "kitti", "root": str(out / "data" / "kitti"),
@@ -808,7 +808,8 @@ def test_a_cell_timeout_is_reported_with_the_notebook_and_the_cell(tmp_path, mon
     """Not an error inside a cell (papermill's usual path) but a timeout: still names the notebook and the cell."""
     import nbformat
 
-    from metacomp_lite import pipeline
+    from metacomp_lite import reproduce as pipeline
+    from metacomp_lite.study import run_specs
 
     nb = nbformat.v4.new_notebook()
     nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
@@ -817,7 +818,7 @@ def test_a_cell_timeout_is_reported_with_the_notebook_and_the_cell(tmp_path, mon
     nb.cells = [params, nbformat.v4.new_code_cell("x = 1"), nbformat.v4.new_code_cell("import time\ntime.sleep(60)"),
                 nbformat.v4.new_code_cell("y = 2")]
     nbformat.write(nb, tmp_path / "99_sleeps.ipynb")
-    monkeypatch.setattr(pipeline, "NOTEBOOK_DIR", tmp_path)
+    monkeypatch.setattr(run_specs, "NOTEBOOK_DIR", tmp_path)
     with pytest.raises(pipeline.NotebookFailed, match=r"99_sleeps failed in cell \d+ .*import time.*Timeout") as err:
         pipeline.run_notebook("99_sleeps", out_dir=tmp_path / "out", parameters={}, timeout=3)
     executed = json.loads(err.value.executed.read_text())
@@ -837,7 +838,7 @@ def test_a_cut_off_loss_row_is_dropped_on_resume(tmp_path):
     assert pd.read_csv(run / "losses.csv")["step"].tolist() == [1, 2, 3, 4]
 
 
-# ======================================================================= the command line's bad inputs (issue 15)
+# ======================================================================= the command line's bad inputs
 def _lf_kwargs(root: Path, **extra) -> dict:
     return {**dict(method="lf", data={"kind": "kitti", "root": str(root), "options": {"split": "train"}},
                    model_config={**TINY_MODEL, "use_coarse": False}, steps=4, batch_size=2, lr=LR, seed=0,

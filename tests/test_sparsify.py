@@ -1,4 +1,4 @@
-"""metacomp_lite.sparsify: binomial densities within their confidence intervals, seeding, subsets, ring ids."""
+"""metacomp_lite.method.sparsify: binomial densities within their confidence intervals, seeding, subsets, ring ids."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 import torch
 from scipy.stats import binom
 
-from metacomp_lite.sparsify import (binomial_sparsify, density_of, resample_to_density, ring_ids_from_scan_order,
-                                    ring_subsample)
+from metacomp_lite.method.sparsify import (binomial_sparsify, density_of, resample_to_density, ring_ids_from_scan_order,
+                                           ring_subsample)
 
 
 def _ci(n: int, p: float, level: float = 0.999) -> tuple[int, int]:

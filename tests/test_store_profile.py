@@ -1,4 +1,4 @@
-"""The result store belongs to one profile (issue 15, items 4 and 10).
+"""The result store belongs to one profile.
 
 A notebook's ``OUT_DIR = None`` means ``results/<PROFILE>``; every store row records its profile; writing rows of
 one profile into a store of another is refused, and so is building a table from a store that mixes profiles; a
@@ -16,8 +16,8 @@ import pytest
 import torch
 
 from metacomp_lite import experiments as X
-from metacomp_lite import report as R
-from metacomp_lite import store as ST
+from metacomp_lite.reporting import report_writer as R
+from metacomp_lite.study import result_store as ST
 
 
 @pytest.fixture(autouse=True)

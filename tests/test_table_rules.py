@@ -9,9 +9,9 @@ import pandas as pd
 import pytest
 
 from metacomp_lite import experiments as X
-from metacomp_lite import figures
-from metacomp_lite import report as R
-from metacomp_lite import store as ST
+from metacomp_lite.reporting import paper_figures as figures
+from metacomp_lite.reporting import report_writer as R
+from metacomp_lite.study import result_store as ST
 
 from test_report import COLUMNS, claim, row, table1_rows
 

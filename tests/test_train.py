@@ -13,11 +13,11 @@ import pytest
 import torch
 from torch.utils.data import default_collate
 
-from metacomp_lite import checkpoint
-from metacomp_lite.data import pair_t
-from metacomp_lite.losses import loss_f
-from metacomp_lite.model import build_model
-from metacomp_lite.train import load_trained, load_training_data, train
+from metacomp_lite.method import checkpoint
+from metacomp_lite.method.data import pair_t
+from metacomp_lite.method.losses import loss_f
+from metacomp_lite.method.model import build_model
+from metacomp_lite.method.train import load_trained, load_training_data, train
 
 from conftest import TINY_MODEL
 
@@ -77,7 +77,7 @@ def test_kill_9_during_training_then_resume_is_bit_identical(smoke_worlds, tmp_p
         import os, signal
         import torch
         torch.set_num_threads({torch.get_num_threads()})  # bit-identity on CPU holds for one thread count
-        from metacomp_lite.train import train
+        from metacomp_lite.method.train import train
         def die(step, info):
             if step == 5:
                 os.kill(os.getpid(), signal.SIGKILL)
@@ -125,7 +125,7 @@ def test_pickle_and_foreign_checkpoints_are_refused(tmp_path):
 
 
 def test_cosine_lr_schedule_hits_its_endpoints_and_decreases():
-    from metacomp_lite.train import lr_at
+    from metacomp_lite.method.train import lr_at
 
     total, lr = 300, 1e-3
     assert lr_at(0, total, lr, "cosine") == pytest.approx(lr)

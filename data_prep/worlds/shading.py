@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from metacomp_lite.defaults import CONDITIONS as CONDITION_NAMES  # the six names, defined once
+from metacomp_lite.method.defaults import CONDITIONS as CONDITION_NAMES  # the six names, defined once
 
 
 @dataclass(frozen=True)

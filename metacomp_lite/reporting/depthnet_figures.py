@@ -1,0 +1,143 @@
+"""What DepthNet adds to its CoarseNet map, per target, and what DepthNet's width buys (notebook 02).
+
+- :func:`depthnet_gain` / :func:`figure_depthnet_gain`: from the result store, per target of Tables I, II and V,
+  the RMSE / MAE (mm) of the L_f model's final depth without online adaptation beside the same model's
+  ``CoarseNet only (L_f)`` map, with the ``nearest`` and ``classical`` fills of the same frames as horizontal
+  marks; the gain is ``1 - final / coarse`` (positive: DepthNet improves its input map).
+- :func:`figure_capacity` / :func:`write_capacity_figure`: RMSE on the kitti-like *train* videos against the CPU
+  seconds of training, one line per DepthNet width, from ``curves.csv`` of ``scripts/depthnet_factors.py
+  --curve`` (every kept checkpoint of each width run; the final depth solid, its CoarseNet map dotted, the
+  nearest fill dashed).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+
+from ..method import atomic
+from ..method.defaults import TEST_DENSITY, TRAIN_DENSITY
+from ..study.result_store import ANY, REFERENCE_SOURCE, index_store, select
+
+__all__ = ["GAIN_TARGETS", "depthnet_gain", "figure_depthnet_gain", "figure_capacity", "write_capacity_figure",
+           "CAPACITY_CAPTION"]
+
+#: The targets of :func:`depthnet_gain`: (title, selection of the model cells, conditions averaged over).
+GAIN_TARGETS: tuple[tuple[str, dict[str, Any], tuple[str, ...]], ...] = (
+    ("Table I: kitti-like val", dict(source="vkitti2", target="kitti", train_density=TRAIN_DENSITY,
+                                     test_density=None), ("",)),
+    ("Table I: real KITTI", dict(source="vkitti2", target="kitti_real", train_density=TRAIN_DENSITY,
+                                 test_density=None), ("",)),
+    ("Table II: void -> kitti-like", dict(source="void", target="kitti", train_density=ANY, test_density=None),
+     ("",)),
+    ("Table V: kitti -> vkitti-like Scene01", dict(source="kitti", target="vkitti2", train_density=ANY,
+                                                   test_density=TEST_DENSITY, native_as=TEST_DENSITY),
+     ("clone", "fog", "morning", "overcast", "rain", "sunset")),
+)
+
+CAPACITY_CAPTION = ("RMSE (mm) on the kitti-like train videos (never the reported ones) against the CPU seconds of "
+                    "training (one core), quick L_f run of each DepthNet width (solid: final depth; dotted: its "
+                    "CoarseNet map; dashed: nearest fill). Source: scripts/depthnet_factors.py --curve.")
+
+
+def _mean_over(store: Any, label: str, where: dict[str, Any], conditions: tuple[str, ...],
+               metric: str) -> float:
+    """Mean over seeds of the mean over ``conditions`` (a seed counts only with every condition)."""
+    per_seed: dict[int, list[float]] = {}
+    for c in conditions:
+        for r in select(store, label, **where, condition=c).itertuples(index=False):
+            v = float(getattr(r, metric))
+            if math.isfinite(v):
+                per_seed.setdefault(int(r.seed), []).append(v)
+    full = [float(np.mean(v)) for v in per_seed.values() if len(v) == len(conditions)]
+    return float(np.mean(full)) if full else math.nan
+
+
+def depthnet_gain(store: pd.DataFrame, *, method: str = "L_f") -> pd.DataFrame:
+    """Per target of :data:`GAIN_TARGETS`: final depth of ``method`` (no OA) vs its CoarseNet map and the fills.
+
+    Returns:
+        one row per (target, metric in rmse / mae): ``final``, ``coarse``, ``nearest``, ``classical`` (mm; NaN
+        when not in the store), ``gain_pct`` = 100 (1 - final / coarse) and ``final_over_nearest``.
+    """
+    st = index_store(store)
+    rows = []
+    for title, where, conds in GAIN_TARGETS:
+        fill_where = {**where, "source": REFERENCE_SOURCE, "train_density": ANY}
+        for metric in ("rmse", "mae"):
+            v = {"final": _mean_over(st, method, where, conds, metric),
+                 "coarse": _mean_over(st, f"CoarseNet only ({method})", where, conds, metric),
+                 "nearest": _mean_over(st, "nearest", fill_where, conds, metric),
+                 "classical": _mean_over(st, "classical", fill_where, conds, metric)}
+            rows.append({"target": title, "metric": metric, **v,
+                         "gain_pct": 100 * (1 - v["final"] / v["coarse"]) if v["coarse"] else math.nan,
+                         "final_over_nearest": v["final"] / v["nearest"] if v["nearest"] else math.nan})
+    return pd.DataFrame(rows)
+
+
+def figure_depthnet_gain(gain: pd.DataFrame, *, metrics: tuple[str, ...] = ("rmse", "mae")) -> Figure:
+    """Bars per target: the final depth beside its CoarseNet map; the fills as short horizontal marks."""
+    targets = list(dict.fromkeys(gain["target"]))
+    fig = Figure(figsize=(2.1 * len(targets) + 1.5, 3.2 * len(metrics)), constrained_layout=True)
+    axes = fig.subplots(len(metrics), 1, squeeze=False)[:, 0]
+    x = np.arange(len(targets))
+    for ax, metric in zip(axes, metrics):
+        g = gain[gain["metric"] == metric].set_index("target").reindex(targets)
+        ax.bar(x - 0.2, g["coarse"], 0.4, color="tab:orange", label="CoarseNet only (L_f)")
+        ax.bar(x + 0.2, g["final"], 0.4, color="tab:blue", label="final depth (L_f)")
+        for ref, style in (("nearest", dict(color="0.15", linestyle=":")),
+                           ("classical", dict(color="0.45", linestyle="-."))):
+            for i, v in enumerate(g[ref]):
+                if math.isfinite(v):
+                    ax.hlines(v, i - 0.45, i + 0.45, linewidth=2, label=ref if i == 0 else None, **style)
+        for i, (f, p) in enumerate(zip(g["final"], g["gain_pct"])):
+            if math.isfinite(f) and math.isfinite(p):
+                ax.annotate(f"{p:+.1f} %", (i + 0.2, f), ha="center", va="bottom", fontsize=8)
+        ax.set_xticks(x, [t.replace(": ", ":\n") for t in targets], fontsize=8)
+        ax.set_ylabel(f"{metric.upper()} (mm)")
+        ax.set_title(f"What DepthNet adds to its CoarseNet map, no OA ({metric.upper()}; label: gain vs coarse)")
+        ax.grid(axis="y", alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    return fig
+
+
+def figure_capacity(curves: pd.DataFrame, *, metric: str = "rmse") -> Figure:
+    """``metric`` (mm) against the train CPU seconds, one colour per width (``curves``: the script's curves.csv)."""
+    fig = Figure(figsize=(6.0, 3.8), constrained_layout=True)
+    ax = fig.subplots()
+    for k, (width, grp) in enumerate(curves.sort_values(["width", "step"]).groupby("width", sort=True)):
+        frac = f"1/{round(1 / width)}" if width < 1 else f"{width:g}"
+        ax.plot(grp["train_cpu_s"], grp[f"{metric}_final"], color=f"C{k}", marker="o", label=f"width {frac}: final")
+        ax.plot(grp["train_cpu_s"], grp[f"{metric}_coarse"], color=f"C{k}", linestyle=":", marker=".",
+                label=f"width {frac}: CoarseNet only")
+    near = curves.get(f"{metric}_nearest")
+    if near is not None and len(near):
+        ax.axhline(float(near.iloc[0]), color="0.15", linestyle="--", label="nearest fill")
+    ax.set_xlim(left=0)
+    ax.set_xlabel("training CPU seconds (one core)")
+    ax.set_ylabel(f"{metric.upper()} (mm), kitti-like train videos")
+    ax.set_title("DepthNet capacity: error against training compute")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def write_capacity_figure(curves_csv: str | os.PathLike, figures_dir: str | os.PathLike,
+                          name: str = "figure_capacity") -> list[Path]:
+    """Write ``name.png`` / ``.pdf`` (:func:`figure_capacity`) and ``name.csv`` (the curve, with its provenance
+    as a first comment line) into ``figures_dir``."""
+    from .paper_figures import save_figure  # noqa: PLC0415
+
+    curves = pd.read_csv(curves_csv, comment="#")
+    out = Path(figures_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = save_figure(figure_capacity(curves), out / name, dpi=130)
+    path = out / f"{name}.csv"
+    atomic.write_text(path, f"# {CAPACITY_CAPTION}\n" + curves.to_csv(index=False))
+    return [*paths, path]

@@ -1,0 +1,211 @@
+"""Run the notebooks in order through papermill: the main job (``make reproduce``) and the smoke tests.
+
+The notebooks are committed twice: ``notebooks/NN_name.py`` (jupytext py:percent, the reviewed source) and
+``notebooks/NN_name.ipynb`` (the same cells, no outputs; regenerate with ``make notebooks``). Executed copies
+go to ``OUT/notebooks/NN_name.ipynb`` beside the results (never onto the source: that is refused), and
+:func:`reproduce` also writes each finished one, cleaned and capped at 5 MiB in all
+(:mod:`metacomp_lite.reporting.notebook_export`), to ``FIGURES/notebooks/`` for readers. A notebook that fails leaves its executed copy with
+the traceback there, and :class:`NotebookFailed` names the notebook, the cell (index, ``In [n]``, first source
+line) and the error; :func:`reproduce` prints that to stderr, records it in ``OUT/reproduce.json`` and re-raises,
+so ``metacomp reproduce`` / ``make reproduce`` exit non-zero. A kernel that dies or a cell that times out is
+reported the same way (the cell then comes from the executed copy's papermill status).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from .method import atomic
+from .study import run_specs
+#: the readers' cleaned copies of a run's executed notebooks, inside its results folder (OUT/notebooks holds the
+#: full executed copies); never committed: the repository keeps notebooks without outputs
+EXPORT_SUBDIR = "notebooks_clean"
+NOTEBOOKS = [
+    "01_data_preparation",
+    "02_baseline_training",
+    "03_bml_meta_training",
+    "04_dml_meta_training",
+    "05_online_adaptation",
+    "06_domain_gap_void",
+    "07_sparsity",
+    "08_appearance",
+    "09_paper_tables_and_figures",
+]
+#: notebooks outside ``make reproduce`` (their cost is in the README): ``make meta-budget`` runs 10 after the main job,
+#: then 09 again so that the README shows its figure
+EXTRA_NOTEBOOKS = ["10_meta_budget"]
+ALL_NOTEBOOKS = NOTEBOOKS + EXTRA_NOTEBOOKS
+
+
+class NotebookFailed(RuntimeError):
+    """A notebook raised.
+
+    Attributes:
+        notebook: the notebook stem, e.g. ``"02_baseline_training"``.
+        cell: index of the failing cell in papermill's notebook (parameters injected), or None when unknown.
+        executed: path of the executed copy that holds the traceback.
+        error: ``"ExceptionName: message"`` of the error raised in the notebook.
+    """
+
+    def __init__(self, message: str, *, notebook: str = "", cell: int | None = None,
+                 executed: Path | None = None, error: str = "") -> None:
+        super().__init__(message)
+        self.notebook, self.cell, self.executed, self.error = notebook, cell, executed, error
+
+
+def _first_line(source: Any) -> str:
+    text = "".join(source) if isinstance(source, list) else str(source or "")
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip() and not ln.strip().startswith("#")]
+    line = lines[0] if lines else ""
+    return line if len(line) <= 80 else line[:77] + "..."
+
+
+def _failed_cell_of(executed: Path) -> tuple[int | None, Any, str]:
+    """(index, execution count, first source line) of the cell where execution stopped, from the executed copy.
+
+    The cell papermill marks failed; else (a timeout or a dead kernel, after which papermill marks every cell
+    "completed") the last cell that was started (``metadata.papermill.start_time``).
+    """
+    try:
+        cells = json.loads(executed.read_text(encoding="utf-8")).get("cells", [])
+    except (OSError, ValueError):
+        return None, None, ""
+    meta = [c.get("metadata", {}).get("papermill", {}) for c in cells]
+    failed = [i for i, m in enumerate(meta) if m.get("exception") or m.get("status") == "failed"]
+    started = [i for i, m in enumerate(meta) if m.get("start_time")]
+    index = failed[0] if failed else (started[-1] if started else None)
+    if index is None:
+        return None, None, ""
+    return index, cells[index].get("execution_count"), _first_line(cells[index].get("source"))
+
+
+def run_notebook(name: str, *, out_dir: str | os.PathLike, parameters: dict[str, Any],
+                 executed_dir: str | os.PathLike | None = None, timeout: int | None = None,
+                 progress: bool = False) -> Path:
+    """Execute ``notebooks/<name>.ipynb`` with papermill and return the executed copy's path.
+
+    Args:
+        name: notebook stem, e.g. ``"02_baseline_training"``.
+        out_dir: the results folder passed to the notebook as ``OUT_DIR`` (absolute path).
+        parameters: values for the notebook's ``parameters`` cell (unknown names are injected anyway).
+        executed_dir: where the executed copy goes (default ``out_dir/notebooks``).
+        timeout: per-cell timeout in seconds (None: no limit).
+        progress: papermill's per-cell progress bar.
+    Raises:
+        NotebookFailed: naming the notebook, the cell number and the error; the executed copy holds the traceback.
+    """
+    import papermill as pm
+    from papermill.exceptions import PapermillExecutionError
+
+    src = run_specs.NOTEBOOK_DIR / f"{name}.ipynb"
+    if not src.exists():
+        raise FileNotFoundError(f"{src}: notebook missing (run `make notebooks` to build it from {name}.py)")
+    out_dir = Path(out_dir).resolve()
+    dest_dir = Path(executed_dir) if executed_dir is not None else out_dir / "notebooks"
+    dest_dir.mkdir(parents=True, exist_ok=True)
+    dest = dest_dir / f"{name}.ipynb"
+    if dest.resolve() == src.resolve():
+        raise ValueError(f"{dest}: the executed copy would overwrite the source notebook, which stays without "
+                         "outputs; pass another out_dir or executed_dir")
+    params = {"OUT_DIR": str(out_dir), **parameters}
+    try:
+        pm.execute_notebook(str(src), str(dest), parameters=params, kernel_name="python3", cwd=str(run_specs.REPO_ROOT),
+                            progress_bar=progress, execution_timeout=timeout, start_timeout=120)
+    except PapermillExecutionError as err:
+        error = f"{err.ename}: {err.evalue}"
+        raise NotebookFailed(f"notebook {name} failed in cell {err.cell_index} (In [{err.exec_count}]: "
+                             f"{_first_line(err.source)!r}): {error}\n  executed copy with the traceback: {dest}",
+                             notebook=name, cell=err.cell_index, executed=dest, error=error) from None
+    except Exception as err:  # a dead kernel, a cell timeout, a kernel that never started
+        index, count, first = _failed_cell_of(dest)
+        where = f"in cell {index} (In [{count}]: {first!r})" if index is not None else "before any cell ran"
+        error = f"{type(err).__name__}: {err}"
+        raise NotebookFailed(f"notebook {name} failed {where}: {error}\n  executed copy: {dest}",
+                             notebook=name, cell=index, executed=dest, error=error) from err
+    return dest
+
+
+def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = None,
+              figures_dir: str | os.PathLike = "paper_figures", device: str = "auto", seed: int | None = None,
+              notebooks: list[str] | None = None, roots: dict[str, str | None] | None = None,
+              export_dir: str | os.PathLike | None = None, export: bool = True) -> dict[str, Any]:
+    """All notebooks in order at ``profile``; a progress line per notebook; timings in ``OUT/reproduce.json``.
+
+    Args:
+        profile: ``smoke``, ``quick`` (default main job), ``full`` or ``paper``.
+        out_dir: results folder (data, runs, store, executed notebooks). None: ``results/<profile>``.
+        figures_dir: where notebook 09 writes the tables and figures (the committed ``paper_figures/``).
+        device: ``auto`` / ``cpu`` / ``cuda``.
+        seed: first seed (the profile lists the seeds of the multi-seed tables).
+        notebooks: a subset of :data:`NOTEBOOKS` (default all, in order).
+        roots: real dataset roots replacing the stand-ins (``vkitti2``, ``kitti``, ``void``, ``kitti_real``).
+        export_dir: where each finished notebook's cleaned copy goes, for readers (default ``OUT/notebooks_clean``,
+            beside the results: the repository commits no notebook with outputs; None with ``export=False``). All copies there stay within
+            :data:`~metacomp_lite.reporting.notebook_export.MAX_TOTAL_BYTES`: a copy that would pass the cap is not written, a
+            ``warning:`` line on stderr names it and ``OUT/reproduce.json`` records it under ``export_errors``.
+        export: write those copies at all.
+    """
+    out = Path(out_dir if out_dir is not None else Path("results") / profile).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    names = notebooks or NOTEBOOKS
+    params: dict[str, Any] = {"PROFILE": profile, "DEVICE": device, "FIGURES_DIR": str(Path(figures_dir).resolve())}
+    if seed is not None:
+        params["SEED"] = seed
+    for key, value in (roots or {}).items():
+        if value is not None:
+            params[f"{key.upper()}_ROOT"] = str(value)
+    timings: dict[str, float] = {}
+    exports: dict[str, Any] = {"dir": None, "notebooks": [], "bytes": 0, "errors": {}}
+    if export:
+        exports["dir"] = str(Path(export_dir if export_dir is not None else out / EXPORT_SUBDIR).resolve())
+    t_all = time.perf_counter()
+    for i, name in enumerate(names, 1):
+        t0 = time.perf_counter()
+        print(f"[{i}/{len(names)}] {name} ...", flush=True)
+        try:
+            executed = run_notebook(name, out_dir=out, parameters=params)
+        except NotebookFailed as err:
+            hint = ""
+            if name != NOTEBOOKS[0] and not (out / "data" / "manifest.json").exists():
+                hint = (f"\n  hint: {out / 'data' / 'manifest.json'} is missing: run {NOTEBOOKS[0]} first for this "
+                        "results folder (`make reproduce` runs all notebooks in order)")
+            print(f"[{i}/{len(names)}] {name} FAILED after {time.perf_counter() - t0:.0f} s\n{err}{hint}",
+                  file=sys.stderr, flush=True)
+            atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "failed": name,
+                                                       "cell": err.cell, "executed": err.executed,
+                                                       "error": str(err)})
+            raise
+        timings[name] = round(time.perf_counter() - t0, 1)
+        if exports["dir"]:
+            _export(executed, exports)
+        # written after every notebook, so that notebook 09 (and a killed run) sees the timings so far
+        atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "running": True,
+                                                   "total_seconds": round(time.perf_counter() - t_all, 1),
+                                                   "exported_notebooks": exports})
+        print(f"[{i}/{len(names)}] {name} done in {timings[name]:.0f} s "
+              f"(total {time.perf_counter() - t_all:.0f} s)", flush=True)
+    summary = {"profile": profile, "seconds": timings, "total_seconds": round(time.perf_counter() - t_all, 1),
+               "exported_notebooks": exports}
+    atomic.write_json(out / "reproduce.json", summary)
+    return summary
+
+
+def _export(executed: Path, exports: dict[str, Any]) -> None:
+    """Export one finished notebook for readers (:func:`metacomp_lite.reporting.notebook_export.export_notebook`); a copy
+    over the size cap is reported (stderr, ``exports["errors"]``), not written, and the run goes on."""
+    from .reporting import notebook_export as NE  # noqa: PLC0415
+
+    try:
+        dest = NE.export_notebook(executed, exports["dir"], max_total_bytes=NE.MAX_TOTAL_BYTES,
+                                  max_image_bytes=NE.MAX_IMAGE_BYTES)
+    except NE.ExportTooLarge as err:
+        print(f"warning: {err}", file=sys.stderr, flush=True)
+        exports["errors"][executed.stem] = str(err)
+    else:
+        exports["notebooks"].append(dest.name)
+    exports["bytes"] = NE.folder_bytes(exports["dir"])

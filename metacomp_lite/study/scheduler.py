@@ -1,0 +1,238 @@
+"""The process-pool scheduler of the grid: train the missing runs, evaluate the missing cells, store the rows.
+
+Training runs are resumed or skipped by :func:`metacomp_lite.method.train.train`; an evaluation appends one row to the
+result store (:mod:`metacomp_lite.study.result_store`) with its per-frame table in ``OUT/store/frames/<key>.csv``. Re-running a
+notebook therefore skips every finished cell, and a killed run continues where it stopped. With
+``profile["workers"] > 1`` the jobs go to a pool of spawned worker processes; the store is written by the calling
+process only.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ..method import atomic
+from ..method.data import load_sequences
+from ..method.defaults import TRAIN_DENSITY
+from ..method.evaluation_io import frames_per_second
+from ..method.online import evaluate
+from ..method.runs import load_trained
+from .run_specs import Context, cell_spec, require_data, run_spec
+from .result_store import check_store_profile, nan_if_none, profile_name, read_store, save_predictions, write_store
+from ..method.train import train
+
+
+def _is_done(out_dir: str) -> bool:
+    return (Path(out_dir) / "final.json").exists()
+
+
+def _train_job(kwargs: dict[str, Any], threads: int | None) -> str:
+    """One training run (in this process or a worker); returns its folder."""
+    import torch  # noqa: PLC0415
+
+    if threads:
+        torch.set_num_threads(threads)
+    return str(train(progress=False, **kwargs))
+
+
+def _train_jobs(specs: list[dict[str, Any]]) -> dict[str, tuple[dict[str, Any], str | None]]:
+    """Unfinished runs of ``specs`` (and the unfinished L_f runs they start from): {out_dir: (kwargs, dependency)}."""
+    jobs: dict[str, tuple[dict[str, Any], str | None]] = {}
+    for spec in specs:
+        init = spec["init"]
+        if init is not None and not _is_done(init["out_dir"]):
+            jobs[init["out_dir"]] = (init["kwargs"], None)
+        if not _is_done(spec["out_dir"]):
+            dep = init["out_dir"] if init is not None and init["out_dir"] in jobs else None
+            jobs[spec["out_dir"]] = (spec["kwargs"], dep)
+    return jobs
+
+
+def train_models(ctx: Context, specs: list[dict[str, Any]]) -> list[Path]:
+    """Train every run of ``specs`` that is not finished (and the L_f runs they start from).
+
+    With ``profile["workers"] > 1`` the runs go to a pool of worker processes with ``profile["threads"]`` torch
+    threads each (small CPU convolutions scale badly with threads: two single-threaded runs side by side beat one
+    two-threaded run); a meta-run starts as soon as the L_f run it warm-starts from is done. Runs are
+    independent and deterministic, so the result does not depend on the number of workers.
+    """
+    _schedule(ctx, _train_jobs(specs), {})
+    return [Path(s["out_dir"]) for s in specs]
+
+
+def train_named(ctx: Context, named: dict[str, dict[str, Any]]) -> dict[str, Path]:
+    """Train several grid models side by side: {label: run_spec keywords} -> {label: run folder}."""
+    specs = {label: run_spec(ctx, **kw) for label, kw in named.items()}
+    train_models(ctx, list(specs.values()))
+    return {label: Path(spec["out_dir"]) for label, spec in specs.items()}
+
+
+def train_model(ctx: Context, *, method: str, use_coarse: bool = True, source: str = "vkitti2",
+                train_density: float | None = TRAIN_DENSITY, seed: int = 0) -> Path:
+    """Train (or find finished, or resume) one model of the grid; returns its run folder."""
+    spec = run_spec(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
+    return train_models(ctx, [spec])[0]
+
+
+_POOLS: dict[int, Any] = {}
+
+
+def _pool(workers: int) -> Any:
+    """A pool of ``workers`` spawned processes, kept for the life of this process (one torch import each)."""
+    if workers not in _POOLS:
+        import atexit  # noqa: PLC0415
+        import multiprocessing as mp  # noqa: PLC0415
+        from concurrent.futures import ProcessPoolExecutor  # noqa: PLC0415
+
+        _POOLS[workers] = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
+        atexit.register(_POOLS[workers].shutdown, wait=False, cancel_futures=True)
+    return _POOLS[workers]
+
+
+def _schedule(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | None]],
+              eval_jobs: dict[str, tuple[dict[str, Any], str]]) -> dict[str, dict[str, Any]]:
+    """Run training jobs {out_dir: (kwargs, dependency)} and evaluation jobs {key: (cell, run out_dir)}.
+
+    A job starts once the training run it depends on is finished. Returns {key: store row} of the evaluations.
+    With one worker everything runs in this process, in dependency order.
+    """
+    threads = ctx.profile.get("threads")
+    total = len(train_jobs) + len(eval_jobs)
+    if total == 0:
+        return {}
+    try:
+        return _run_jobs(ctx, train_jobs, eval_jobs, threads, total)
+    except FileNotFoundError as err:  # a generated world that is not there yet: say how to make it
+        require_data(ctx, [kw["data"]["root"] for kw, _ in train_jobs.values() if isinstance(kw.get("data"), dict)]
+                     + [cell["data"]["root"] for cell, _ in eval_jobs.values()], cause=err)
+        raise
+
+
+def _run_jobs(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | None]],
+              eval_jobs: dict[str, tuple[dict[str, Any], str]], threads: int | None, total: int
+              ) -> dict[str, dict[str, Any]]:
+    from tqdm.auto import tqdm  # noqa: PLC0415
+
+    bar = tqdm(total=total, desc=f"{len(train_jobs)} training run(s), {len(eval_jobs)} evaluation(s)",
+               disable=not ctx.progress, leave=False)
+    rows: dict[str, dict[str, Any]] = {}
+    workers = min(int(ctx.profile.get("workers", 1)), total)
+    try:
+        if workers <= 1:
+            order = sorted(train_jobs, key=lambda k: train_jobs[k][1] is not None)  # L_f runs before meta-runs
+            for out_dir in order:
+                _train_job(train_jobs[out_dir][0], threads)
+                bar.update(1)
+            for key, (cell, _) in eval_jobs.items():
+                rows[key] = _eval_job(cell, str(ctx.out), ctx.device, threads)
+                bar.update(1)
+            return rows
+        from concurrent.futures import FIRST_COMPLETED, wait  # noqa: PLC0415
+
+        pool = _pool(workers)
+        waiting_train, waiting_eval = dict(train_jobs), dict(eval_jobs)
+        running: dict[Any, tuple[str, str]] = {}
+
+        def pending(run: str | None) -> bool:
+            return run is not None and (run in waiting_train or ("train", run) in running.values())
+
+        def submit_ready() -> None:
+            for out_dir, (kwargs, dep) in list(waiting_train.items()):
+                if not pending(dep):
+                    running[pool.submit(_train_job, kwargs, threads)] = ("train", out_dir)
+                    del waiting_train[out_dir]
+            for key, (cell, run) in list(waiting_eval.items()):
+                if not pending(run):
+                    running[pool.submit(_eval_job, cell, str(ctx.out), ctx.device, threads)] = ("eval", key)
+                    del waiting_eval[key]
+
+        submit_ready()
+        while running:
+            done, _ = wait(list(running), return_when=FIRST_COMPLETED)
+            for fut in done:
+                kind, name = running.pop(fut)
+                result = fut.result()  # re-raises a worker's error; finished runs and cells stay cached
+                if kind == "eval":
+                    rows[name] = result
+                bar.update(1)
+            submit_ready()
+        return rows
+    finally:
+        bar.close()
+
+
+def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) -> dict[str, Any]:
+    """Run the evaluation tool for one cell (in this process or a worker); writes its per-frame table."""
+    import torch  # noqa: PLC0415
+
+    if threads:
+        torch.set_num_threads(threads)
+    t0 = time.perf_counter()
+    data, online = cell["data"], cell["online"]
+    seqs = load_sequences(data["kind"], data["root"], **data["options"])
+    if cell.get("reference"):  # a fill: no model, the same frames, scoring and averaging
+        from .reference_fills import evaluate_reference  # noqa: PLC0415
+
+        res = evaluate_reference(seqs, cell["reference"], preset=cell["preset"], max_frames=online.get("max_frames"),
+                                 keep_frames=cell["keep_frames"])
+    else:
+        model = load_trained(cell["run"]["out_dir"], device=device)
+        extra = {"reset_ratio": online["reset_ratio"]} if online.get("reset_ratio") is not None else {}
+        res = evaluate(model, seqs, mode=cell["mode"], lr=online["lr"],
+                       steps_per_frame=online.get("steps_per_frame", 1), preset=cell["preset"],
+                       max_frames=online.get("max_frames"), device=device, keep_frames=cell["keep_frames"],
+                       output=cell.get("output", "depth"), **extra)
+    out_dir = Path(out)
+    frames_csv = out_dir / "store" / "frames" / f"{cell['key']}.csv"
+    frames_csv.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(frames_csv, res["frames"].to_csv(index=False))
+    if cell["keep_frames"]:
+        save_predictions(out_dir, cell["key"], res["predictions"])
+    per_video = {str(r["video"]): {m: nan_if_none(r[m]) for m in ("mae", "rmse", "imae", "irmse")}
+                 for r in res["videos"].to_dict("records")}
+    return {**cell["row"], **{m: res["overall"][m] for m in ("mae", "rmse", "imae", "irmse")},
+            "n_videos": len(seqs), "n_frames": int(len(res["frames"])), "skipped": res["skipped"],
+            "per_video": json.dumps(per_video, sort_keys=True, allow_nan=True),
+            "frames_csv": os.path.relpath(frames_csv, out_dir),
+            "run_dir": os.path.relpath(cell["run"]["out_dir"], out_dir) if cell["run"] else "",
+            "seconds": round(time.perf_counter() - t0, 3), "fps": frames_per_second(res["frames"])}
+
+
+def _cached(ctx: Context, store: pd.DataFrame, cell: dict[str, Any]) -> dict[str, Any] | None:
+    hit = store[store["key"] == cell["key"]]
+    if not len(hit) or not (ctx.out / "store" / "frames" / f"{cell['key']}.csv").exists():
+        return None
+    if cell["keep_frames"] and not (ctx.out / "store" / "predictions" / f"{cell['key']}.safetensors").exists():
+        return None
+    return hit.iloc[-1].to_dict()
+
+
+def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
+    """Evaluate many cells: train the missing models, run the missing evaluations, store the rows.
+
+    Finished cells are read back from the store; an evaluation starts as soon as its model is trained; the store is
+    written by this process only (workers return their rows), atomically once the batch is done.
+    """
+    specs = [cell_spec(ctx, **c) for c in cells]
+    store = read_store(ctx)
+    check_store_profile(ctx, store)  # before any training: a store of another profile is refused at once
+    todo = {s["key"]: s for s in specs if _cached(ctx, store, s) is None}
+    rows = _schedule(ctx, _train_jobs([s["run"] for s in specs if s["run"] is not None]),
+                     {key: (s, s["run"]["out_dir"] if s["run"] else None) for key, s in todo.items()})
+    if rows:
+        rows = {key: {**row, "profile": profile_name(ctx)} for key, row in rows.items()}
+        store = read_store(ctx)
+        store = pd.concat([store[~store["key"].isin(rows)], pd.DataFrame(list(rows.values()))], ignore_index=True)
+        write_store(ctx, store)
+    return pd.DataFrame([_cached(ctx, store, s) for s in specs])
+
+
+def evaluate_cell(ctx: Context, **cell: Any) -> dict[str, Any]:
+    """One cell of a table (see :func:`cell_spec` for the keywords): train (cached), evaluate (cached), store."""
+    return evaluate_cells(ctx, [cell]).iloc[0].to_dict()
