@@ -49,5 +49,16 @@ cells[["label", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
 t2 = X.report.table_2(X.read_store(ctx))
 t2.display
 
+# %% [markdown]
+# The same models frame by frame, as Fig. 5 shows Table I: RMSE against the adaptation step on the longest kitti-like
+# video, each method without OA (dashed) and with OA (solid), beside the fills and the method's own CoarseNet map.
+# Where the paper's void-pretrained L_f starts far above its +OA row (9984 vs 2889 mm), a curve that falls over the
+# first frames is the domain gap being repaired; flat curves mean there was little gap to repair.
+
 # %%
-X.views.save_outputs(ctx, "06_domain_gap_void", tables={"table_2": t2.numeric, "cells": cells})
+fig_table_2 = X.views.figure_table_2(ctx, seed=SEEDS[0])
+
+# %%
+X.views.save_outputs(ctx, "06_domain_gap_void", figures={"table_2_curves": fig_table_2},
+                     tables={"table_2": t2.numeric, "cells": cells})
+X.views.save_paper_figure(fig_table_2, FIGURES_DIR, "figure_table_2")

@@ -53,6 +53,14 @@ t3.display
 t4 = X.report.table_4(X.read_store(ctx))
 t4.display
 
+# %% [markdown]
+# Table III as heat maps of what online adaptation gains, (X - X+OA) / X in % of X's RMSE, over training density x
+# test density: a mismatched test density (off the diagonal) is where the paper's OA helps most.
+
 # %%
-X.views.save_outputs(ctx, "07_sparsity", tables={"table_3": t3.numeric, "table_4": t4.numeric,
-                                                  "cells": cells})
+fig_table_3 = X.views.figure_table_3(t3)
+
+# %%
+X.views.save_outputs(ctx, "07_sparsity", figures={"table_3_gain": fig_table_3},
+                     tables={"table_3": t3.numeric, "table_4": t4.numeric, "cells": cells})
+X.views.save_paper_figure(fig_table_3, FIGURES_DIR, "figure_table_3")

@@ -50,5 +50,14 @@ cells[["label", "condition", "seed", "rmse", "skipped"]]
 t5 = X.report.table_5(X.read_store(ctx))
 t5.display
 
+# %% [markdown]
+# Table V per condition, and beside it the spread across the six conditions (the paper's claim: OA and
+# meta-learning make the error less sensitive to appearance, a smaller standard deviation).
+
 # %%
-X.views.save_outputs(ctx, "08_appearance", tables={"table_5": t5.numeric, "cells": cells})
+fig_table_5 = X.views.figure_table_5(t5)
+
+# %%
+X.views.save_outputs(ctx, "08_appearance", figures={"table_5_conditions": fig_table_5},
+                     tables={"table_5": t5.numeric, "cells": cells})
+X.views.save_paper_figure(fig_table_5, FIGURES_DIR, "figure_table_5")

@@ -307,6 +307,50 @@ def reference_curves_for(ctx: Context, *, target: str = "kitti", seed: int = 0) 
     return reference_frames_from_store(read_store(ctx), ctx.out, target=target, seed=seed)
 
 
+def figure_table_2(ctx: Context, *, seed: int = 0) -> Figure | None:
+    """Notebook 06's figure: the void-pretrained models' RMSE under OA on the longest kitti-like video, with the
+    reference rows (:func:`metacomp_lite.reporting.table_figures.figure_domain_gap`); None when nothing is stored."""
+    from . import paper_figures as F  # noqa: PLC0415
+    from .table_figures import DOMAIN_GAP_METHODS, figure_domain_gap  # noqa: PLC0415
+
+    store = read_store(ctx)
+    labels = [lab for m in DOMAIN_GAP_METHODS for lab in (m, m + "+OA")]
+    frames = F.frames_from_store(store, ctx.out, labels=labels, source="void", train_density=ANY, target="kitti",
+                                 seed=seed)
+    if not frames:
+        return None
+    refs = F.reference_frames_from_store(store, ctx.out, source="void", train_density=ANY, target="kitti", seed=seed,
+                                         labels=("nearest", "classical",
+                                                 *(f"CoarseNet only ({m})" for m in DOMAIN_GAP_METHODS)))
+    return figure_domain_gap(frames, references=refs)
+
+
+def figure_table_3(table: Any) -> Figure:
+    """Notebook 07's figure: Table III's OA gain as heat maps (:func:`~metacomp_lite.reporting.table_figures.
+    figure_sparsity_gain`)."""
+    from .table_figures import figure_sparsity_gain  # noqa: PLC0415
+
+    return figure_sparsity_gain(table)
+
+
+def figure_table_5(table: Any) -> Figure:
+    """Notebook 08's figure: Table V per condition and its spread (:func:`~metacomp_lite.reporting.table_figures.
+    figure_conditions`)."""
+    from .table_figures import figure_conditions  # noqa: PLC0415
+
+    return figure_conditions(table)
+
+
+def save_paper_figure(fig: Figure | None, figures_dir: str | os.PathLike, name: str) -> str | None:
+    """Write ``fig`` as ``figures_dir/name.{png,pdf}`` (the paper_figures README lists it); None writes nothing."""
+    if fig is None:
+        return None
+    out = Path(figures_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.save_figure(fig, out / name)
+    return str(out / name)
+
+
 def _video_by_length(frames: pd.DataFrame, which: str) -> str:
     lengths = frames.groupby("video").size().sort_values()
     return str(lengths.index[0] if which == "short" else lengths.index[-1])
@@ -389,8 +433,9 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
             paths[name] = str(out / name)
             if show:
                 show_figure(fig)
-    from .meta_budget import FIGURE_NAME  # noqa: PLC0415 - written by notebook 10 (make meta-budget), kept if there
-    for kept in (FIGURE_NAME, "figure_capacity"):  # written by notebook 10 / scripts/depthnet_factors.py, if there
+    from .meta_budget import FIGURE_NAME  # noqa: PLC0415
+    # written by notebooks 06-08 and 10 / scripts/depthnet_factors.py, kept if there
+    for kept in ("figure_table_2", "figure_table_3", "figure_table_5", FIGURE_NAME, "figure_capacity"):
         if (out / f"{kept}.png").exists():
             paths[kept] = str(out / kept)
     return paths
@@ -423,6 +468,7 @@ def paper_readme(ctx: Context, figures_dir: str | os.PathLike, *, tables: Any, c
 
 __all__ = ["show_figure", "manifest_table", "show_domains", "show_conditions", "domain_statistics", "density_histograms",
            "plot_loss_curves", "final_losses", "show_predictions", "save_outputs", "curves_for",
-           "reference_curves_for", "figure_5_from",
+           "reference_curves_for", "figure_5_from", "figure_table_2", "figure_table_3", "figure_table_5",
+           "save_paper_figure",
            "figure_6_from", "figure_4_inputs", "paper_figures", "claims_frame", "provenance", "paper_readme",
            "row_label"]

@@ -43,6 +43,7 @@ _METHOD_COLOURS = {"L_f": "tab:blue", "BML": "tab:green", "DML": "tab:red"}
 REFERENCE_LINES = ("nearest", "classical", "CoarseNet only (L_f)", "CoarseNet only (DML)")
 _REFERENCE_STYLE = {"nearest": {"color": "0.15", "linestyle": ":"}, "classical": {"color": "0.45", "linestyle": "-."},
                     "CoarseNet only (L_f)": {"color": _METHOD_COLOURS["L_f"], "linestyle": ":"},
+                    "CoarseNet only (BML)": {"color": _METHOD_COLOURS["BML"], "linestyle": ":"},
                     "CoarseNet only (DML)": {"color": _METHOD_COLOURS["DML"], "linestyle": ":"}}
 
 FIGURE_TEXT = {
@@ -70,6 +71,16 @@ FIGURE_TEXT = {
                           "profile's, 100 %), with the interval over the seeds; the grey band is the noise floor of "
                           "the null row. Below 0: better than the control ([figure_meta_budget.csv]"
                           "(figure_meta_budget.csv)).",
+    "figure_table_2": "Table II as a curve (not in the paper): RMSE (mm) against the adaptation step on the longest "
+                      "kitti-like video, for the void-pretrained L_f, BML and DML, each without OA (thin) and with OA "
+                      "(thick), running means over 10 frames with the raw frames faint; horizontal lines: the nearest "
+                      "and classical fills and the method's CoarseNet map on the same frames (one seed).",
+    "figure_table_3": "Table III as heat maps (not in the paper): the gain of online adaptation, (X - X+OA) / X in % "
+                      "of X's RMSE (positive: OA lowers the error), for each adapted method over training density "
+                      "(rows) x test density (columns); blank: the no-OA cell is not in the store.",
+    "figure_table_5": "Table V per condition (not in the paper): left, RMSE (mm) of each row across the six "
+                      "vkitti-like conditions (reference rows dashed); right, the across-condition standard deviation "
+                      "per row, ours as bars (mm) and the paper's as marks on its own axis.",
     "figure_4": "Qualitative comparison (paper Fig. 4): RGB image and the depth predicted by L_f, L_f+OA, BML+OA "
                 "and DML+OA on the same frames; one colour scale per row (metres).",
     "figure_5": "RMSE (mm) against the adaptation step on a short target video (paper Fig. 5): (a) L_f with and "
