@@ -115,11 +115,16 @@ def cells_table_1(ctx: Context, *, seeds: list[int] | None = None,
     return cells
 
 
-def cells_table_2(ctx: Context, *, seeds: list[int] | None = None, references: bool = True) -> list[dict[str, Any]]:
+def cells_table_2(ctx: Context, *, seeds: list[int] | None = None, references: bool = True,
+                  variants: list[str] | None = None) -> list[dict[str, Any]]:
     """Table II: models pre-trained on the void-like world, adapted on the kitti-like videos (and, with
-    ``references``, the reference rows of :func:`reference_cells`)."""
-    cells = [dict(method=m, use_coarse=c, oa=oa, source="void", train_density=None, target="kitti", seed=seed)
-             for seed in _grid_seeds(ctx, seeds) for m, c, oa in METHOD_ROWS]
+    ``references``, the reference rows of :func:`reference_cells`), then the same rows of every model variant of
+    ``variants`` (None: the profile's ``table_2_variants``; ``linear``: DepthNet's linear output, the block of the
+    table that has a domain gap; docs/decisions.md, "Table II's domain gap with Ma's linear output")."""
+    variants = list(ctx.profile.get("table_2_variants", []) if variants is None else variants)
+    cells = [dict(method=m, use_coarse=c, oa=oa, source="void", train_density=None, target="kitti", seed=seed,
+                  **({"variant": v} if v else {}))
+             for v in [""] + variants for seed in _grid_seeds(ctx, seeds) for m, c, oa in METHOD_ROWS]
     if references:
         cells += reference_cells(seeds=_grid_seeds(ctx, seeds), source="void", train_density=None)
     return cells

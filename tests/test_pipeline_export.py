@@ -133,7 +133,7 @@ def test_reproduce_warns_and_records_a_notebook_over_the_cap(tmp_path, monkeypat
 
 def test_nothing_writes_outputs_into_the_source_notebooks():
     with pytest.raises(ValueError, match="source folder"):
-        NE.export_notebook(pipeline.NOTEBOOK_DIR / f"{pipeline.NOTEBOOKS[0]}.ipynb", pipeline.NOTEBOOK_DIR)
+        NE.export_notebook(run_specs.NOTEBOOK_DIR / f"{pipeline.NOTEBOOKS[0]}.ipynb", run_specs.NOTEBOOK_DIR)
     with pytest.raises(ValueError, match="would overwrite the source notebook"):
-        pipeline.run_notebook(pipeline.NOTEBOOKS[0], out_dir=pipeline.REPO_ROOT, parameters={},
-                              executed_dir=pipeline.NOTEBOOK_DIR)
+        pipeline.run_notebook(pipeline.NOTEBOOKS[0], out_dir=run_specs.REPO_ROOT, parameters={},
+                              executed_dir=run_specs.NOTEBOOK_DIR)

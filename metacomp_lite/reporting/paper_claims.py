@@ -301,6 +301,39 @@ def power_analysis(tables: Mapping[str, Table], *, rows: tuple[str, ...] = POWER
     return pd.DataFrame(recs)
 
 
+#: Table II's claims are decided on the block whose void-pretrained L_f is the most above Table I's L_f (RMSE, no OA,
+#: the same kitti-like videos), if that ratio reaches GAP_MIN: the paper's is 7.2x (9984 / 1382 mm); a block below it
+#: has no domain gap for meta-learning and OA to repair (docs/decisions.md, "Table II's domain gap with Ma's linear
+#: output").
+GAP_MIN = 1.5
+
+
+def domain_gaps(tables: Mapping[str, Table]) -> dict[str, float]:
+    """``{Table II block name: its L_f RMSE / Table I's L_f RMSE}`` (means over seeds, no OA; NaN when missing)."""
+    base = tables["table_1"].value("L_f", "RMSE") if "table_1" in tables else math.nan
+    return {name: tables[name].value("L_f", "RMSE") / base if base and math.isfinite(base) else math.nan
+            for name in ("table_2", "table_2_linear") if name in tables}
+
+
+def table_2_block(tables: Mapping[str, Table]) -> tuple[str, str]:
+    """The Table II block the claims are decided on (:data:`GAP_MIN`) and the sentence that says why."""
+    gaps = domain_gaps(tables)
+    finite = {n: g for n, g in gaps.items() if math.isfinite(g)}
+    if len(finite) < 2 and "table_2_linear" not in tables:
+        return "table_2", ""
+    text = ", ".join(f"{tables[n].title} {g:.2f}x" for n, g in finite.items())
+    best = max(finite, key=finite.get) if finite else "table_2"
+    if finite and finite[best] >= GAP_MIN:
+        return best, (f"decided on {tables[best].title}, the block with a domain gap (its L_f over Table I's L_f, "
+                      f"RMSE: {text}; gap needed >= {GAP_MIN}x, the paper's 7.2x). ")
+    return "table_2", (f"no block of Table II has a domain gap (its L_f over Table I's L_f, RMSE: {text}; < "
+                       f"{GAP_MIN}x, the paper's 7.2x): decided on {tables['table_2'].title}. ")
+
+
+def _noted(note: str, result: tuple[Any, str]) -> tuple[Any, str]:
+    return result[0], note + result[1]
+
+
 def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> list[dict[str, Any]]:
     """The claims of the paper's Sec. IV checked on built tables (see :func:`claims`)."""
     metric_cols = [METRIC_TITLES[m] for m in P.METRICS]
@@ -328,13 +361,14 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> lis
              lambda g: _claim_best(g, P.TABLE_1_ROWS, metric_cols),
              lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, metric_cols, floor=fl)),
         ]
+    t2, gap_note = table_2_block(tables)
     specs += [
-        ("5", "DML+OA has the lowest RMSE in Table II (VOID -> KITTI)", "table_2",
+        ("5", "DML+OA has the lowest RMSE in Table II (VOID -> KITTI)", t2,
          lambda g: _claim_best(g, P.TABLE_2_ROWS, ["RMSE"]),
-         lambda t: _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, ["RMSE"], floor=fl)),
-        ("5b", "DML+OA is lowest in Table II on all four metrics", "table_2",
+         lambda t: _noted(gap_note, _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, ["RMSE"], floor=fl))),
+        ("5b", "DML+OA is lowest in Table II on all four metrics", t2,
          lambda g: _claim_best(g, P.TABLE_2_ROWS, metric_cols),
-         lambda t: _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, metric_cols, floor=fl)),
+         lambda t: _noted(gap_note, _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, metric_cols, floor=fl))),
         ("6", "DML+OA has the lowest RMSE at every (training, test) density of Table III", "table_3",
          lambda g: _claim_best_every_density(g, groups, cols3),
          lambda t: _ci_lowest(unit_getter(t), P.TABLE_3_ROWS, cols3, groups=groups, floor=fl)),

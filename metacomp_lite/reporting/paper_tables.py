@@ -19,33 +19,38 @@ from . import statistics as C
 from . import paper_numbers as P
 from ..method.defaults import TEST_DENSITY, TRAIN_DENSITY
 from ..study.result_store import ANY, StoreIndex, index_store, select
-from .table_layout import (CONDITION_TITLES, MARKS, MEAN_COL, METRIC_TITLES, MISSING, REFERENCE_NAMES, REFERENCE_ROWS,
+from ..study.run_specs import VARIANT_TAGS
+from .table_layout import (CONDITION_TITLES, FILL_REFERENCE_ROWS, MARKS, MEAN_COL, METRIC_TITLES, MISSING, REFERENCE_NAMES, REFERENCE_ROWS,
                            STD_COL, Table, cell_record, cells_of, display_frame, long_frame, no_oa_label, pct, record,
                            reference_records, reference_where, seed_note, stats, summary_text, unit_getter)
 
 __all__ = ["table_1", "table_2", "table_3", "table_4", "table_5", "table_supplementary", "table_rules", "build_tables",
            "SUPPLEMENTARY_BASE", "SUPPLEMENTARY_VARIANTS", "CONTROL_ROW", "NULL_ROW", "noise_floor", "RULE_MODELS",
-           "RULE_ORDER", "rule_rows"]
+           "RULE_ORDER", "rule_rows", "TABLE_2_BLOCKS"]
 
 
 def _metric_table(store: pd.DataFrame, *, rows: list[str], paper: dict[str, dict[str, float]],
-                  where: dict[str, Any], row_names: dict[str, str], digits: int
+                  where: dict[str, Any], row_names: dict[str, str], digits: int, variant: str = "",
+                  reference_rows: list[str] | None = None
                   ) -> tuple[pd.DataFrame, pd.DataFrame, dict, list[pd.DataFrame]]:
     """Tables I and II: ``rows`` (then the reference rows) x RMSE, MAE, iRMSE, iMAE of one selection ``where``.
+    ``variant``: the rows are that model variant's (store labels ``L_f-LIN`` ... shown as the paper's ``L_f``).
 
     Returns (the long frame, the display frame, the cells of :attr:`Table.cells`, the store rows of the methods)."""
     df = index_store(store)
     recs, used = [], []
     for row in rows:
+        label = _variant_label(row, variant)
         for m in P.METRICS:
             rec, sel = cell_record(df, group="", row=row, column=METRIC_TITLES[m], metric=m, where=where,
-                                   paper=paper[row][m], paper_star=False, digits=digits)
+                                   paper=paper[row][m], paper_star=False, digits=digits, label=label)
             recs.append(rec)
             used.append(sel)
+    refs = REFERENCE_ROWS if reference_rows is None else list(reference_rows)
     ref_recs, _ = reference_records(df, columns=[(METRIC_TITLES[m], m) for m in P.METRICS], where=where,
-                                    digits=digits)
+                                    digits=digits, rows=refs)
     long = long_frame(recs + ref_recs)
-    display = display_frame(long, rows=rows + REFERENCE_ROWS, columns=[METRIC_TITLES[m] for m in P.METRICS],
+    display = display_frame(long, rows=rows + refs, columns=[METRIC_TITLES[m] for m in P.METRICS],
                             row_names=row_names)
     return long, display, cells_of(recs + ref_recs), used
 
@@ -86,8 +91,21 @@ def table_1(store: pd.DataFrame, target: str = "kitti", *, source: str = "vkitti
                  summary=summary_text(long, what="lowest error (per metric column)"))
 
 
+def _variant_label(row: str, variant: str) -> str:
+    """The store label of a paper row of model variant ``variant`` (``L_f+OA``, linear -> ``L_f-LIN+OA``)."""
+    if not variant:
+        return row
+    base, oa = (row[:-3], "+OA") if row.endswith("+OA") else (row, "")
+    return f"{base}-{VARIANT_TAGS.get(variant, variant)}{oa}"
+
+
+#: Table II's blocks: "" the profile's model (residual output on the CPU profiles), ``linear`` DepthNet's linear
+#: output (Ma's); file stems and titles.
+TABLE_2_BLOCKS = {"": ("table_2", "Table II"), "linear": ("table_2_linear", "Table II (linear output)")}
+
+
 def table_2(store: pd.DataFrame, *, source: str = "void", target: str = "kitti", test_density: float | None = None,
-            digits: int = 2) -> Table:
+            digits: int = 2, variant: str = "") -> Table:
     """Table II: pre-trained on VOID, tested on KITTI; rows L_f ... DML+OA × RMSE, MAE, iRMSE, iMAE.
 
     Args:
@@ -95,16 +113,26 @@ def table_2(store: pd.DataFrame, *, source: str = "void", target: str = "kitti",
         source, target: the selection (VOID stand-in -> KITTI stand-in).
         test_density: None = native (the paper).
         digits: decimals shown.
+        variant: "" the profile's model; ``linear``: the block of the models with DepthNet's linear output
+            (store rows ``L_f-LIN`` ..., shown under the paper's row names beside the paper's numbers; reference
+            rows: the fills only, the CoarseNet maps of that block's models are not scored).
     Returns:
-        :class:`Table` (``numeric`` columns: metric titles).
+        :class:`Table` (``numeric`` columns: metric titles); name ``table_2`` / ``table_2_linear``.
     """
+    if variant not in TABLE_2_BLOCKS:
+        raise ValueError(f"table_2: variant must be one of {sorted(TABLE_2_BLOCKS)}, got {variant!r}")
+    name, title = TABLE_2_BLOCKS[variant]
     where = dict(source=source, target=target, train_density=ANY, test_density=test_density, condition="")
     long, display, cells, used = _metric_table(store, rows=P.TABLE_2_ROWS, paper=P.TABLE_2, where=where,
-                                               row_names=REFERENCE_NAMES, digits=digits)
-    caption = (f"Table II — quantitative results on `{target}` (KITTI stand-in) pre-trained on `{source}` (VOID "
-               f"stand-in, native density), native test density. RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
+                                               row_names=REFERENCE_NAMES, digits=digits, variant=variant,
+                                               reference_rows=FILL_REFERENCE_ROWS if variant else None)
+    block = (" Models with DepthNet's **linear output** (Ma's; the residual output of the CPU profiles inherits "
+             "CoarseNet's metric scale, so it has little domain gap to repair; docs/decisions.md, \"Table II's "
+             "domain gap with Ma's linear output\")." if variant == "linear" else "")
+    caption = (f"{title} — quantitative results on `{target}` (KITTI stand-in) pre-trained on `{source}` (VOID "
+               f"stand-in, native density), native test density.{block} RMSE, MAE in mm; iRMSE, iMAE in 1/km. "
                + seed_note(long, used) + " " + MARKS)
-    return Table(name="table_2", title="Table II", cells=cells, numeric=long, display=display, caption=caption,
+    return Table(name=name, title=title, cells=cells, numeric=long, display=display, caption=caption,
                  summary=summary_text(long, what="lowest error (per metric column)"))
 
 
@@ -435,7 +463,12 @@ def build_tables(store: pd.DataFrame, *, real: bool = True) -> dict[str, Table]:
     tables = {"table_1": table_1(store, "kitti")}
     if real:
         tables["table_1_real"] = table_1(store, "kitti_real")
-    tables.update(table_2=table_2(store), table_3=table_3(store), table_4=table_4(store), table_5=table_5(store),
+    tables.update(table_2=table_2(store))
+    labels = set(store["label"]) if "label" in store else set()
+    for variant, (name, _) in TABLE_2_BLOCKS.items():  # a model variant's block, when the store has its rows
+        if variant and _variant_label("L_f", variant) in labels:
+            tables[name] = table_2(store, variant=variant)
+    tables.update(table_3=table_3(store), table_4=table_4(store), table_5=table_5(store),
                   table_s1=table_supplementary(store), table_s2=table_rules(store, "kitti"))
     if real:
         tables["table_s2_real"] = table_rules(store, "kitti_real")

@@ -150,13 +150,17 @@ def no_oa_label(label: str) -> str | None:
 
 
 def cell_record(df: StoreIndex, *, group: str, row: str, column: str, metric: str, where: dict[str, Any],
-                paper: float, paper_star: bool, digits: int) -> tuple[dict[str, Any], pd.DataFrame]:
+                paper: float, paper_star: bool, digits: int, label: str | None = None
+                ) -> tuple[dict[str, Any], pd.DataFrame]:
     """The record of one cell (:func:`record`) from its store rows (``where``: the keywords of
-    :func:`metacomp_lite.study.result_store.select`), and those rows (one per seed)."""
-    sel = select(df, row, **where)
+    :func:`metacomp_lite.study.result_store.select`), and those rows (one per seed). ``label``: the store label of
+    the row (None: ``row`` itself; a model variant's block names its rows as the paper, ``L_f``, over the store's
+    ``L_f-LIN``)."""
+    label = row if label is None else label
+    sel = select(df, label, **where)
     mean, std, n = stats(sel[metric])
     star, base_mean = False, math.nan
-    base_label = no_oa_label(row)
+    base_label = no_oa_label(label)
     if base_label is not None and n:
         # compare like with like: an OA cell read from native-density rows (the ``native_as`` stand-in) is
         # compared with the no-OA native rows, an explicitly resampled one with explicitly resampled rows
@@ -202,10 +206,11 @@ def reference_where(row: str, where: dict[str, Any]) -> dict[str, Any]:
 
 
 def reference_records(df: StoreIndex, *, columns: list[tuple[str, str]], where: dict[str, Any], digits: int,
-                      group: str = "") -> tuple[list[dict[str, Any]], list[pd.DataFrame]]:
-    """Records of the reference rows (one per (row, column title, metric)): paper NaN, no (*)."""
+                      group: str = "", rows: list[str] | None = None) -> tuple[list[dict[str, Any]], list[pd.DataFrame]]:
+    """Records of the reference rows (``rows``, default :data:`REFERENCE_ROWS`; one per (row, column title,
+    metric)): paper NaN, no (*)."""
     recs, used = [], []
-    for row in REFERENCE_ROWS:
+    for row in REFERENCE_ROWS if rows is None else rows:
         for title, metric in columns:
             rec, sel = cell_record(df, group=group, row=row, column=title, metric=metric,
                                    where=reference_where(row, where), paper=math.nan, paper_star=False,

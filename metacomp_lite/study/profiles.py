@@ -40,7 +40,8 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
            epochs_lf: int | None = None, epochs_meta: int | None = None, ckpt_every: int = 50,
            warm_start: int | None = None, curve_every: int | None = None,
            augment: dict[str, float] | None = None, inner_rule: str = D.INNER_RULE,
-           inner_floor: float = D.INNER_FLOOR, budget: dict[str, int | None] | None = None) -> dict[str, Any]:
+           inner_floor: float = D.INNER_FLOOR, budget: dict[str, int | None] | None = None,
+           linear_variant: bool = True) -> dict[str, Any]:
     """Training hyper-parameters of the three methods (baseline L_f, BML, DML).
 
     ``warm_start=N``: meta-training starts from step N of the L_f run of the same cell, and the L_f run lasts
@@ -62,7 +63,10 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
     overrides of the method's hyper-parameters: ``fo`` first order, ``paper`` the paper's inner rule (BML/DML);
     ``null`` the noise-floor control (L_f continued from the meta runs' checkpoint with its weights jittered by
     1e-7, relative: docs/decisions.md, "Noise-floor control"). A variant's ``methods`` (default BML and DML) are
-    the methods it applies to.
+    the methods it applies to. ``linear_variant``: the variant ``linear`` (all three methods; a ``model`` override,
+    DepthNet's linear output, Ma's): Table II's second block, whose BML/DML continue the linear L_f run
+    (docs/decisions.md, "Table II's domain gap with Ma's linear output"); the paper profile has it off (its output is
+    already linear).
     """
     total_lf = steps_lf + (steps_meta if warm_start else 0)
     lf = {"steps": total_lf, "epochs": epochs_lf, "batch_size": batch, "lr": lr, "ckpt_every": ckpt_every}
@@ -83,6 +87,8 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
                 "null": {"methods": ["lf"], "init_jitter": D.NULL_JITTER,
                          **({"init_from_lf": True, "init_step": warm_start, "init_continue": True,
                              "steps": steps_meta, "keep_steps": []} if warm_start else {})}}
+    if linear_variant:  # Table II's block with Ma's linear output: the same three methods, their own L_f warm start
+        variants["linear"] = {"methods": ["lf", "bml", "dml"], "model": {"output": "linear"}}
     for name, n in (budget or {}).items():  # the meta-budget curve: another share of the same 300 updates
         variants[name] = ({"init_step": n, "steps": total_lf - n} if n else
                           {"init_from_lf": False, "init_continue": False, "init_step": None, "steps": total_lf})
@@ -140,6 +146,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "supplementary": ["fo", "null"],
         "online_rules": _online_rules(),
         "table_s2": {**_TABLE_S2, "targets": ["kitti"]},
+        # Table II's second block: the same rows with DepthNet's linear output (Ma's), the block with a domain gap
+        "table_2_variants": ["linear"],
     },
     "quick": {
         # seeds of Table I and the supplementary table (the meta-learning claims); "grid.seeds": Tables II-V
@@ -183,6 +191,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "supplementary": ["null"],
         "online_rules": _online_rules(),  # supplementary table S2 at seed 0 only (its cost: docs/decisions.md)
         "table_s2": dict(_TABLE_S2),
+        # Table II's second block: the same rows with DepthNet's linear output (Ma's), the block with a domain gap
+        "table_2_variants": ["linear"],
     },
     "full": {
         "seeds": [0, 1, 2],
@@ -205,6 +215,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "supplementary": ["fo", "paper", "null"],
         "online_rules": _online_rules(),
         "table_s2": {**_TABLE_S2, "n_seeds": 3},
+        # Table II's second block: the same rows with DepthNet's linear output (Ma's), the block with a domain gap
+        "table_2_variants": ["linear"],
     },
     "paper": {
         "seeds": [0, 1, 2],
@@ -215,7 +227,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "data": {"crop": [352, 1216], "kitti_real_downscale": 1},
         # the "adam" inner rule at the paper's online rate gamma = 1e-6; the literal SGD at 1e-7 is variant "paper"
         "train": _train(0, 0, 8, alpha=D.ONLINE_LR, lr=D.BASELINE_LR, meta_lr=D.META_BETA,
-                        epochs_lf=D.BASELINE_EPOCHS, epochs_meta=D.META_EPOCHS, ckpt_every=2000),
+                        epochs_lf=D.BASELINE_EPOCHS, epochs_meta=D.META_EPOCHS, ckpt_every=2000, linear_variant=False),
         "curve": {"max_frames": 100},
         "online": {"lr": D.ONLINE_LR, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],

@@ -35,7 +35,7 @@ REAL_KITTI_DRIVES = ("2011_09_26_drive_0000_sync", "2011_09_26_drive_0013_sync")
 
 
 #: Row-name suffixes of the supplementary variants (profile ``train.variants``): ``BML-FO``, ``DML-SGD+OA`` ...
-VARIANT_TAGS = {"fo": "FO", "paper": "SGD", "null": "NULL", "share13": "13%", "share100": "100%"}
+VARIANT_TAGS = {"fo": "FO", "paper": "SGD", "null": "NULL", "share13": "13%", "share100": "100%", "linear": "LIN"}
 #: the methods a variant applies to when the profile's variant does not say (``methods``)
 VARIANT_METHODS = ("bml", "dml")
 
@@ -187,9 +187,12 @@ def run_spec(ctx: Context, *, method: str, use_coarse: bool = True, source: str 
     init_step = hp.pop("init_step", None)
     if hp.get("inner_rule", "paper") == "paper":  # the default stays out of the key: old run hashes unchanged
         hp.pop("inner_rule", None)
+    model_over = hp.pop("model", {})
     data = source_spec(ctx, source, train_density)
-    model_config = {**ctx.profile["model"], "use_coarse": use_coarse}
-    init = (run_spec(ctx, method="lf", use_coarse=use_coarse, source=source, train_density=train_density, seed=seed)
+    model_config = {**ctx.profile["model"], "use_coarse": use_coarse, **model_over}
+    # a variant of the model (its "model" overrides) warm-starts from the L_f run of the same model variant
+    init = (run_spec(ctx, method="lf", use_coarse=use_coarse, source=source, train_density=train_density, seed=seed,
+                     variant=variant if model_over and method != "lf" else "")
             if warm else None)
     init_from = None
     if init is not None:  # the L_f run's checkpoint at init_step (kept by its keep_steps), or its final weights
@@ -255,7 +258,7 @@ def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[st
                              "pass lf_run=its folder")
         init_from = (str(Path(lf_run) / "checkpoints" / f"step-{int(warm):07d}") if warm else str(lf_run))
     return dict(method=method, data=data, out_dir=str(out_dir),
-                model_config={**prof["model"], "use_coarse": use_coarse},
+                model_config={**prof["model"], "use_coarse": use_coarse, **hp.get("model", {})},
                 steps=hp.get("steps") or None, epochs=hp.get("epochs"), batch_size=hp["batch_size"], lr=hp["lr"],
                 alpha=hp.get("alpha", 0.0), first_order=hp.get("first_order", False), seed=seed, device=device,
                 ckpt_every=hp.get("ckpt_every", 50), keep_steps=tuple(hp.get("keep_steps", ())), init_from=init_from,
