@@ -12,12 +12,12 @@ online steps), timed round-robin in one run, this measures the **parts**:
   L_{f+c}, then the gradient of <g, v>) minus one forward + backward of L_{f+c};
 - ``inference``: CoarseNet then DepthNet under no_grad, one frame (``online.predict``);
 
-and the **steps**: the L_f step (:func:`metacomp_lite.method.train.baseline_step`), the BML / DML meta steps second and first
-order (the profile's inner rule and rate), and one adapted frame of :func:`metacomp_lite.method.online.adapt_online` per
-mode (``lf``, ``bml``, ``dml``; its ``seconds`` column). A step's **floor** is the sum of the parts it must run
-(``FLOORS``: e.g. an L_f step = coarse + depth + pose + photometric + adam; a second-order DML step = two inner
-passes + the outer pass + the double backward + adam); its **overhead** = step / floor. Target: <= 1.3.
-Frames per second of each online mode (1 / its adapted-frame time) are printed too.
+and the **steps**: the L_f step (:func:`metacomp_lite.method.train.baseline_step`), the BML / DML meta steps second and
+first order (the profile's inner rule and rate), and one adapted frame of
+:func:`metacomp_lite.method.online.adapt_online` per mode (``lf``, ``bml``, ``dml``; its ``seconds`` column). A step's
+**floor** is the sum of the parts it must run (``FLOORS``: e.g. an L_f step = coarse + depth + pose + photometric +
+adam; a second-order DML step = two inner passes + the outer pass + the double backward + adam); its **overhead** = step
+/ floor. Target: <= 1.3. Frames per second of each online mode (1 / its adapted-frame time) are printed too.
 
 Run: ``python benchmarks/bench_floor.py --profile quick`` (CPU); ``--device cuda --height 352 --width 1216`` on a GPU.
 """

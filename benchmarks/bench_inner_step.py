@@ -1,13 +1,14 @@
-"""Diagnostic "Inner step" (docs/decisions.md, "Inner update rule"): how far one inner step of BML / DML moves each parameter group, beside
-one online step, and how much the BML and DML meta-gradients differ, under each inner update rule.
+"""Diagnostic "Inner step" (docs/decisions.md, "Inner update rule"): how far one inner step of BML / DML moves each
+parameter group, beside one online step, and how much the BML and DML meta-gradients differ, under each inner update
+rule.
 
-The measurement is :func:`metacomp_lite.study.inner_step_diagnostic.inner_step_diagnostic` (notebook 04 shows it on the trained
-models); this script runs it on one synthetic triplet batch at the profile's sizes (quick: 64x224, batch 4, width
-0.125, with CoarseNet) and the profile's model, first trained for ``--warm-steps`` L_f Adam steps on that batch (0
-keeps the initial weights; ``--weights`` starts from a checkpoint instead), for each rule of ``--rules``: ``paper``
-(SGD at the paper's 1e-7, the profile's variant "paper"), ``matched`` and ``adam`` (the profiles' rule, at the
-profile's inner rate = its online rate gamma), and writes the JSON. Targets: inner / online displacement
-within 3x per group; BML and DML meta-gradients differing by >= 1 %. Nothing is timed.
+The measurement is :func:`metacomp_lite.study.inner_step_diagnostic.inner_step_diagnostic` (notebook 04 shows it on the
+trained models); this script runs it on one synthetic triplet batch at the profile's sizes (quick: 64x224, batch 4,
+width 0.125, with CoarseNet) and the profile's model, first trained for ``--warm-steps`` L_f Adam steps on that batch (0
+keeps the initial weights; ``--weights`` starts from a checkpoint instead), for each rule of ``--rules``: ``paper`` (SGD
+at the paper's 1e-7, the profile's variant "paper"), ``matched`` and ``adam`` (the profiles' rule, at the profile's
+inner rate = its online rate gamma), and writes the JSON. Targets: inner / online displacement within 3x per group; BML
+and DML meta-gradients differing by >= 1 %. Nothing is timed.
 
 Run: ``python benchmarks/bench_inner_step.py --profile quick`` (about a minute on one core)."""
 

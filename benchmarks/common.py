@@ -32,7 +32,8 @@ from metacomp_lite.method.model import build_model
 from metacomp_lite.study.profiles import get_profile
 from metacomp_lite.method.utils import resolve_device, seed_everything
 
-#: The goals of docs/benchmarks (sections "Data", "Training", "Online adaptation" of docs/decisions.md, "Benchmarks"): every value must be <= max.
+#: The goals of docs/benchmarks (sections "Data", "Training", "Online adaptation" of docs/decisions.md, "Benchmarks"):
+#: every value must be <= max.
 GOALS: dict[str, dict[str, Any]] = {
     "gen_vkitti2_over_lf_frame": {"max": 0.1, "unit": "ratio"},
     "gen_kitti_over_lf_frame": {"max": 0.1, "unit": "ratio"},

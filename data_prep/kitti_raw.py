@@ -363,11 +363,12 @@ def convert_kitti_raw(raw_root: str | Path, out_root: str | Path, *, date: str |
         outlier_abs_m: absolute depth margin of the rule, metres.
         filter_sparse: also remove the parallax outliers from the sparse input (KITTI's velodyne_raw keeps them).
         frames: frame ids to convert (default: all).
-        seam_azimuth_deg, wrap_jump_deg: ring recovery (:func:`~metacomp_lite.method.sparsify.ring_ids_from_scan_order`).
+        seam_azimuth_deg, wrap_jump_deg: ring recovery
+            (:func:`~metacomp_lite.method.sparsify.ring_ids_from_scan_order`).
         accumulate: ground truth from the scans of the ``k`` neighbouring frames on each side (``2k + 1`` scans,
             fewer at the ends of the drive), moved into frame t with the OXTS camera poses
-            (:func:`metacomp_lite.method.data.oxts.drive_camera_poses`), each neighbour's points kept only where they agree
-            with frame t's own scan (:func:`consistent_with_scan`), then the parallax-outlier rule on the union.
+            (:func:`metacomp_lite.method.data.oxts.drive_camera_poses`), each neighbour's points kept only where they
+            agree with frame t's own scan (:func:`consistent_with_scan`), then the parallax-outlier rule on the union.
             0: the frame's own scan only. None: ``ACCUMULATE_DEFAULTS["k"]`` when the drive has OXTS packets and
             ``calib_imu_to_velo.txt``, else 0 (the summary records the k used). The sparse input is always the
             frame's own scan.

@@ -13,7 +13,8 @@ What the notebooks show and write is reached from here too, one namespace per ki
 import: ``X.views`` (:mod:`metacomp_lite.reporting.notebook_views`: samples, losses, predictions, saving a notebook's
 outputs), ``X.report`` (:mod:`metacomp_lite.reporting.report_writer`: the paper's tables and claims, their files),
 ``X.curves`` (:mod:`metacomp_lite.study.learning_curves`), ``X.pose`` (:mod:`metacomp_lite.study.pose_check`),
-``X.budget`` (:mod:`metacomp_lite.reporting.meta_budget`) and ``X.figures`` (:mod:`metacomp_lite.reporting.paper_figures`).
+``X.budget`` (:mod:`metacomp_lite.reporting.meta_budget`) and ``X.figures``
+(:mod:`metacomp_lite.reporting.paper_figures`).
 """
 
 from __future__ import annotations
@@ -77,7 +78,8 @@ def _grid_seeds(ctx: Context, seeds: list[int] | None) -> list[int]:
 def reference_cells(*, seeds: list[int], targets: tuple[str, ...] = ("kitti",), source: str = "vkitti2",
                     train_density: float | None = TRAIN_DENSITY, test_density: float | None = None,
                     conditions: tuple[str | None, ...] = (None,)) -> list[dict[str, Any]]:
-    """The reference rows of a table (docs/decisions.md, "Reference rows"): ``nearest`` and ``classical`` on each target (and condition), and
+    """The reference rows of a table (docs/decisions.md, "Reference rows"): ``nearest`` and ``classical`` on each target
+    (and condition), and
     ``CoarseNet only`` of the L_f, BML and DML models of the table's cells (every seed), without OA."""
     cells: list[dict[str, Any]] = []
     for target in targets:

@@ -4,10 +4,10 @@ The notebooks are committed twice: ``notebooks/NN_name.py`` (jupytext py:percent
 ``notebooks/NN_name.ipynb`` (the same cells, no outputs; regenerate with ``make notebooks``). Executed copies
 go to ``OUT/notebooks/NN_name.ipynb`` beside the results (never onto the source: that is refused), and
 :func:`reproduce` also writes each finished one, cleaned and capped at 5 MiB in all
-(:mod:`metacomp_lite.reporting.notebook_export`), to ``FIGURES/notebooks/`` for readers. A notebook that fails leaves its executed copy with
-the traceback there, and :class:`NotebookFailed` names the notebook, the cell (index, ``In [n]``, first source
-line) and the error; :func:`reproduce` prints that to stderr, records it in ``OUT/reproduce.json`` and re-raises,
-so ``metacomp reproduce`` / ``make reproduce`` exit non-zero. A kernel that dies or a cell that times out is
+(:mod:`metacomp_lite.reporting.notebook_export`), to ``FIGURES/notebooks/`` for readers. A notebook that fails leaves
+its executed copy with the traceback there, and :class:`NotebookFailed` names the notebook, the cell (index, ``In [n]``,
+first source line) and the error; :func:`reproduce` prints that to stderr, records it in ``OUT/reproduce.json`` and
+re-raises, so ``metacomp reproduce`` / ``make reproduce`` exit non-zero. A kernel that dies or a cell that times out is
 reported the same way (the cell then comes from the executed copy's papermill status).
 """
 
@@ -146,8 +146,9 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
         roots: real dataset roots replacing the stand-ins (``vkitti2``, ``kitti``, ``void``, ``kitti_real``).
         export_dir: where each finished notebook's cleaned copy goes, for readers (default ``OUT/notebooks_clean``,
             beside the results: the repository commits no notebook with outputs; None with ``export=False``). All copies there stay within
-            :data:`~metacomp_lite.reporting.notebook_export.MAX_TOTAL_BYTES`: a copy that would pass the cap is not written, a
-            ``warning:`` line on stderr names it and ``OUT/reproduce.json`` records it under ``export_errors``.
+            :data:`~metacomp_lite.reporting.notebook_export.MAX_TOTAL_BYTES`: a copy that would pass the cap is not
+            written, a ``warning:`` line on stderr names it and ``OUT/reproduce.json`` records it under
+            ``export_errors``.
         export: write those copies at all.
     """
     out = Path(out_dir if out_dir is not None else Path("results") / profile).resolve()
@@ -196,7 +197,8 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
 
 
 def _export(executed: Path, exports: dict[str, Any]) -> None:
-    """Export one finished notebook for readers (:func:`metacomp_lite.reporting.notebook_export.export_notebook`); a copy
+    """Export one finished notebook for readers (:func:`metacomp_lite.reporting.notebook_export.export_notebook`); a
+    copy
     over the size cap is reported (stderr, ``exports["errors"]``), not written, and the run goes on."""
     from .reporting import notebook_export as NE  # noqa: PLC0415
 

@@ -22,9 +22,10 @@
 # $\mathcal{L}_f$).
 #
 # Rows (a)–(j) of Table I on the kitti-like videos and on the two real KITTI videos, and below them the reference rows
-# (docs/decisions.md, "Reference rows"), scored by the same tool on the same frames: `nearest` (each pixel takes the depth of the nearest
-# sparse point), `classical` (the morphological fill of Ku et al. 2018, `metacomp_lite.study.reference_fills`) and
-# `CoarseNet only (X)` (the coarse map of method X's model, without OA). They are not ranked with the paper's rows.
+# (docs/decisions.md, "Reference rows"), scored by the same tool on the same frames: `nearest` (each pixel takes the
+# depth of the nearest sparse point), `classical` (the morphological fill of Ku et al. 2018,
+# `metacomp_lite.study.reference_fills`) and `CoarseNet only (X)` (the coarse map of method X's model, without OA). They
+# are not ranked with the paper's rows.
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper

@@ -16,8 +16,9 @@
 #
 # The same three methods pre-trained on the void-like indoor world (0.2–5 m, ~0.5 % sparse points, 4:3 images)
 # and adapted online on the kitti-like videos: a large gap in depth range, density, resolution and content.
-# Below the paper's rows, the reference rows (docs/decisions.md, "Reference rows") on the same frames: `nearest`, `classical` (the same
-# fills as Table I: they use no training data) and `CoarseNet only (X)` of the void-pretrained models.
+# Below the paper's rows, the reference rows (docs/decisions.md, "Reference rows") on the same frames: `nearest`,
+# `classical` (the same fills as Table I: they use no training data) and `CoarseNet only (X)` of the void-pretrained
+# models.
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper

@@ -17,8 +17,9 @@
 # Models pre-trained on the kitti-like training videos and adapted online on one vkitti-like scene (Scene01)
 # rendered under its six conditions: identical geometry and sparse input, different appearance. The mean and
 # the standard deviation over the six conditions measure accuracy and stability. Below the paper's rows, the
-# reference rows (docs/decisions.md, "Reference rows") per condition on the same frames: `nearest`, `classical` and `CoarseNet only (X)` of
-# the kitti-pretrained models; none of them sees the image, so they do not change with the condition.
+# reference rows (docs/decisions.md, "Reference rows") per condition on the same frames: `nearest`, `classical` and
+# `CoarseNet only (X)` of the kitti-pretrained models; none of them sees the image, so they do not change with the
+# condition.
 
 # %% tags=["parameters"]
 PROFILE = "quick"  # smoke | quick | full | paper

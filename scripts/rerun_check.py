@@ -1,4 +1,5 @@
-"""Compare two runs of the same profile verdict by verdict and cell by cell (metacomp_lite.reporting.rerun_verdicts.compare_runs).
+"""Compare two runs of the same profile verdict by verdict and cell by cell
+(metacomp_lite.reporting.rerun_verdicts.compare_runs).
 
     .venv/bin/python scripts/rerun_check.py results/quick-default results/quick-avx2 --out results/rerun_check
 

@@ -33,7 +33,8 @@ DEFAULT_K = np.array([[30.0, 0.0, 19.5], [0.0, 31.0, 11.5], [0.0, 0.0, 1.0]])
 
 
 class ListSequence:
-    """An in-memory video (``name``, ``len``, items), as :func:`metacomp_lite.method.data.load_sequences` gives; items may
+    """An in-memory video (``name``, ``len``, items), as :func:`metacomp_lite.method.data.load_sequences` gives; items
+    may
     be edited (e.g. to inject a NaN)."""
 
     def __init__(self, name, items):
@@ -360,7 +361,8 @@ def kitti_raw_0013_tiny(dst: Path) -> dict[str, Any]:
 
 
 def grab_adapted_copies(monkeypatch) -> list:
-    """Record every ``torch.nn.Module`` that ``metacomp_lite.method.online`` deep-copies (adapt_online adapts one copy of
+    """Record every ``torch.nn.Module`` that ``metacomp_lite.method.online`` deep-copies (adapt_online adapts one copy
+    of
     the model): patches ``online.copy.deepcopy`` through ``monkeypatch`` and returns the list the copies go to."""
     import copy
 

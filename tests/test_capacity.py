@@ -7,7 +7,8 @@ import math
 import pandas as pd
 import pytest
 
-from metacomp_lite.reporting.depthnet_figures import depthnet_gain, figure_capacity, figure_depthnet_gain, write_capacity_figure
+from metacomp_lite.reporting.depthnet_figures import (depthnet_gain, figure_capacity, figure_depthnet_gain,
+                                                     write_capacity_figure)
 
 CONDS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
 

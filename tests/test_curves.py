@@ -1,4 +1,5 @@
-"""Learning curves and DepthNet's residual output: the properties docs/decisions.md, "Competent pre-trained models" rests on."""
+"""Learning curves and DepthNet's residual output: the properties docs/decisions.md, "Competent pre-trained models"
+rests on."""
 
 from __future__ import annotations
 

@@ -2,8 +2,8 @@
 ``videos.csv``, ``curves.csv`` and ``summary.json`` (with the counters, the identity and the provenance), and the
 check that an output folder can take an evaluation before it runs.
 
-:func:`metacomp_lite.method.online.evaluate` and :func:`metacomp_lite.study.reference_fills.evaluate_reference` both end here, so a
-learned model and a reference fill are tabulated and written by the same code. Units: depth metrics as
+:func:`metacomp_lite.method.online.evaluate` and :func:`metacomp_lite.study.reference_fills.evaluate_reference` both end
+here, so a learned model and a reference fill are tabulated and written by the same code. Units: depth metrics as
 :func:`metacomp_lite.method.metrics.depth_metrics` (RMSE, MAE in mm; iRMSE, iMAE in 1/km).
 """
 
@@ -31,7 +31,8 @@ STATUSES = ("adapted", "update_skipped", "not_adapted", "dropped")
 
 def tabulate(rows: list[dict[str, Any]], sequences: list[Any],
              predictions: dict[str, dict[int, torch.Tensor]]) -> dict[str, Any]:
-    """An evaluation's result from its per-frame rows (also :func:`metacomp_lite.study.reference_fills.evaluate_reference`'s).
+    """An evaluation's result from its per-frame rows (also
+    :func:`metacomp_lite.study.reference_fills.evaluate_reference`'s).
 
     Returns:
         {"frames": the rows as a DataFrame (the frames read, in order), "videos": :func:`video_means`, "overall":

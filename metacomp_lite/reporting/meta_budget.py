@@ -3,8 +3,9 @@
 Every point is one share of the same number of updates (the profile's ``budget`` variants and its own BML/DML): BML
 and DML continue the L_f run's checkpoint at step N for the remaining steps (or, at 100 %, train from scratch for all
 of them), so the L_f run itself, adapted online, is the control of every point. A point is the paired difference
-``X+OA - L_f+OA`` in RMSE (mm) with the claims' interval over the seeds (:func:`metacomp_lite.reporting.statistics.compare`) and,
-as for every comparison of two trained models, the noise floor of the null row (:func:`metacomp_lite.reporting.paper_tables.noise_floor`)
+``X+OA - L_f+OA`` in RMSE (mm) with the claims' interval over the seeds
+(:func:`metacomp_lite.reporting.statistics.compare`) and, as for every comparison of two trained models, the noise floor
+of the null row (:func:`metacomp_lite.reporting.paper_tables.noise_floor`)
 drawn as a band around 0. Files: ``figure_meta_budget.{csv,png,pdf}``.
 """
 
@@ -35,8 +36,9 @@ _COLOURS = {"BML": "tab:green", "DML": "tab:red"}
 def meta_budget_frame(store: pd.DataFrame, shares: Mapping[str, float], *, column: str = "rmse") -> pd.DataFrame:
     """One row per (method, share): ``method`` (BML / DML), ``variant`` ("" = the profile's share), ``share`` (a
     fraction of the updates), ``label``, ``diff``, ``lo``, ``hi`` (mm; the interval of
-    :func:`metacomp_lite.reporting.statistics.compare`), ``rel`` (a fraction of the control), ``floor`` (mm, the noise floor),
-    ``seeds``, ``verdict`` and ``text``. ``shares``: ``{variant: share}`` (:func:`metacomp_lite.experiments.meta_share`).
+    :func:`metacomp_lite.reporting.statistics.compare`), ``rel`` (a fraction of the control), ``floor`` (mm, the noise
+    floor), ``seeds``, ``verdict`` and ``text``. ``shares``: ``{variant: share}``
+    (:func:`metacomp_lite.experiments.meta_share`).
     Rows of cells not in the store have NaN values and verdict n/a."""
     st = index_store(store)
     where = dict(source="vkitti2", target="kitti", train_density=TRAIN_DENSITY, test_density=None, condition="")

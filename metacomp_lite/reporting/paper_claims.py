@@ -14,7 +14,8 @@ import pandas as pd
 
 from . import statistics as C
 from . import paper_numbers as P
-from .table_layout import CONDITION_TITLES, MEAN_COL, METRIC_TITLES, MISSING, STD_COL, Table, UnitGetter, fmt, unit_getter
+from .table_layout import (CONDITION_TITLES, MEAN_COL, METRIC_TITLES, MISSING, STD_COL, Table, UnitGetter, fmt,
+                           unit_getter)
 from .paper_tables import CONTROL_ROW, build_tables, noise_floor, rule_rows
 
 __all__ = ["claims", "claims_from_tables", "claims_frame", "verdict_text", "noise_floors", "power_analysis",

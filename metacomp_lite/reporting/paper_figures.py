@@ -3,15 +3,17 @@
 - :func:`figure_4` — qualitative depth maps (Image, L_f, L_f+OA, BML+OA, DML+OA), one colour scale per row.
 - :func:`figure_5` — RMSE (mm) vs adaptation step on a short video, four panels (a)-(d) as the paper.
 - :func:`figure_6` — RMSE vs step on a long video (raw and running mean).
-  Both draw the reference rows (nearest sparse point, classical fill, CoarseNet only; docs/decisions.md, "Reference rows") as horizontal
-  lines at their mean RMSE over the frames of the plotted video (:func:`reference_frames_from_store`).
+  Both draw the reference rows (nearest sparse point, classical fill, CoarseNet only; docs/decisions.md, "Reference
+  rows") as horizontal lines at their mean RMSE over the frames of the plotted video
+  (:func:`reference_frames_from_store`).
 - :func:`figure_network`, :func:`figure_dml`, :func:`figure_online` — the schematics of Figs. 1-3, drawn with
   patches (no image files; :mod:`metacomp_lite.reporting.schematics`, re-exported here).
 - :func:`save_figure` — PNG + PDF, atomically (the ``paper_figures/README.md`` is written by
   :func:`metacomp_lite.reporting.report_writer.write_readme`).
 
 Figures are built with ``matplotlib.figure.Figure`` directly: no pyplot, no global backend state, nothing
-left open. Per-frame tables come from the result store (:func:`frames_from_store`, :func:`metacomp_lite.study.result_store.select`).
+left open. Per-frame tables come from the result store (:func:`frames_from_store`,
+:func:`metacomp_lite.study.result_store.select`).
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """The paper's Tables I-V and the supplementary table S1, built from the tidy result store.
 
-Every builder is a pure function of the store DataFrame (:func:`metacomp_lite.study.result_store.read_store`): it selects the
-evaluations of its cells (:func:`metacomp_lite.study.result_store.select`), averages them over seeds, puts the paper's number
-beside ours and returns a :class:`~metacomp_lite.reporting.table_layout.Table` (conventions, units and marks:
-:mod:`metacomp_lite.reporting.table_layout`).
-Nothing is written by the builders; :func:`metacomp_lite.reporting.report_writer.write_tables` writes the files.
+Every builder is a pure function of the store DataFrame (:func:`metacomp_lite.study.result_store.read_store`): it
+selects the evaluations of its cells (:func:`metacomp_lite.study.result_store.select`), averages them over seeds, puts
+the paper's number beside ours and returns a :class:`~metacomp_lite.reporting.table_layout.Table` (conventions, units
+and marks: :mod:`metacomp_lite.reporting.table_layout`). Nothing is written by the builders;
+:func:`metacomp_lite.reporting.report_writer.write_tables` writes the files.
 """
 
 from __future__ import annotations
@@ -20,9 +20,10 @@ from . import paper_numbers as P
 from ..method.defaults import TEST_DENSITY, TRAIN_DENSITY
 from ..study.result_store import ANY, StoreIndex, index_store, select
 from ..study.run_specs import VARIANT_TAGS
-from .table_layout import (CONDITION_TITLES, FILL_REFERENCE_ROWS, MARKS, MEAN_COL, METRIC_TITLES, MISSING, REFERENCE_NAMES, REFERENCE_ROWS,
-                           STD_COL, Table, cell_record, cells_of, display_frame, long_frame, no_oa_label, pct, record,
-                           reference_records, reference_where, seed_note, stats, summary_text, unit_getter)
+from .table_layout import (CONDITION_TITLES, FILL_REFERENCE_ROWS, MARKS, MEAN_COL, METRIC_TITLES, MISSING,
+                           REFERENCE_NAMES, REFERENCE_ROWS, STD_COL, Table, cell_record, cells_of, display_frame,
+                           long_frame, no_oa_label, pct, record, reference_records, reference_where, seed_note, stats,
+                           summary_text, unit_getter)
 
 __all__ = ["table_1", "table_2", "table_3", "table_4", "table_5", "table_supplementary", "table_rules", "build_tables",
            "SUPPLEMENTARY_BASE", "SUPPLEMENTARY_VARIANTS", "CONTROL_ROW", "NULL_ROW", "noise_floor", "RULE_MODELS",
@@ -308,8 +309,9 @@ NULL_ROW = "L_f-NULL+OA"
 
 def noise_floor(table: Table, column: str = "RMSE") -> dict[str, Any]:
     """The noise floor of a table with the null row (the supplementary table): the paired comparison
-    ``L_f-NULL+OA - L_f+OA`` (:func:`metacomp_lite.reporting.statistics.compare`) and the floor it gives, the largest |difference|
-    its interval admits, ``max(|lo|, |hi|)``, absolute (units of ``column``) and relative to the control's mean
+    ``L_f-NULL+OA - L_f+OA`` (:func:`metacomp_lite.reporting.statistics.compare`) and the floor it gives, the largest
+    |difference| its interval admits, ``max(|lo|, |hi|)``, absolute (units of ``column``) and relative to the control's
+    mean
     (``rel``, a fraction). Empty values (NaN) when the table has no null row."""
     u = unit_getter(table)
     null, control = u(NULL_ROW, column, ""), u(CONTROL_ROW, column, "")
@@ -325,7 +327,8 @@ def noise_floor(table: Table, column: str = "RMSE") -> dict[str, Any]:
 
 def table_supplementary(store: pd.DataFrame, *, source: str = "vkitti2", target: str = "kitti",
                         train_density: float = TRAIN_DENSITY, digits: int = 2) -> Table:
-    """Supplementary table S1 (docs/decisions.md, "Fair controls"): the meta-learning variants beside Table I's rows, on Table I's cells.
+    """Supplementary table S1 (docs/decisions.md, "Fair controls"): the meta-learning variants beside Table I's rows, on
+    Table I's cells.
 
     Rows: L_f ... DML+OA (Table I's) and the variants in the store (``-FO``: first-order BML/DML; ``-SGD``: the
     paper's inner rule, SGD at 1e-7). The summary gives, for every OA row, the paired difference to the control

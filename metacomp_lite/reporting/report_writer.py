@@ -1,9 +1,10 @@
 """Report assembly: the paper's tables and claims written as files, and the ``paper_figures`` README.
 
-The tables are built by :mod:`metacomp_lite.reporting.paper_tables` (the :class:`~metacomp_lite.reporting.table_layout.Table` object:
-:mod:`metacomp_lite.reporting.table_layout`) and the claims checked by :mod:`metacomp_lite.reporting.paper_claims`; this module writes them
-(:func:`write_tables`) and assembles the README of every table, figure and claim (:func:`write_readme`). It also
-re-exports the builders under the names the notebooks and tests use (``report.table_1``, ``report.claims`` ...).
+The tables are built by :mod:`metacomp_lite.reporting.paper_tables` (the
+:class:`~metacomp_lite.reporting.table_layout.Table` object: :mod:`metacomp_lite.reporting.table_layout`) and the claims
+checked by :mod:`metacomp_lite.reporting.paper_claims`; this module writes them (:func:`write_tables`) and assembles the
+README of every table, figure and claim (:func:`write_readme`). It also re-exports the builders under the names the
+notebooks and tests use (``report.table_1``, ``report.claims`` ...).
 """
 
 from __future__ import annotations

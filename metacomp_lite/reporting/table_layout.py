@@ -9,10 +9,10 @@ Conventions (docs/decisions.md):
   (same selection), whenever that no-OA cell is in the store, shown in the table or not.
 - **—** marks a cell that is not in the store; nothing is ever filled in.
 - Units: RMSE and MAE in mm, iRMSE and iMAE in 1/km (as the store).
-- **Reference rows** (Tables I, II, V; docs/decisions.md, "Reference rows") follow the paper's methods: ``nearest`` (nearest sparse point),
-  ``classical`` (morphological fill after Ku et al. 2018) and ``CoarseNet only (X)`` (the coarse map of method
-  X's model, no OA), scored by the same tool on the same frames. They have no paper number (—), no (*), and
-  take no part in the summaries, ranks and claims about the paper's methods (``reference`` column = True).
+- **Reference rows** (Tables I, II, V; docs/decisions.md, "Reference rows") follow the paper's methods: ``nearest``
+  (nearest sparse point), ``classical`` (morphological fill after Ku et al. 2018) and ``CoarseNet only (X)`` (the coarse
+  map of method X's model, no OA), scored by the same tool on the same frames. They have no paper number (—), no (*),
+  and take no part in the summaries, ranks and claims about the paper's methods (``reference`` column = True).
 """
 
 from __future__ import annotations
@@ -77,7 +77,8 @@ class Table:
     caption: str
     summary: str = ""
     #: (group, row, column) -> (the store rows of the cell, one per seed, and its metric): the per-video values
-    #: behind a cell, for the claims' paired bootstrap (:mod:`metacomp_lite.reporting.statistics`). Not written to the files.
+    #: behind a cell, for the claims' paired bootstrap (:mod:`metacomp_lite.reporting.statistics`). Not written to the
+    #: files.
     cells: dict = field(default_factory=dict, repr=False)
 
     def value(self, row: str, column: str, group: str = "", which: str = "mean") -> float:

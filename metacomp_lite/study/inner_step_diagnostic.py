@@ -1,5 +1,5 @@
-"""The inner-step diagnostic (docs/decisions.md, "Inner update rule"): does BML/DML's inner step rehearse the online step, and are BML and DML two
-algorithms?
+"""The inner-step diagnostic (docs/decisions.md, "Inner update rule"): does BML/DML's inner step rehearse the online
+step, and are BML and DML two algorithms?
 
 On one training batch and one model (e.g. the L_f checkpoint that meta-training continues), per parameter group
 (coarse / depth / pose), the relative displacement ||theta' - theta|| / ||theta||
@@ -10,8 +10,9 @@ On one training batch and one model (e.g. the L_f checkpoint that meta-training 
   :func:`metacomp_lite.method.online.adapt_online` takes it: mode ``bml`` (L_{f+c}) and ``dml`` (Eq. 7, two steps);
 
 and the relative difference ||g_BML - g_DML|| / ||g_BML|| of the two meta-gradients (d L_out / d theta). Targets
-(docs/decisions.md, "Inner update rule"): inner / online displacement within 3x per group; the meta-gradients >= 1 % apart. Nothing is timed:
-``benchmarks/bench_inner_step.py`` writes this as JSON, notebook 04 shows it on the trained models.
+(docs/decisions.md, "Inner update rule"): inner / online displacement within 3x per group; the meta-gradients >= 1 %
+apart. Nothing is timed: ``benchmarks/bench_inner_step.py`` writes this as JSON, notebook 04 shows it on the trained
+models.
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ def relative_displacement(model: torch.nn.Module, before: dict[str, torch.Tensor
 
 def online_displacement(model: torch.nn.Module, D: dict[str, Any], mode: str, lr: float,
                         D_next: dict[str, Any] | None = None) -> dict[str, float]:
-    """One online step (fresh Adam at ``lr``, eval mode, as :func:`metacomp_lite.method.online.adapt_online`) on a copy of
+    """One online step (fresh Adam at ``lr``, eval mode, as :func:`metacomp_lite.method.online.adapt_online`) on a copy
+    of
     ``model``: the relative displacement per group and, with ``D_next``, ``"loss_next"``: L_f(theta'; D_next) /
     L_f(theta; D_next) (< 1: the step helps the next frame)."""
     net = copy.deepcopy(model).eval()

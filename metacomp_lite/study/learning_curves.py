@@ -1,10 +1,11 @@
 """Learning curves: the error of a training run's checkpoints, without online adaptation, beside references.
 
 ``learning_curve(run_dir, sets)`` scores every kept checkpoint of a run (``checkpoints/step-N/``, written by
-``train(keep_steps=...)``) on each evaluation set with the evaluation tool (:func:`metacomp_lite.method.online.evaluate`,
-``mode="none"``): the final depth, and for a model with CoarseNet its coarse map (``output="coarse"``).
-``reference_levels(sets)`` scores the references that need no learning (:mod:`metacomp_lite.study.reference_fills`) on the
-same frames, and ``plot_learning_curve`` draws both (the learning-curve figure of notebook 02).
+``train(keep_steps=...)``) on each evaluation set with the evaluation tool
+(:func:`metacomp_lite.method.online.evaluate`, ``mode="none"``): the final depth, and for a model with CoarseNet its
+coarse map (``output="coarse"``). ``reference_levels(sets)`` scores the references that need no learning
+(:mod:`metacomp_lite.study.reference_fills`) on the same frames, and ``plot_learning_curve`` draws both (the
+learning-curve figure of notebook 02).
 
 Evaluation sets are ``{name: (sequences, preset)}``; choose them among *training* data (source scenes, the
 target's train videos), never the reported videos, so that a setting read off the curve is not chosen on them.
@@ -119,7 +120,8 @@ def plot_learning_curve(curve: pd.DataFrame, levels: pd.DataFrame | None = None,
 
 def save_figure(fig: Figure, figures_dir: str | os.PathLike, name: str, *, data: pd.DataFrame | None = None,
                 references: pd.DataFrame | None = None) -> list[Path]:
-    """Write ``fig`` as ``name.png`` and ``name.pdf`` (:func:`metacomp_lite.method.atomic.save_figure`) and the curve with
+    """Write ``fig`` as ``name.png`` and ``name.pdf`` (:func:`metacomp_lite.method.atomic.save_figure`) and the curve
+    with
     its reference levels as ``name.csv`` into ``figures_dir``."""
     out = Path(figures_dir)
     out.mkdir(parents=True, exist_ok=True)

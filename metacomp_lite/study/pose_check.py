@@ -131,8 +131,8 @@ def pose_check(ctx: Any, *, methods: Iterable[str] = ("lf", "bml", "dml"), seed:
                target: str = "kitti_real") -> pd.DataFrame:
     """The PoseNet check of Table I's models (with CoarseNet) on the real videos that have poses.
 
-    For each method, the model of the grid (:func:`metacomp_lite.study.run_specs.run_spec`, seed ``seed``; default the first
-    of ``ctx.seeds``; it must be trained already, e.g. by notebook 05's Table I) is run before OA (mode ``none``)
+    For each method, the model of the grid (:func:`metacomp_lite.study.run_specs.run_spec`, seed ``seed``; default the
+    first of ``ctx.seeds``; it must be trained already, e.g. by notebook 05's Table I) is run before OA (mode ``none``)
     and after OA (its own scheme) on every video of ``target`` with poses, at the profile's online settings.
 
     Returns:

@@ -161,7 +161,8 @@ PROFILES: dict[str, dict[str, Any]] = {
             # 9 scenes: three times the source geometries of the first quick profile (measured in docs/decisions.md)
             "vkitti2": {"height": 64, "width": 224, "scenes": 9, "frames": 24, "conditions": list(CONDITIONS),
                         "geometry": "kitti"},
-            # val: 4 videos, 320 frames (>= 4 videos, >= 300 frames for the claims: docs/decisions.md, "Claims decided by statistics")
+            # val: 4 videos, 320 frames (>= 4 videos, >= 300 frames for the claims: docs/decisions.md, "Claims decided
+            # by statistics")
             "kitti": {"height": 64, "width": 224, "videos": {"train": [24, 24, 24], "val": [60, 80, 80, 100]}},
             "void": {"height": 96, "width": 128, "sequences": {"train": [40, 40], "test": [20]}},
             "kitti_real_downscale": 1,
@@ -178,9 +179,10 @@ PROFILES: dict[str, dict[str, Any]] = {
                         augment=_AUGMENT, budget={"share13": 260, "share100": None}),
         "curve": {"max_frames": 24},  # notebook 02's learning curve: frames per video scored at each kept step
         # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md). Re-measured with
-        # the competent model (docs/decisions.md, "Competent pre-trained models"): RMSE / MAE 2661 / 1062 mm without OA; 2661 / 1062, 2661 / 1061,
-        # 2661 / 1059, 2662 / 1056, 2648 / 1045 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 (OA now refines, -0.5 % RMSE,
-        # as the paper's L_f+OA: -0.6 %). The first model: 6378 without OA, 3435 at 1e-3 (OA repaired it).
+        # the competent model (docs/decisions.md, "Competent pre-trained models"): RMSE / MAE 2661 / 1062 mm without OA;
+        # 2661 / 1062, 2661 / 1061, 2661 / 1059, 2662 / 1056, 2648 / 1045 at 1e-5 / 3e-5 / 1e-4 / 3e-4 / 1e-3 (OA now
+        # refines, -0.5 % RMSE, as the paper's L_f+OA: -0.6 %). The first model: 6378 without OA, 3435 at 1e-3 (OA
+        # repaired it).
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
         # Tables II-V at one seed; Table III / IV trimmed to 2 x 2 densities (train 1 and 5 %, test 1 and 5 %: a matched
         # and a mismatched test density both ways), to pay for Table I's three seeds within 45 minutes (before:

@@ -1,7 +1,7 @@
 """Reference rows that need no learning: the nearest sparse point and a classical morphological fill.
 
-The tables put these beside the paper's methods (docs/decisions.md, "Reference rows") so that a learned completion can be read against
-what interpolation alone achieves on the same frames:
+The tables put these beside the paper's methods (docs/decisions.md, "Reference rows") so that a learned completion can
+be read against what interpolation alone achieves on the same frames:
 
 * :func:`nearest_fill` — every pixel takes the depth of its nearest sparse point (Euclidean, in pixels).
 * :func:`classical_fill` — a morphological fill in the spirit of Ku et al. 2018, "In Defense of Classical Image
@@ -207,8 +207,9 @@ def evaluate_reference(sequences: list[Any], method: str, preset: str | dict[str
     """The evaluation tool for a reference row; the same frames, scoring and output as :func:`online.evaluate`.
 
     Every frame of every video (the first ``max_frames`` of each, as the model rows) is filled from its own
-    sparse input (metres) and scored by :func:`metacomp_lite.method.online.score_frame` with the preset's range and clamp;
-    frames -> per-video means -> mean over videos as :func:`metacomp_lite.method.metrics.overall_means`. A fill sees
+    sparse input (metres) and scored by :func:`metacomp_lite.method.online.score_frame` with the preset's range and
+    clamp; frames -> per-video means -> mean over videos as :func:`metacomp_lite.method.metrics.overall_means`. A fill
+    sees
     one frame at a time: there is nothing to adapt, so ``loss`` is NaN and ``skipped`` 0.
 
     Args:

@@ -3,9 +3,9 @@
 Every training run and every evaluation *cell* — (method, CoarseNet or not, online adaptation or not,
 source, training density, target, test density, condition, seed) — is keyed by a hash of its resolved
 configuration (:func:`run_spec`, :func:`cell_spec`). Training runs live in ``OUT/runs/<name>-<hash>/``; the
-evaluations are stored under their key in the result store (:mod:`metacomp_lite.study.result_store`), so a changed profile never
-reuses a stale run or row. Densities are fractions of pixels (None = native); :data:`defaults.TRAIN_DENSITY` is
-the paper's 5 %.
+evaluations are stored under their key in the result store (:mod:`metacomp_lite.study.result_store`), so a changed
+profile never reuses a stale run or row. Densities are fractions of pixels (None = native);
+:data:`defaults.TRAIN_DENSITY` is the paper's 5 %.
 
 Paper -> here: VKITTI -> the vkitti-like world (``vkitti2``), KITTI -> the kitti-like world (``kitti``) and the
 real KITTI frames (``kitti_real``), VOID -> the void-like world (``void``). Passing a real dataset root in
@@ -239,8 +239,8 @@ def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[st
                     use_coarse: bool = True, seed: int = 0, device: str = "auto",
                     lf_run: str | os.PathLike | None = None, warm_start: bool = True,
                     variant: str = "") -> dict[str, Any]:
-    """The keywords of :func:`metacomp_lite.method.train.train` for one run: the one resolver from (profile, method, data,
-    seed) to a training run, shared by the grid (:func:`run_spec`, hence the notebooks) and ``metacomp train``.
+    """The keywords of :func:`metacomp_lite.method.train.train` for one run: the one resolver from (profile, method,
+    data, seed) to a training run, shared by the grid (:func:`run_spec`, hence the notebooks) and ``metacomp train``.
 
     ``lf_run``: the L_f run (same profile, data, CoarseNet and seed) that meta-training warm-starts from when the
     profile says ``init_from_lf`` (:func:`warm_start_step`; its ``checkpoints/step-N`` is kept by its

@@ -1,8 +1,8 @@
 """The process-pool scheduler of the grid: train the missing runs, evaluate the missing cells, store the rows.
 
 Training runs are resumed or skipped by :func:`metacomp_lite.method.train.train`; an evaluation appends one row to the
-result store (:mod:`metacomp_lite.study.result_store`) with its per-frame table in ``OUT/store/frames/<key>.csv``. Re-running a
-notebook therefore skips every finished cell, and a killed run continues where it stopped. With
+result store (:mod:`metacomp_lite.study.result_store`) with its per-frame table in ``OUT/store/frames/<key>.csv``.
+Re-running a notebook therefore skips every finished cell, and a killed run continues where it stopped. With
 ``profile["workers"] > 1`` the jobs go to a pool of spawned worker processes; the store is written by the calling
 process only.
 """
