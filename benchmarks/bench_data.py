@@ -31,6 +31,8 @@ from metacomp_lite.method.train import baseline_step  # noqa: E402
 NAME = "bench_data"
 WORLDS: dict[str, Callable[..., dict[str, Any]]] = {"vkitti2": generate_vkitti2, "kitti": generate_kitti,
                                                     "void": generate_void}
+#: every value must be <= max (docs/decisions.md, Benchmarks: "Data")
+GOALS = {f"gen_{k}_over_lf_frame": {"max": 0.1, "unit": "ratio"} for k in WORLDS}
 
 
 def _generation(kind: str, spec: dict[str, Any], seed: int, scratch: Path, frames_seen: dict[str, int]):
@@ -79,7 +81,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     if not specs:
         notes.append(f"profile {profile!r} has no procedural worlds; nothing to measure")
         return common.result(NAME, env=env, profile=profile, settings=settings, measurements={}, ratios={},
-                             notes=notes)
+                             notes=notes, goals=GOALS)
 
     model = common.bench_model(prof, seed=seed, model_width=model_width, device=dev)
     optimizer = torch.optim.Adam(model.parameters(), lr=prof["train"]["lf"]["lr"])
@@ -106,7 +108,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     if "vkitti2" in specs:
         notes.append("vkitti2 frames count every condition as a frame (frames x conditions images)")
     return common.result(NAME, env=env, profile=profile, settings=settings, measurements=measurements,
-                         ratios=ratios, ratios_min=ratios_min, notes=notes)
+                         ratios=ratios, ratios_min=ratios_min, notes=notes, goals=GOALS)
 
 
 def main(argv: list[str] | None = None) -> int:

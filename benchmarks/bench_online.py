@@ -30,6 +30,9 @@ import common  # noqa: E402
 from metacomp_lite.method import online  # noqa: E402
 
 NAME = "bench_online"
+#: every value must be <= max (docs/decisions.md, Benchmarks: "Online adaptation"); none_frame_over_inference has none
+GOALS = {"dml_step_over_inference": {"max": 3.5, "unit": "ratio"},
+         "lf_step_over_inference": {"max": 3.0, "unit": "ratio"}}
 
 
 def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: int = 2, device: str = "cpu",
@@ -98,7 +101,7 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
     notes = ["adapted frames include adapt_online's scoring of the frame; none_frame_over_inference shows "
              "that overhead"]
     return common.result(NAME, env=env, profile=profile, settings=settings, measurements=measurements,
-                         ratios=ratios, ratios_min=ratios_min, notes=notes)
+                         ratios=ratios, ratios_min=ratios_min, notes=notes, goals=GOALS)
 
 
 def add_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:

@@ -7,10 +7,10 @@ inner rule and rate alpha. Each contender has its own copy of the same initial m
 timed round-robin, and a ratio is the median over rounds of the ratio within a round. Goals: meta step
 <= 3.0 x baseline step (second order), <= 2.0 x (first order).
 
-Memory: a fresh subprocess builds the model, the batch and Adam, runs a few DML steps (the profile's order)
-and reports its peak resident memory (``VmHWM`` of /proc/self/status, else ``ru_maxrss``). A real training
-run also keeps every decoded training frame in memory (:class:`metacomp_lite.method.train.FrameCache`); that cache is
-measured on one decoded vkitti-like frame at the profile's size and multiplied by the profile's frame count.
+Memory (``train_memory.py``): a fresh subprocess builds the model, the batch and Adam, runs a few DML steps (the
+profile's order) and reports its peak resident memory (``VmHWM`` of /proc/self/status, else ``ru_maxrss``). A real
+training run also keeps every decoded training frame in memory (:class:`metacomp_lite.method.train.FrameCache`); that
+cache is measured on one decoded vkitti-like frame at the profile's size and multiplied by the profile's frame count.
 Goal: peak RSS + full frame cache <= 4 GiB. The paper's size (ResNet-34 width 1, batch 8, 352x1216) is tried
 only with ``--paper-memory`` (it does not finish a step in seconds on a CPU), under a time limit and an RSS cap.
 
@@ -21,11 +21,7 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
-import subprocess
 import sys
-import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
@@ -34,14 +30,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import torch  # noqa: E402
 
 import common  # noqa: E402
+import train_memory  # noqa: E402
 from metacomp_lite.method.meta import bml_step, dml_step  # noqa: E402
 from metacomp_lite.method.train import baseline_step  # noqa: E402
 
 NAME = "bench_train"
 CONTENDERS = ("lf", "bml_2nd", "bml_1st", "dml_2nd", "dml_1st")
+#: every value must be <= max (docs/decisions.md, Benchmarks: "Training")
+GOALS = {"bml_2nd_over_lf": {"max": 3.0, "unit": "ratio"}, "dml_2nd_over_lf": {"max": 3.0, "unit": "ratio"},
+         "bml_1st_over_lf": {"max": 2.0, "unit": "ratio"}, "dml_1st_over_lf": {"max": 2.0, "unit": "ratio"},
+         "dml_training_peak_gib": {"max": 4.0, "unit": "GiB"}}
 
-
-# ------------------------------------------------------------------------------------------------ speed
 
 def _steps(model: torch.nn.Module, prof: dict[str, Any], batch: dict[str, Any]) -> dict[str, Any]:
     """name -> zero-argument callable running one training step of that method on ``batch``."""
@@ -59,97 +58,6 @@ def _steps(model: torch.nn.Module, prof: dict[str, Any], batch: dict[str, Any]) 
             fns[name] = (lambda n=net, o=opt, s=step, a=float(hp["alpha"]), fo=name.endswith("1st"), r=rule:
                          s(n, o, batch, alpha=a, first_order=fo, **r))
     return fns
-
-
-# ------------------------------------------------------------------------------------------------ memory
-
-def memory_child(spec: dict[str, Any]) -> dict[str, Any]:
-    """Run in a fresh process: a few DML steps; return the peak resident memory (bytes) and timings.
-
-    Args:
-        spec: ``profile, threads, seed, device, height, width, batch, model_width, steps, first_order``.
-    Returns:
-        ``{"peak_rss_bytes", "rss_before_steps_bytes", "steps", "seconds_per_step", "cuda_peak_bytes"}``.
-    """
-    dev = common.setup(threads=spec["threads"], seed=spec["seed"], device=spec["device"])
-    prof = common.load_profile(spec["profile"])
-    model = common.bench_model(prof, seed=spec["seed"], model_width=spec.get("model_width"), device=dev)
-    hp = prof["train"]["dml"]
-    optimizer = torch.optim.Adam(model.parameters(), lr=hp["lr"])
-    batch = common.synthetic_batch(spec["batch"], spec["height"], spec["width"], seed=spec["seed"], device=dev)
-    before = common.peak_rss_bytes()
-    t0 = time.perf_counter()
-    for _ in range(int(spec["steps"])):
-        dml_step(model, optimizer, batch, alpha=float(hp["alpha"]), first_order=bool(spec["first_order"]))
-    common.synchronize(dev)
-    seconds = (time.perf_counter() - t0) / max(1, int(spec["steps"]))
-    cuda_peak = torch.cuda.max_memory_allocated(dev) if dev.type == "cuda" else None
-    return {"peak_rss_bytes": common.peak_rss_bytes(), "rss_before_steps_bytes": before,
-            "steps": int(spec["steps"]), "seconds_per_step": seconds, "cuda_peak_bytes": cuda_peak}
-
-
-def measure_memory(spec: dict[str, Any], *, timeout: float = 600.0, rss_cap_gib: float | None = None,
-                   poll: float = 0.1) -> dict[str, Any]:
-    """Run :func:`memory_child` in a subprocess; watch its resident memory from /proc while it runs.
-
-    Args:
-        spec: the child's settings (:func:`memory_child`).
-        timeout: seconds before the child is killed.
-        rss_cap_gib: kill the child once its resident memory exceeds this (None: no cap).
-        poll: seconds between two reads of the child's /proc status.
-    Returns:
-        the child's report plus ``"finished": True``, or ``{"finished": False, "reason", "peak_rss_bytes"
-        (the highest value seen: a lower bound)}``.
-    """
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--memory-child", json.dumps(spec)]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    t0, seen, reason = time.perf_counter(), 0, None
-    while proc.poll() is None:
-        got = common.rss_of(proc.pid)
-        if got is not None:
-            seen = max(seen, got[1])
-        if time.perf_counter() - t0 > timeout:
-            reason = f"did not finish within {timeout:g} s"
-        elif rss_cap_gib is not None and got is not None and got[0] > rss_cap_gib * common.GIB:
-            reason = f"resident memory passed the cap of {rss_cap_gib:g} GiB"
-        if reason:
-            proc.kill()
-            proc.communicate()
-            return {"finished": False, "reason": reason, "peak_rss_bytes": seen,
-                    "seconds": time.perf_counter() - t0}
-        time.sleep(poll)
-    stdout, stderr = proc.communicate()
-    if proc.returncode != 0:
-        raise RuntimeError(f"bench_train memory subprocess failed (exit {proc.returncode}):\n{stderr[-4000:]}")
-    report = json.loads(stdout.strip().splitlines()[-1])
-    return {**report, "finished": True, "seconds": time.perf_counter() - t0}
-
-
-def frame_cache_bytes(prof: dict[str, Any], *, seed: int = 0) -> tuple[int, int, int] | None:
-    """Memory of :class:`metacomp_lite.method.train.FrameCache` once it holds the profile's whole vkitti-like world.
-
-    One frame is generated at the profile's size, read back with ``load_sequences`` (as training reads it),
-    and its tensors' bytes are multiplied by the number of frames of the world (scenes x frames x conditions).
-
-    Returns:
-        ``(total bytes, bytes per frame, frames)``, or None when the profile has no vkitti-like world.
-    """
-    from data_prep.worlds import generate_vkitti2
-    from metacomp_lite.method.data import load_sequences
-
-    spec = prof["data"].get("vkitti2")
-    if not spec:
-        return None
-    scenes, frames = spec["scenes"], spec["frames"]
-    n_scenes = scenes if isinstance(scenes, int) else len(list(scenes))
-    per_scene = [frames] * n_scenes if isinstance(frames, int) else list(frames)
-    total_frames = sum(int(f) for f in per_scene) * len(spec.get("conditions", ["clone"]))
-    with tempfile.TemporaryDirectory(prefix="bench_cache-") as tmp:
-        generate_vkitti2(tmp, height=spec["height"], width=spec["width"], scenes=1, frames=2, seed=seed,
-                         conditions=["clone"])
-        item = load_sequences("vkitti2", tmp, sparse_density=0.05)[0][0]
-        per_frame = sum(v.numel() * v.element_size() for v in item.values() if torch.is_tensor(v))
-    return per_frame * total_frames, per_frame, total_frames
 
 
 # ------------------------------------------------------------------------------------------------ run
@@ -191,47 +99,19 @@ def run(*, profile: str = "quick", repeats: int = 3, warmup: int = 1, threads: i
         spec = {"profile": profile, "threads": threads, "seed": seed, "device": device, **sz,
                 "model_width": model_width, "steps": memory_steps,
                 "first_order": bool(prof["train"]["dml"]["first_order"])}
-        mem = measure_memory(spec)
-        cache = frame_cache_bytes(prof, seed=seed)
-        cache_total = cache[0] if cache else 0
-        measurements["dml_peak_rss"] = common.quantity(
-            mem["peak_rss_bytes"] / common.GIB, "GiB",
-            rss_before_steps_gib=mem["rss_before_steps_bytes"] / common.GIB,
-            steps=mem["steps"], seconds_per_step=mem["seconds_per_step"],
-            order="first" if spec["first_order"] else "second",
-            cuda_peak_gib=None if mem["cuda_peak_bytes"] is None else mem["cuda_peak_bytes"] / common.GIB)
-        measurements["frame_cache"] = common.quantity(
-            cache_total / common.GIB, "GiB", bytes_per_frame=cache[1] if cache else None,
-            frames=cache[2] if cache else 0)
-        ratios["dml_training_peak_gib"] = (mem["peak_rss_bytes"] + cache_total) / common.GIB
+        memory, ratios["dml_training_peak_gib"] = train_memory.dml_training_peak(spec, prof, seed=seed)
+        measurements.update(memory)
         notes.append("dml_training_peak_gib = peak RSS of a subprocess running DML steps on a synthetic batch "
                      "+ the FrameCache of the whole vkitti-like training world")
     else:
         notes.append("memory not measured (--memory-steps 0)")
-
-    paper = common.load_profile("paper")
-    psz = common.sizes(paper)
-    if paper_memory:
-        pspec = {"profile": "paper", "threads": threads, "seed": seed, "device": device, **psz,
-                 "model_width": None, "steps": 1, "first_order": bool(paper["train"]["dml"]["first_order"])}
-        pm = measure_memory(pspec, timeout=paper_timeout, rss_cap_gib=paper_rss_cap_gib)
-        if pm["finished"]:
-            measurements["paper_dml_peak_rss"] = common.quantity(pm["peak_rss_bytes"] / common.GIB, "GiB",
-                                                                 seconds_per_step=pm["seconds_per_step"], **psz)
-        else:
-            measurements["paper_dml_peak_rss_lower_bound"] = common.quantity(pm["peak_rss_bytes"] / common.GIB,
-                                                                             "GiB", **psz)
-            notes.append(f"paper size: the DML step {pm['reason']}; the value is the highest RSS seen (a lower "
-                         "bound)")
-    else:
-        pix = (psz["batch"] * psz["height"] * psz["width"]) / (sz["batch"] * sz["height"] * sz["width"])
-        wr = paper["model"]["width"] / common.model_config(prof, model_width=model_width)["width"]
-        notes.append(f"paper size (ResNet-{paper['model']['layers']} width {paper['model']['width']:g}, batch "
-                     f"{psz['batch']}, {psz['height']}x{psz['width']}) skipped: {pix:.0f}x the pixels per batch "
-                     f"and {wr:g}x the channels (~{wr * wr:.0f}x the conv FLOPs per pixel) of this run, so one DML "
-                     f"step would take hours on this CPU; --paper-memory tries it under a time limit")
+    paper, paper_notes = train_memory.paper_size(prof, sz, model_width=model_width, threads=threads, seed=seed,
+                                                 device=device, measure=paper_memory, timeout=paper_timeout,
+                                                 rss_cap_gib=paper_rss_cap_gib)
+    measurements.update(paper)
+    notes += paper_notes
     return common.result(NAME, env=env, profile=profile, settings=settings, measurements=measurements,
-                         ratios=ratios, ratios_min=ratios_min, notes=notes)
+                         ratios=ratios, ratios_min=ratios_min, notes=notes, goals=GOALS)
 
 
 def add_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -252,11 +132,7 @@ def options_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """CLI: run the benchmark, write ``<out>/bench_train.json``, print the table (or be the memory child)."""
-    argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["--memory-child"]:
-        print(json.dumps(memory_child(json.loads(argv[1]))))
-        return 0
+    """CLI: run the benchmark, write ``<out>/bench_train.json``, print the table."""
     return common.cli_main(__doc__, run, argv, add_args=add_args, options_from_args=options_from_args)
 
 

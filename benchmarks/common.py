@@ -1,4 +1,5 @@
-"""Shared helpers of the benchmarks: settings, the profile's model and a synthetic batch, timers, results.
+"""The helpers that several benchmarks share: settings and command line, the profile's model and synthetic
+inputs, timing side by side, and the result (its JSON file and the ratio/goal table).
 
 Every benchmark measures a *ratio* of two costs in the same process, on the same inputs, with the two (or
 more) contenders timed round-robin ("interleaved"): round r runs each contender once and the first
@@ -7,8 +8,9 @@ the ratio within a round (:func:`paired_ratio`); a slow phase of the machine (ot
 both parts of a ratio alike. The ratio of the minimum times (:func:`min_ratio`) is reported beside it as
 a cross-check: on a loaded machine the two disagree, and the load average is recorded to say so.
 
-The scripts import this file as ``common`` (they put ``benchmarks/`` on ``sys.path``); ``benchmarks/`` is
-not a package.
+Only what at least two benchmarks use lives here; each benchmark keeps its own goals (``GOALS``, passed to
+:func:`result`) and its own helpers. The scripts import this file as ``common`` (they put ``benchmarks/`` on
+``sys.path``); ``benchmarks/`` is not a package.
 """
 
 from __future__ import annotations
@@ -17,9 +19,7 @@ import argparse
 import math
 import os
 import platform
-import resource
 import statistics
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -29,27 +29,10 @@ import torch.nn.functional as F
 
 from metacomp_lite.method import atomic
 from metacomp_lite.method.model import build_model
-from metacomp_lite.study.profiles import get_profile
 from metacomp_lite.method.utils import resolve_device, seed_everything
+from metacomp_lite.study.profiles import get_profile
 
-#: The goals of docs/benchmarks (sections "Data", "Training", "Online adaptation" of docs/decisions.md, "Benchmarks"): every value must be <= max.
-GOALS: dict[str, dict[str, Any]] = {
-    "gen_vkitti2_over_lf_frame": {"max": 0.1, "unit": "ratio"},
-    "gen_kitti_over_lf_frame": {"max": 0.1, "unit": "ratio"},
-    "gen_void_over_lf_frame": {"max": 0.1, "unit": "ratio"},
-    "bml_2nd_over_lf": {"max": 3.0, "unit": "ratio"},
-    "dml_2nd_over_lf": {"max": 3.0, "unit": "ratio"},
-    "bml_1st_over_lf": {"max": 2.0, "unit": "ratio"},
-    "dml_1st_over_lf": {"max": 2.0, "unit": "ratio"},
-    "dml_training_peak_gib": {"max": 4.0, "unit": "GiB"},
-    "dml_step_over_inference": {"max": 3.5, "unit": "ratio"},
-    "lf_step_over_inference": {"max": 3.0, "unit": "ratio"},
-}
-
-GIB = float(1 << 30)
-
-
-# ------------------------------------------------------------------------------------------------ settings
+# ------------------------------------------------------------------------------------ settings and model
 
 def add_common_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the options every benchmark script shares (``run_all.py`` passes them on to each benchmark).
@@ -145,6 +128,19 @@ def bench_model(profile: dict[str, Any], *, seed: int = 0, model_width: float | 
                 device: torch.device | str = "cpu") -> torch.nn.Module:
     """The profile's MetaCompModel (with CoarseNet), weights drawn from ``seed``, in train mode on ``device``."""
     return build_model(seed=seed, **model_config(profile, model_width=model_width)).to(device)
+
+
+def inner_rule_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
+    """The ``inner_rule`` / ``inner_floor`` keywords of ``bml_step`` / ``dml_step`` from a profile's BML/DML
+    hyper-parameters (the rule the profile trains with)."""
+    from metacomp_lite.method.defaults import INNER_FLOOR  # noqa: PLC0415
+
+    return {"inner_rule": hp.get("inner_rule", "paper"), "inner_floor": float(hp.get("inner_floor", INNER_FLOOR))}
+
+
+def load_profile(name: str) -> dict[str, Any]:
+    """:func:`metacomp_lite.study.profiles.get_profile` (kept here so every script resolves profiles alike)."""
+    return get_profile(name)
 
 
 # ------------------------------------------------------------------------------------------ synthetic data
@@ -302,33 +298,6 @@ def load_average() -> float | None:
         return None
 
 
-# ------------------------------------------------------------------------------------------------ memory
-
-def peak_rss_bytes() -> int:
-    """Peak resident memory of this process so far (bytes): ``VmHWM`` of /proc/self/status, else ru_maxrss."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return int(rss if sys.platform == "darwin" else rss * 1024)  # bytes on macOS, KiB on Linux
-
-
-def rss_of(pid: int) -> tuple[int, int] | None:
-    """(current, peak) resident bytes of process ``pid`` from /proc (None when unreadable)."""
-    try:
-        fields = {}
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            key, _, rest = line.partition(":")
-            if key in ("VmRSS", "VmHWM"):
-                fields[key] = int(rest.split()[0]) * 1024
-        return fields.get("VmRSS", 0), fields.get("VmHWM", 0)
-    except (OSError, ValueError, IndexError):
-        return None
-
-
 # ------------------------------------------------------------------------------------------------ results
 
 def quantity(value: float, unit: str, **extra: Any) -> dict[str, Any]:
@@ -338,8 +307,9 @@ def quantity(value: float, unit: str, **extra: Any) -> dict[str, Any]:
 
 def result(name: str, *, env: dict[str, Any], profile: str, settings: dict[str, Any],
            measurements: dict[str, dict[str, Any]], ratios: dict[str, float],
-           ratios_min: dict[str, float] | None = None, notes: list[str] | None = None) -> dict[str, Any]:
-    """Assemble a benchmark's JSON: every key of ``ratios`` that has a goal in :data:`GOALS` is checked.
+           ratios_min: dict[str, float] | None = None, notes: list[str] | None = None,
+           goals: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Assemble a benchmark's JSON: every key of ``ratios`` that has a goal in ``goals`` is checked.
 
     Args:
         env: :func:`environment` taken at the start (the load average is read again here, at the end).
@@ -347,6 +317,7 @@ def result(name: str, *, env: dict[str, Any], profile: str, settings: dict[str, 
         ratios_min: the :func:`min_ratio` cross-check of the timing ratios. A goal counts as met only when
             both values meet it and they differ by at most 25 % (a larger difference marks the ratio, and
             the result, unreliable).
+        goals: the benchmark's goals, ratio key -> ``{"max", "unit"}`` (every value must be <= max; None: none).
     Returns:
         ``{"name", "profile", "torch", "threads", "device", "environment", "settings", "measurements",
         "ratios", "ratios_min", "goals", "meets": {key: bool}, "reliable": bool, "meets_goal": all of
@@ -363,7 +334,8 @@ def result(name: str, *, env: dict[str, Any], profile: str, settings: dict[str, 
     if disagree:
         notes.append(f"UNRELIABLE: the median-based and min-based ratios differ by more than 25 % for "
                      f"{', '.join(disagree)} (load changed between the timed parts); rerun on an idle machine")
-    goals = {k: GOALS[k] for k in ratios if k in GOALS}
+    wanted = goals or {}
+    goals = {k: wanted[k] for k in ratios if k in wanted}
     # a goal is met only when both estimators meet it and agree (a busy machine must not make a goal look met)
     meets = {k: bool(math.isfinite(ratios[k]) and ratios[k] <= g["max"] and k not in disagree
                      and ratios_min.get(k, ratios[k]) <= g["max"]) for k, g in goals.items()}
@@ -413,6 +385,8 @@ def format_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------------------------- command line
+
 def cli_main(doc: str, run: Callable[..., dict[str, Any]], argv: list[str] | None = None, *,
              add_args: Callable[[argparse.ArgumentParser], argparse.ArgumentParser] | None = None,
              options_from_args: Callable[[argparse.Namespace], dict[str, Any]] | None = None) -> int:
@@ -429,15 +403,3 @@ def cli_main(doc: str, run: Callable[..., dict[str, Any]], argv: list[str] | Non
     print(f"wrote {path}")
     return 0
 
-
-def inner_rule_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
-    """The ``inner_rule`` / ``inner_floor`` keywords of ``bml_step`` / ``dml_step`` from a profile's BML/DML
-    hyper-parameters (the rule the profile trains with)."""
-    from metacomp_lite.method.defaults import INNER_FLOOR  # noqa: PLC0415
-
-    return {"inner_rule": hp.get("inner_rule", "paper"), "inner_floor": float(hp.get("inner_floor", INNER_FLOOR))}
-
-
-def load_profile(name: str) -> dict[str, Any]:
-    """:func:`metacomp_lite.study.profiles.get_profile` (kept here so every script resolves profiles alike)."""
-    return get_profile(name)

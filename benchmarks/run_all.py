@@ -1,4 +1,4 @@
-"""Run the benchmarks (data, training, online, throughput, inner step), write ``<out>/<name>.json``, print a table.
+"""Run the benchmarks (data, training, online, throughput, inner step, floor), write ``<out>/<name>.json``, print a table.
 
 ``make bench`` runs ``python benchmarks/run_all.py --profile quick --out benchmarks/results``. A missed goal
 is printed (``NO`` in the table and a line below it), and so is a ratio whose two estimators disagree
