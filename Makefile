@@ -47,14 +47,17 @@ meta-budget: setup
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(OUT) --figures paper_figures \
 		--notebooks 10_meta_budget 09_paper_tables_and_figures
 
-# Another machine's round-off on this one: torch's kernels below the CPU's best (on an AVX-512 CPU use
-# RERUN_ENV="ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2"); the fast tests run under it too.
-RERUN_ENV ?= ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41
+# Another machine's round-off on this one: torch's kernels below the CPU's best. ATen's scalar kernels (oneDNN's
+# convolutions unchanged) cost 1.3x a training step on an AVX2 CPU; adding ONEDNN_MAX_CPU_ISA=SSE41 costs 2.6x (on an
+# AVX-512 CPU use RERUN_ENV="ATEN_CPU_CAPABILITY=avx2 ONEDNN_MAX_CPU_ISA=AVX2"); the fast tests run under it too.
+# RERUN_NOTEBOOKS: a subset for both runs (e.g. "01_data_preparation ... 05_online_adaptation": Table I, S1, S2).
+RERUN_ENV ?= ATEN_CPU_CAPABILITY=default
+RERUN_NOTEBOOKS ?=
 rerun-check: setup
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a \
-		--figures results/$(PROFILE)-kernels-a/paper_figures
+		--figures results/$(PROFILE)-kernels-a/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
 	env $(RERUN_ENV) $(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-b \
-		--figures results/$(PROFILE)-kernels-b/paper_figures
+		--figures results/$(PROFILE)-kernels-b/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
 	env $(RERUN_ENV) $(PY) -m pytest -q -m "not notebooks"
 	$(PY) scripts/rerun_check.py results/$(PROFILE)-kernels-a results/$(PROFILE)-kernels-b --out results/rerun_check
 

@@ -6,7 +6,7 @@
 Each argument is a results folder (its ``store/results.csv``). Prints the verdicts that changed and, per table, the
 median and largest relative move of its RMSE cells; with ``--out``, writes ``verdicts.csv``, ``cells.csv`` and
 ``summary.json`` there. ``make rerun-check`` makes the two folders: the quick profile under the machine's default
-kernels and under ``ATEN_CPU_CAPABILITY=default ONEDNN_MAX_CPU_ISA=SSE41`` (another machine's round-off), and runs
+kernels and under ``ATEN_CPU_CAPABILITY=default`` (ATen's scalar kernels: another machine's round-off), and runs
 the fast test suite under the second setting too.
 """
 
@@ -37,8 +37,10 @@ def main(argv: list[str] | None = None) -> int:
         stores.append(read_store(path))
     res = compare_runs(*stores)
     s = res["summary"]
-    print(f"{s['changed']} of {s['claims']} verdicts changed" + (f": {', '.join(s['changed_ids'])}" if s["changed"]
-                                                                 else ""))
+    print(f"{s['changed']} of {s['compared']} verdicts compared changed"
+          + (f": {', '.join(s['changed_ids'])}" if s["changed"] else "")
+          + (f" (not compared, their tables are not in both runs: {', '.join(s['not_compared_ids'])})"
+             if s["not_compared_ids"] else ""))
     changed = res["verdicts"][res["verdicts"]["changed"]]
     if len(changed):
         print(changed[["id", "a", "b", "claim"]].to_string(index=False))

@@ -467,3 +467,9 @@ def test_the_rerun_check_counts_changed_verdicts_and_cell_moves():
     cell = res["cells"].set_index(["table", "row", "column"]).loc[("table_1", "BML+OA", "RMSE")]
     assert cell["rel"] == pytest.approx(1506.0 / 1480.0 - 1)
     assert res["summary"]["rmse_moves"]["table_1"]["max"] == pytest.approx(1506.0 / 1480.0 - 1)
+    # a partial rerun (no Table II rows in b): Table II's claims are not compared, not counted as changed
+    partial = [r for r in base if r["source"] != "void"]
+    part = compare_runs(store(base), store(partial))
+    assert {"5", "5b"} <= set(part["summary"]["not_compared_ids"])
+    assert not {"5", "5b"} & set(part["summary"]["changed_ids"])
+    assert part["summary"]["compared"] == part["summary"]["claims"] - len(part["summary"]["not_compared_ids"])

@@ -21,17 +21,27 @@ from .paper_tables import build_tables
 __all__ = ["compare_runs", "cell_moves", "verdict_changes"]
 
 
-def verdict_changes(claims_a: list[dict[str, Any]], claims_b: list[dict[str, Any]]) -> pd.DataFrame:
-    """One row per claim id of either list: ``id``, ``claim``, ``a``, ``b`` (verdicts; ``n/a`` where missing) and
-    ``changed`` (bool)."""
+def verdict_changes(claims_a: list[dict[str, Any]], claims_b: list[dict[str, Any]],
+                    compared_tables: set[str] | None = None) -> pd.DataFrame:
+    """One row per claim id of either list: ``id``, ``claim``, ``table``, ``a``, ``b`` (verdicts; ``n/a`` where
+    missing), ``compared`` (the claim's table has our cells in both runs; None: every claim) and ``changed`` (bool:
+    compared and different)."""
     va = {c["id"]: c for c in claims_a}
     vb = {c["id"]: c for c in claims_b}
     ids = list(dict.fromkeys([*va, *vb]))
-    rows = [{"id": i, "claim": (va.get(i) or vb.get(i))["claim"], "a": va.get(i, {}).get("verdict") or "n/a",
-             "b": vb.get(i, {}).get("verdict") or "n/a"} for i in ids]
-    df = pd.DataFrame(rows, columns=["id", "claim", "a", "b"])
-    df["changed"] = df["a"] != df["b"]
+    rows = [{"id": i, "claim": (va.get(i) or vb.get(i))["claim"], "table": (va.get(i) or vb.get(i)).get("table", ""),
+             "a": va.get(i, {}).get("verdict") or "n/a", "b": vb.get(i, {}).get("verdict") or "n/a"} for i in ids]
+    df = pd.DataFrame(rows, columns=["id", "claim", "table", "a", "b"])
+    df["compared"] = True if compared_tables is None else df["table"].isin(compared_tables)
+    df["changed"] = df["compared"] & (df["a"] != df["b"])
     return df
+
+
+def _has_cells(table: Any) -> bool:
+    """Whether a table holds any of our (non-reference) numbers."""
+    num = table.numeric
+    ours = num[~num["reference"]] if "reference" in num else num
+    return bool(np.isfinite(ours["mean"].astype(float)).any())
 
 
 def cell_moves(tables_a: dict[str, Any], tables_b: dict[str, Any]) -> pd.DataFrame:
@@ -61,13 +71,18 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
     summary holds ``changed`` (how many verdicts changed), ``claims``, ``changed_ids`` and per table the median and
     the largest |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
     ta, tb = build_tables(store_a, real=real), build_tables(store_b, real=real)
-    verdicts = verdict_changes(claims_from_tables(ta, real=real), claims_from_tables(tb, real=real))
+    # a claim is compared only where both runs scored its table (a partial rerun, e.g. notebooks 01-05, leaves the
+    # tables of 06-08 out: their claims are "not compared", not "changed")
+    both = {t.title for name, t in ta.items() if name in tb and _has_cells(t) and _has_cells(tb[name])}
+    verdicts = verdict_changes(claims_from_tables(ta, real=real), claims_from_tables(tb, real=real), both)
     cells = cell_moves(ta, tb)
     moves = {}
     rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE"])]  # RMSE, and the density / condition columns
     for name, part in rmse.groupby("table"):
         mag = part["rel"].abs()
         moves[name] = {"median": float(mag.median()), "max": float(mag.max()), "cells": int(len(part))}
-    summary = {"claims": int(len(verdicts)), "changed": int(verdicts["changed"].sum()),
-               "changed_ids": verdicts.loc[verdicts["changed"], "id"].tolist(), "rmse_moves": moves}
+    summary = {"claims": int(len(verdicts)), "compared": int(verdicts["compared"].sum()),
+               "changed": int(verdicts["changed"].sum()),
+               "changed_ids": verdicts.loc[verdicts["changed"], "id"].tolist(),
+               "not_compared_ids": verdicts.loc[~verdicts["compared"], "id"].tolist(), "rmse_moves": moves}
     return {"verdicts": verdicts, "cells": cells, "summary": summary}
