@@ -75,7 +75,10 @@ def test_the_other_tables_rows(ctx):
         return [X.cell_spec(ctx, **c)["row"]["label"] for c in _model_cells(cells)]
 
     seeds = ctx.seeds
-    assert labels(X.cells_table_2(ctx)) == P.TABLE_2_ROWS * len(seeds)
+    assert labels(X.cells_table_2(ctx, variants=[])) == P.TABLE_2_ROWS * len(seeds)
+    # the profile's model variants (linear output) add the same rows under their tag, after the paper's
+    lin = [f"{r[:-3]}-LIN+OA" if r.endswith("+OA") else f"{r}-LIN" for r in P.TABLE_2_ROWS]
+    assert labels(X.cells_table_2(ctx)) == P.TABLE_2_ROWS * len(seeds) + lin * len(seeds)
     assert set(P.TABLE_3_ROWS) <= set(labels(X.cells_table_3(ctx)))
     assert set(labels(X.cells_table_4(ctx))) == set(P.TABLE_4_ROWS)  # no CoarseNet anywhere in Table IV
     assert set(P.TABLE_5_ROWS) <= set(labels(X.cells_table_5(ctx)))
