@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from .paper_claims import claims_from_tables
-from .paper_tables import build_tables
+from .paper_tables import FPS_COL, build_tables
 
 __all__ = ["compare_runs", "cell_moves", "verdict_changes"]
 
@@ -37,11 +37,13 @@ def verdict_changes(claims_a: list[dict[str, Any]], claims_b: list[dict[str, Any
     return df
 
 
-def _has_cells(table: Any) -> bool:
-    """Whether a table holds any of our (non-reference) numbers."""
+def _our_cells(table: Any) -> set[tuple[str, str, str]]:
+    """The (group, row, column) of a table's cells that hold one of our numbers (reference rows and the measured
+    frames per second left out)."""
     num = table.numeric
     ours = num[~num["reference"]] if "reference" in num else num
-    return bool(np.isfinite(ours["mean"].astype(float)).any())
+    ours = ours[np.isfinite(ours["mean"].astype(float)) & (ours["column"] != FPS_COL)]
+    return set(zip(ours["group"], ours["row"], ours["column"]))
 
 
 def cell_moves(tables_a: dict[str, Any], tables_b: dict[str, Any]) -> pd.DataFrame:
@@ -71,13 +73,14 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
     summary holds ``changed`` (how many verdicts changed), ``claims``, ``changed_ids`` and per table the median and
     the largest |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
     ta, tb = build_tables(store_a, real=real), build_tables(store_b, real=real)
-    # a claim is compared only where both runs scored its table (a partial rerun, e.g. notebooks 01-05, leaves the
-    # tables of 06-08 out: their claims are "not compared", not "changed")
-    both = {t.title for name, t in ta.items() if name in tb and _has_cells(t) and _has_cells(tb[name])}
+    # a claim is compared only where both runs scored the same cells of its table (a partial rerun, e.g. notebooks
+    # 01-05, leaves the tables of 06-08 out or holds a part of them: their claims are "not compared", not "changed")
+    both = {t.title for name, t in ta.items()
+            if name in tb and _our_cells(t) and _our_cells(t) == _our_cells(tb[name])}
     verdicts = verdict_changes(claims_from_tables(ta, real=real), claims_from_tables(tb, real=real), both)
     cells = cell_moves(ta, tb)
     moves = {}
-    rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE"])]  # RMSE, and the density / condition columns
+    rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE", FPS_COL])]  # RMSE, the density / condition columns
     for name, part in rmse.groupby("table"):
         mag = part["rel"].abs()
         moves[name] = {"median": float(mag.median()), "max": float(mag.max()), "cells": int(len(part))}
