@@ -82,6 +82,15 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "void-linear": ("source (Table II)", "void-like, linear output", {"source": "void",
                                                                       "profile": {"model.output": "linear"}}),
     "linear": ("output", "linear (Ma's)", {"profile": {"model.output": "linear"}}),
+    # the source's sensor pattern: the vkitti-like ground truth scanned by the kitti-like world's LiDAR rings
+    # (metacomp_lite.method.sparsify.scan_sparsify) instead of the paper's binomial 5 %
+    "scan": ("source pattern", "LiDAR-like scan", {"data": {"sparse_pattern": "scan"}}),
+    "scan+width0.25": ("source pattern", "scan + width 1/4", {"data": {"sparse_pattern": "scan"},
+                                                              "profile": {"model.width": 0.25}}),
+    "scan+frames48": ("source pattern", "scan + 48 frames per video", {
+        "data": {"sparse_pattern": "scan", "scenes": list(range(1, 10))}, "root": "data_big/vkitti2"}),
+    "scan+steps600": ("source pattern", "scan + 600 steps", {"data": {"sparse_pattern": "scan"},
+                                                             "profile": {"train.lf.steps": 600}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 

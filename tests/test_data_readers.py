@@ -230,6 +230,29 @@ def test_vkitti2_binomial_sparse_is_shared_by_conditions(tmp_path):
         load_sequences("kitti", tmp_path, sparse_density=0.05)
 
 
+def test_vkitti2_scan_pattern_is_a_deterministic_subset_of_the_ground_truth(tmp_path):
+    """``sparse_pattern="scan"``: the scanner's beams on the frame's depth (no random draw), a subset of the valid
+    ground truth, the same for every condition, thinner than the binomial draw at the same density on a small
+    image only by what the rings miss; another kind or pattern name is a clear error."""
+    from metacomp_lite.method.sparsify import scan_sparsify
+
+    write_vkitti2_tree(tmp_path, frames=range(3), size=(40, 64))
+    clone, fog = load_sequences("vkitti2", tmp_path, sparse_density=0.05, sparse_pattern="scan")
+    for i in range(3):
+        a, b = clone[i], fog[i]
+        assert torch.equal(a["sparse"], b["sparse"])
+        kept = a["sparse"] > 0
+        assert int(kept.sum()) > 0 and torch.equal(a["sparse"][kept], a["gt"][kept])
+        expect = scan_sparsify(a["gt"][0].numpy(), a["K"].numpy(), target_density=0.05)
+        np.testing.assert_array_equal(a["sparse"][0].numpy(), expect)
+    again = load_sequences("vkitti2", tmp_path, conditions=["clone"], sparse_density=0.05, sparse_pattern="scan")
+    assert torch.equal(again[0][1]["sparse"], clone[1]["sparse"])
+    with pytest.raises(ValueError, match="sparse_pattern must be one of"):
+        load_sequences("vkitti2", tmp_path, sparse_pattern="rings")
+    with pytest.raises(ValueError, match="vkitti2 only"):
+        load_sequences("kitti", tmp_path, sparse_pattern="scan")
+
+
 def test_vkitti2_gap_text_errors_and_truncated_jpeg(tmp_path):
     info = write_vkitti2_tree(tmp_path, conditions=("clone",), frames=[0, 1, 2, 4, 5])
     seqs = load_sequences("vkitti2", tmp_path)

@@ -502,6 +502,36 @@ def test_generate_all_manifest_and_reuse(tmp_path):
     assert (foreign / "void" / "mine.txt").exists()
 
 
+def test_the_depth_map_scan_finds_the_ray_cast_lidar_points():
+    """metacomp_lite.method.sparsify.scan_sparsify casts the same scanner's beams on a frame's dense depth map instead
+    of on the scene: on kitti-like frames (the world's own LiDAR configuration, parallax from its offset included) it
+    finds >= 90 % of the ray-cast LiDAR's pixels, adds few others (Jaccard >= 0.85), and the shared pixels agree in
+    depth (>= 80 % within 5 %; the rest are parallax at occlusion edges and sub-pixel slopes)."""
+    from data_prep.worlds.lidar import simulate_lidar
+    from metacomp_lite.method.sparsify import scan_sparsify
+
+    for h, w in ((H, W), (64, 224)):
+        video = KittiVideo(0, 9, 3, h, w)
+        cfg = resolve_lidar([video], h, w, video.K)
+        for k in range(3):
+            sim = simulate_lidar(video.prims(k), video.poses[k], video.K, h, w, cfg)[0]
+            depth = video.render(k, cfg)["depth"]
+            scan = scan_sparsify(np.where(np.isfinite(depth), depth, 0.0), video.K, rings=cfg.rings,
+                                 azimuth_step_deg=cfg.azimuth_step_deg, offset=cfg.offset, max_range=cfg.max_range)
+            a, b = sim > 0, scan > 0
+            both = a & b
+            assert both.sum() >= 0.9 * a.sum(), (h, w, k, both.sum() / a.sum())
+            assert both.sum() >= 0.85 * (a | b).sum()
+            rel = np.abs(scan[both] - sim[both]) / sim[both]
+            assert (rel <= 0.05).mean() >= 0.8
+    # no depth, no points; the scan of a map is deterministic; shapes are checked
+    assert not scan_sparsify(np.zeros((h, w)), video.K).any()
+    finite = np.where(np.isfinite(depth), depth, 0.0)
+    np.testing.assert_array_equal(scan_sparsify(finite, video.K), scan_sparsify(finite, video.K))
+    with pytest.raises(ValueError, match=r"depth must be \(H, W\)"):
+        scan_sparsify(np.zeros((1, h, w)), video.K)
+
+
 def test_lidar_ring_subset_and_calibration_keep_the_density_target():
     video = KittiVideo(0, 9, 3, H, W)
     cfg = resolve_lidar([video], H, W, video.K, rings=2)

@@ -17,11 +17,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from metacomp_lite.method.sparsify import HDL64_ELEVATIONS_DEG, beam_azimuth_offsets_deg, scan_pattern
+
 from .scene import Primitives, cast_spherical_grid
 
-#: HDL-64E-like elevations (degrees, descending): an upper block of 32 lasers from +2.0 to -8.33 and a
-#: lower block of 32 from -8.83 to -24.8 (the sensor's 26.8 degree vertical field of view).
-HDL64_ELEVATIONS_DEG = np.concatenate([np.linspace(2.0, -8.33, 32), np.linspace(-8.83, -24.8, 32)])
+__all__ = ["HDL64_ELEVATIONS_DEG", "LidarConfig", "default_lidar_config", "simulate_lidar", "lidar_fov_mask",
+           "calibrate_azimuth_step", "azimuths", "ring_azimuth_offsets", "lidar_pose", "VELO_TO_CAM_ROTATION"]
 
 #: Rotation taking Velodyne coordinates (x fwd, y left, z up) to camera coordinates (x right, y down,
 #: z fwd): x_cam = -y_velo, y_cam = -z_velo, z_cam = x_velo.
@@ -69,17 +70,8 @@ def default_lidar_config(height: int, width: int, K: np.ndarray, *, target_densi
         offset: LiDAR origin in the camera frame (metres).
         max_range: maximum range (metres).
     """
-    fy, fx = float(K[1, 1]), float(K[0, 0])
-    spacing = np.deg2rad(10.33 / 31.0)  # upper-block spacing, the densest
-    stride = max(1, int(np.ceil(min_ring_gap_px / (fy * spacing) - 1e-9)))
-    rings = tuple(range(0, 64, stride))
-    el = np.deg2rad(HDL64_ELEVATIONS_DEG[list(rings)])
-    v = K[1, 2] - fy * np.tan(el)
-    n_vis = max(1, int(((v >= 0) & (v <= height - 1)).sum()))
-    hfov = np.rad2deg(np.arctan((width - 1 - K[0, 2]) / fx) + np.arctan(K[0, 2] / fx))
-    per_ring = max(4.0, target_density * height * width / n_vis)
-    return LidarConfig(rings=rings, azimuth_step_deg=float(hfov / per_ring), offset=tuple(offset),
-                       max_range=max_range)
+    rings, step = scan_pattern(height, width, K, target_density=target_density, min_ring_gap_px=min_ring_gap_px)
+    return LidarConfig(rings=rings, azimuth_step_deg=step, offset=tuple(offset), max_range=max_range)
 
 
 def lidar_pose(pose_cam: np.ndarray, offset) -> np.ndarray:
@@ -106,9 +98,7 @@ def ring_azimuth_offsets(cfg: LidarConfig) -> np.ndarray:
     """Fixed per-beam azimuth offsets (radians, within +-0.4 of a step): a real HDL-64E's lasers fire
     at slightly different rotational angles, so the rings' points are not aligned in columns. The
     offset of beam i is a golden-ratio sequence in i (deterministic, independent of the subset)."""
-    i = np.asarray(cfg.rings, np.float64)
-    frac = np.mod(i * 0.6180339887498949, 1.0) - 0.5
-    return np.deg2rad(0.8 * frac * cfg.azimuth_step_deg)
+    return np.deg2rad(beam_azimuth_offsets_deg(cfg.rings, cfg.azimuth_step_deg))
 
 
 def simulate_lidar(prims: Primitives, pose_cam: np.ndarray, K: np.ndarray, height: int, width: int,

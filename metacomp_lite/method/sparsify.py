@@ -7,6 +7,10 @@
   to a target fraction of **all image pixels**.
 * :func:`ring_subsample` / :func:`ring_ids_from_scan_order` -- keep every k-th laser ring of a LiDAR scan (used by
   ``data_prep.kitti_raw`` to make a sparse input that looks like a lower-resolution LiDAR).
+* :func:`scan_sparsify` -- a LiDAR-like input drawn from a dense depth map: the rings and azimuth grid of a
+  64-beam rotating scanner mounted off the camera (:func:`scan_pattern`: the same rule as the kitti-like world's
+  simulated LiDAR), each beam's hit found on the depth map. Deterministic (no random draw). The CPU profiles can give
+  the vkitti-like *source* this pattern (docs/decisions.md, "The source's sensor pattern").
 
 All random draws are explicit: pass ``seed`` (an int) or ``generator`` (``numpy.random.Generator`` for numpy
 input, ``torch.Generator`` for torch input). numpy and torch inputs with the same seed give different (but each
@@ -27,7 +31,123 @@ __all__ = [
     "ring_subsample",
     "ring_ids_from_scan_order",
     "density_of",
+    "scan_sparsify",
+    "scan_pattern",
+    "beam_azimuth_offsets_deg",
+    "HDL64_ELEVATIONS_DEG",
+    "LIDAR_OFFSET",
 ]
+
+#: HDL-64E-like elevations (degrees, descending): an upper block of 32 lasers from +2.0 to -8.33 and a lower block of
+#: 32 from -8.83 to -24.8 (the sensor's 26.8 degree vertical field of view). Shared with the kitti-like world's
+#: simulated LiDAR (``data_prep.worlds.lidar``).
+HDL64_ELEVATIONS_DEG = np.concatenate([np.linspace(2.0, -8.33, 32), np.linspace(-8.83, -24.8, 32)])
+#: the LiDAR's origin in the camera frame (metres; x right, y down, z forward): KITTI's mount, 0.27 m behind, 0.08 m
+#: above and 0.06 m to the right of the camera
+LIDAR_OFFSET = (0.06, -0.08, -0.27)
+
+
+def scan_pattern(height: int, width: int, K, *, target_density: float = 0.05,
+                 min_ring_gap_px: float = 2.0) -> tuple[tuple[int, ...], float]:
+    """``(rings, azimuth_step_deg)`` of a 64-beam scanner for an image of ``height`` x ``width`` with intrinsics
+    ``K``: every k-th ring, k the smallest stride that keeps neighbouring used rings ``min_ring_gap_px`` pixels apart
+    (at KITTI's full resolution k = 1: all 64), and the azimuth step that spreads ``target_density`` x H x W points
+    over the rings that fall inside the image (at least 4 per ring). Rings index :data:`HDL64_ELEVATIONS_DEG` (0 =
+    top). The kitti-like world's LiDAR starts from the same rule (and then calibrates the step on its scenes)."""
+    K = np.asarray(K, np.float64)
+    fy, fx = float(K[1, 1]), float(K[0, 0])
+    spacing = np.deg2rad(10.33 / 31.0)  # upper-block spacing, the densest
+    stride = max(1, int(np.ceil(min_ring_gap_px / (fy * spacing) - 1e-9)))
+    rings = tuple(range(0, 64, stride))
+    el = np.deg2rad(HDL64_ELEVATIONS_DEG[list(rings)])
+    v = K[1, 2] - fy * np.tan(el)
+    n_vis = max(1, int(((v >= 0) & (v <= height - 1)).sum()))
+    hfov = np.rad2deg(np.arctan((width - 1 - K[0, 2]) / fx) + np.arctan(K[0, 2] / fx))
+    per_ring = max(4.0, target_density * height * width / n_vis)
+    return rings, float(hfov / per_ring)
+
+
+def beam_azimuth_offsets_deg(rings, azimuth_step_deg: float) -> np.ndarray:
+    """Fixed per-beam azimuth offsets (degrees, within +-0.4 of a step): a real HDL-64E's lasers fire at slightly
+    different rotational angles, so the rings' points are not aligned in columns. Beam i's offset follows a
+    golden-ratio sequence in i (deterministic, independent of the subset of rings)."""
+    i = np.asarray(rings, np.float64)
+    frac = np.mod(i * 0.6180339887498949, 1.0) - 0.5
+    return 0.8 * frac * azimuth_step_deg
+
+
+def scan_sparsify(depth, K, *, rings=None, azimuth_step_deg: float | None = None, target_density: float = 0.05,
+                  offset=LIDAR_OFFSET, min_range: float = 0.9, max_range: float = 100.0,
+                  azimuth_margin_deg: float = 4.0, iterations: int = 3, tolerance: float = 0.05):
+    """A LiDAR-like sparse map drawn from a dense depth map (z-depth, metres, 0 = no surface).
+
+    Each beam (a ring's elevation, an azimuth of the firing grid plus the beam's fixed offset) leaves the LiDAR origin
+    ``offset`` (camera frame); its hit on the surface is found by ``iterations`` fixed-point steps on ``depth``:
+    project the current point, read the depth there, move the point along the beam to that depth. The hit is kept
+    where it lands on a pixel whose depth agrees with it within ``tolerance`` (relative) and its range lies in
+    [``min_range``, ``max_range``]; the nearest hit per pixel wins, valued by the map's depth there. Beams that end
+    on pixels without depth (sky) return nothing. Parallax between the LiDAR and the camera shifts the rings with
+    depth as on a real scan; occlusions seen only from the LiDAR are not modelled (the map has one surface per pixel).
+
+    Args:
+        depth: ``(H, W)`` numpy array (metres).
+        K: ``(3, 3)`` intrinsics of ``depth``.
+        rings, azimuth_step_deg: the scanner (:func:`scan_pattern`); None: ``scan_pattern(H, W, K,
+            target_density=target_density)``.
+        target_density: the fraction of the image's pixels the default scanner aims at (0.05: KITTI's LiDAR at full
+            resolution).
+        offset: the LiDAR's origin in the camera frame (metres; x right, y down, z forward).
+        min_range, max_range: returns outside are dropped (metres).
+        azimuth_margin_deg: azimuths cast beyond the camera's horizontal field of view (degrees).
+        iterations: fixed-point steps per beam.
+        tolerance: the relative depth agreement that makes a hit.
+    Returns:
+        ``(H, W)`` float32, metres, 0 where no point. Deterministic.
+    """
+    d = np.asarray(depth, np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"scan_sparsify: depth must be (H, W), got shape {d.shape}")
+    K = np.asarray(K, np.float64)
+    if K.shape != (3, 3):
+        raise ValueError(f"scan_sparsify: K must be (3, 3), got shape {K.shape}")
+    H, W = d.shape
+    if rings is None or azimuth_step_deg is None:
+        rings, azimuth_step_deg = scan_pattern(H, W, K, target_density=target_density)
+    fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
+    step = float(azimuth_step_deg)
+    left = np.rad2deg(np.arctan(cx / fx)) + azimuth_margin_deg
+    right = np.rad2deg(np.arctan((W - 1 - cx) / fx)) + azimuth_margin_deg
+    k0, k1 = int(np.floor(-right / step)), int(np.ceil(left / step))
+    az = np.arange(k1, k0 - 1, -1)[None, :] * step + beam_azimuth_offsets_deg(rings, step)[:, None]
+    az = np.deg2rad(az)  # left positive
+    el = np.deg2rad(HDL64_ELEVATIONS_DEG[np.asarray(rings, np.int64)])[:, None] + 0.0 * az
+    ray = np.stack([-np.cos(el) * np.sin(az), -np.sin(el), np.cos(el) * np.cos(az)], -1).reshape(-1, 3)
+    o = np.asarray(offset, np.float64)
+    ok = ray[:, 2] > 0.05  # beams that can reach the camera's view
+    X = o + 50.0 * ray  # first guess: far along the beam
+
+    def pixel(P):
+        z = np.where(P[:, 2] > 0.1, P[:, 2], np.inf)
+        return np.rint(fx * P[:, 0] / z + cx).astype(np.int64), np.rint(fy * P[:, 1] / z + cy).astype(np.int64)
+
+    for _ in range(int(iterations)):
+        u, v = pixel(X)
+        inb = ok & (X[:, 2] > 0.1) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        z = np.zeros(len(X))
+        z[inb] = d[v[inb], u[inb]]
+        ok = inb & (z > 0)
+        t = np.where(ok, (z - o[2]) / np.where(ray[:, 2] > 0.05, ray[:, 2], 1.0), 0.0)
+        X = np.where(ok[:, None], o + t[:, None] * ray, X)
+    u, v = pixel(X)
+    keep = ok & (X[:, 2] > 0.1) & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    dist = np.linalg.norm(X - o, axis=1)
+    keep &= (dist >= min_range) & (dist <= max_range)
+    z = np.zeros(len(X))
+    z[keep] = d[v[keep], u[keep]]
+    keep &= (z > 0) & (np.abs(X[:, 2] - z) <= tolerance * np.maximum(z, 1e-9))
+    buf = np.full(H * W, np.inf)
+    np.minimum.at(buf, v[keep] * W + u[keep], z[keep])
+    return np.where(np.isfinite(buf), buf, 0.0).reshape(H, W).astype(np.float32)
 
 
 def _uniform_like(depth, *, seed, generator, fn: str):

@@ -125,6 +125,12 @@ def source_spec(ctx: Context, source: str, train_density: float | None) -> dict[
     """The training data of a source domain: ``vkitti2`` (binomial density), ``void`` or ``kitti`` (train split)."""
     if source == "vkitti2":
         opts = {"sparse_density": train_density if train_density is not None else TRAIN_DENSITY}
+        # the source's sensor pattern (docs/decisions.md, "The source's sensor pattern"): the paper's binomial draw
+        # unless the profile asks for the LiDAR-like scan; named in the spec only then, so the binomial runs keep
+        # their keys
+        pattern = ctx.profile["data"].get("vkitti2_source_pattern", "binomial")
+        if pattern != "binomial":
+            opts["sparse_pattern"] = pattern
     elif source == "void":
         opts = {"split": "train"}
     elif source == "kitti":

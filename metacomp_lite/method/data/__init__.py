@@ -19,7 +19,7 @@ from .vkitti2 import load_vkitti2
 from .void import load_void
 
 __all__ = ["load_sequences", "Sequence", "FrameRecord", "TripletDataset", "pair_t", "pair_t1", "KINDS", "BadFileError",
-           "ON_BAD_FRAME"]
+           "ON_BAD_FRAME", "SPARSE_PATTERNS"]
 
 KINDS = ("kitti", "vkitti2", "void")
 
@@ -32,12 +32,17 @@ def _name_set(values: Iterable[Any] | str | int | None) -> set[str] | None:
     return {str(v) for v in values}
 
 
+#: how load_sequences draws VKITTI2's sparse input from its ground truth
+SPARSE_PATTERNS = ("binomial", "scan")
+
+
 def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = None,
                    scenes: Iterable[str | int] | None = None, conditions: Iterable[str] | None = None,
                    sequences: Iterable[str] | None = None, max_frames: int | None = None,
                    crop: tuple[int, int] | list[int] | None = None, downscale: int = 1,
                    sparse_density: float | None = None, resample_density: float | None = None,
-                   sparse_seed: int = 0, check_max_255: bool = True, camera: int | None = None,
+                   sparse_seed: int = 0, sparse_pattern: str = "binomial", check_max_255: bool = True,
+                   camera: int | None = None,
                    void_points: int | None = None, void_max_gap: float = 1.5,
                    on_bad_frame: str = "error") -> list[Sequence]:
     """Open the sequences of a dataset root.
@@ -56,7 +61,11 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         downscale: integer f >= 1 applied after the crop: image by area averaging, depth maps by the nearest
             (smallest positive) depth per f x f block; K adjusted (``fx / f``, ``cx = (cx + 0.5) / f - 0.5``).
         sparse_density: vkitti2 only: binomial keep-probability of each valid depth pixel (default
-            ``defaults.TRAIN_DENSITY``, the paper's 5 %).
+            ``defaults.TRAIN_DENSITY``, the paper's 5 %); with ``sparse_pattern="scan"``, the fraction of the image's
+            pixels the scanner aims at.
+        sparse_pattern: vkitti2 only: ``"binomial"`` (the paper's random 5 % of the ground truth) or ``"scan"``
+            (a 64-beam LiDAR-like scan of the ground truth, :func:`metacomp_lite.method.sparsify.scan_sparsify`:
+            rings as the kitti-like world's simulated LiDAR; deterministic).
         resample_density: any kind: thin the sparse map to this fraction of the image pixels
             (:func:`metacomp_lite.method.sparsify.resample_to_density`; warns and keeps all points when the map is
             already sparser).
@@ -106,12 +115,17 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
     for name, d in (("sparse_density", sparse_density), ("resample_density", resample_density)):
         if d is not None and not 0.0 <= float(d) <= 1.0:
             raise ValueError(f"load_sequences: {name} must be a fraction in [0, 1], got {d}")
+    if sparse_pattern not in SPARSE_PATTERNS:
+        raise ValueError(f"load_sequences: sparse_pattern must be one of {SPARSE_PATTERNS}, got {sparse_pattern!r}")
+    if sparse_pattern != "binomial" and kind != "vkitti2":
+        raise ValueError(f"load_sequences: sparse_pattern applies to vkitti2 only (kind {kind!r} has sparse "
+                         "input files)")
     if kind == "vkitti2" and sparse_density is None:
         sparse_density = D.TRAIN_DENSITY
     options = FrameOptions(crop=crop, downscale=int(downscale),
                            sparse_density=None if sparse_density is None else float(sparse_density),
                            resample_density=None if resample_density is None else float(resample_density),
-                           sparse_seed=int(sparse_seed))
+                           sparse_seed=int(sparse_seed), sparse_pattern=str(sparse_pattern))
     names = _name_set(sequences)
     mf = None if max_frames is None else int(max_frames)
     if kind == "kitti":

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from ..geometry import crop_intrinsics, resize_intrinsics
-from ..sparsify import binomial_sparsify, resample_to_density
+from ..sparsify import binomial_sparsify, resample_to_density, scan_sparsify
 from .io import BadFileError, check_same_size, load_matrix_txt, load_pose_txt, read_rgb
 
 __all__ = ["FrameRecord", "FrameOptions", "Sequence", "downscale_depth", "downscale_image", "bottom_crop_offsets",
@@ -76,6 +76,8 @@ class FrameOptions:
     sparse_density: float | None = None
     resample_density: float | None = None
     sparse_seed: int = 0
+    #: how a sparse map is drawn from the ground truth (VKITTI2): "binomial" (the paper's) or "scan" (LiDAR-like)
+    sparse_pattern: str = "binomial"
 
 
 def bottom_crop_offsets(height: int, width: int, crop: tuple[int, int], path) -> tuple[int, int]:
@@ -390,8 +392,11 @@ class Sequence:
             if sparse is None:  # derived from the ground truth (VKITTI2)
                 if opt.sparse_density is None:
                     raise ValueError(f"{self.name}: this dataset has no sparse input files; pass sparse_density")
-                rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_BINOMIAL)
-                sparse = binomial_sparsify(gt, opt.sparse_density, generator=rng).astype(np.float32)
+                if opt.sparse_pattern == "scan":  # deterministic: the scanner's beams on this frame's depth
+                    sparse = scan_sparsify(gt, K, target_density=opt.sparse_density)
+                else:
+                    rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_BINOMIAL)
+                    sparse = binomial_sparsify(gt, opt.sparse_density, generator=rng).astype(np.float32)
             if opt.resample_density is not None:
                 rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_RESAMPLE)
                 if not getattr(self, "_warned_excess", False) and float((sparse > 0).mean()) < opt.resample_density:
