@@ -53,13 +53,19 @@ meta-budget: setup
 # RERUN_NOTEBOOKS: a subset for both runs (e.g. "01_data_preparation ... 05_online_adaptation": Table I, S1, S2).
 RERUN_ENV ?= ATEN_CPU_CAPABILITY=default
 RERUN_NOTEBOOKS ?=
+# the comparison and the rerun floor it measures (rerun_noise.json), which notebook 09 reads from paper_figures/rerun_check;
+# the check ends by rendering paper_figures from the first run with that floor
+RERUN_OUT ?= paper_figures/rerun_check
 rerun-check: setup
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a \
 		--figures results/$(PROFILE)-kernels-a/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
 	env $(RERUN_ENV) $(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-b \
 		--figures results/$(PROFILE)-kernels-b/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
 	env $(RERUN_ENV) $(PY) -m pytest -q -m "not notebooks"
-	$(PY) scripts/rerun_check.py results/$(PROFILE)-kernels-a results/$(PROFILE)-kernels-b --out results/rerun_check
+	$(PY) scripts/rerun_check.py results/$(PROFILE)-kernels-a results/$(PROFILE)-kernels-b --out $(RERUN_OUT) \
+		--env-b "$(RERUN_ENV)"
+	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a --figures paper_figures \
+		--notebooks 09_paper_tables_and_figures
 
 notebooks: setup
 	$(VENV)/bin/jupytext --update --to ipynb notebooks/[0-9]*.py

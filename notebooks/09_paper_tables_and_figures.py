@@ -30,6 +30,7 @@ VKITTI2_ROOT = None  # a real Virtual KITTI 2 root replaces the vkitti-like worl
 KITTI_ROOT = None  # a real KITTI (depth completion + raw) root replaces the kitti-like world
 VOID_ROOT = None  # a real VOID root replaces the void-like world
 KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
+RERUN_NOISE = None  # None: FIGURES_DIR/rerun_check/rerun_noise.json (make rerun-check) when it exists
 
 # %% [markdown]
 # Derived values (never in the parameters cell, so that papermill's injected values reach them):
@@ -46,9 +47,18 @@ print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 store = X.read_store(ctx)
 print(f"{len(store)} evaluations in the store")
 
+# %% [markdown]
+# The claims are decided with the noise floor of the null row and, when `make rerun-check` has measured it, the rerun
+# floor: how far a rerun with other CPU kernels moves a trained model (docs/decisions.md, "Verdicts that survive a
+# rerun"). Without the measurement the null row's floor decides alone.
+
 # %%
-tables = X.report.write_tables(store, FIGURES_DIR)
-claims = X.report.claims(store)
+rerun_noise = X.report.read_rerun_noise(RERUN_NOISE or f"{FIGURES_DIR}/rerun_check")
+print("rerun floor:", "measured for " + ", ".join(sorted(rerun_noise)) if rerun_noise else "not measured")
+
+# %%
+tables = X.report.write_tables(store, FIGURES_DIR, rerun_noise=rerun_noise)
+claims = X.report.claims(store, rerun_noise=rerun_noise)
 X.views.claims_frame(claims)
 
 # %%

@@ -4,8 +4,10 @@
     .venv/bin/python scripts/rerun_check.py results/quick-default results/quick-avx2 --out results/rerun_check
 
 Each argument is a results folder (its ``store/results.csv``). Prints the verdicts that changed and, per table, the
-median and largest relative move of its RMSE cells; with ``--out``, writes ``verdicts.csv``, ``cells.csv`` and
-``summary.json`` there. ``make rerun-check`` makes the two folders: the quick profile under the machine's default
+median and largest relative move of its RMSE cells; with ``--out``, writes ``verdicts.csv``, ``cells.csv``,
+``summary.json`` and ``rerun_noise.json`` there. The verdicts are decided twice: with the null row's floor alone (what
+one run decides) and with the rerun floor these two runs measure (``rerun_noise.json``: how far other kernels move one
+trained model, per table, metric and family of rows), which notebook 09 reads from ``paper_figures/rerun_check/``. ``make rerun-check`` makes the two folders: the quick profile under the machine's default
 kernels and under ``ATEN_CPU_CAPABILITY=default`` (ATen's scalar kernels: another machine's round-off), and runs
 the fast test suite under the second setting too.
 """
@@ -18,7 +20,7 @@ import sys
 from pathlib import Path
 
 from metacomp_lite.method import atomic
-from metacomp_lite.reporting.rerun_verdicts import compare_runs
+from metacomp_lite.reporting.rerun_verdicts import RERUN_NOISE_FILE, compare_runs, write_rerun_noise
 from metacomp_lite.study.result_store import read_store
 
 
@@ -26,7 +28,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("a", help="results folder of the first run")
     ap.add_argument("b", help="results folder of the second run")
-    ap.add_argument("--out", help="folder for verdicts.csv, cells.csv, summary.json")
+    ap.add_argument("--out", help="folder for verdicts.csv, cells.csv, summary.json, rerun_noise.json")
+    ap.add_argument("--env-b", default="", help="the second run's kernel setting, recorded in rerun_noise.json")
     args = ap.parse_args(argv)
     stores = []
     for folder in (args.a, args.b):
@@ -37,13 +40,15 @@ def main(argv: list[str] | None = None) -> int:
         stores.append(read_store(path))
     res = compare_runs(*stores)
     s = res["summary"]
-    print(f"{s['changed']} of {s['compared']} verdicts compared changed"
+    print(f"null floor alone: {s['changed']} of {s['compared']} verdicts compared changed"
           + (f": {', '.join(s['changed_ids'])}" if s["changed"] else "")
           + (f" (not compared, their tables are not in both runs: {', '.join(s['not_compared_ids'])})"
              if s["not_compared_ids"] else ""))
-    changed = res["verdicts"][res["verdicts"]["changed"]]
+    print(f"with the rerun floor: {s['changed_rerun']} of {s['compared']} changed"
+          + (f": {', '.join(s['changed_ids_rerun'])}" if s["changed_rerun"] else ""))
+    changed = res["verdicts"][res["verdicts"]["changed"] | res["verdicts"]["changed_rerun"]]
     if len(changed):
-        print(changed[["id", "a", "b", "claim"]].to_string(index=False))
+        print(changed[["id", "a", "b", "a_rerun", "b_rerun", "claim"]].to_string(index=False))
     for name, m in s["rmse_moves"].items():
         print(f"{name}: RMSE cells moved by a median {m['median'] * 100:.3f} %, at most {m['max'] * 100:.3f} % "
               f"({m['cells']} cells)")
@@ -53,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         atomic.write_text(out / "verdicts.csv", res["verdicts"].to_csv(index=False))
         atomic.write_text(out / "cells.csv", res["cells"].to_csv(index=False))
         atomic.write_text(out / "summary.json", json.dumps({**s, "a": args.a, "b": args.b}, indent=2))
+        write_rerun_noise(out / RERUN_NOISE_FILE, res["noise"], a=args.a, b=args.b, env_b=args.env_b)
     return 0
 
 

@@ -142,7 +142,9 @@ def test_the_noise_floor_turns_an_effect_it_contains_into_a_tie():
     a = b - pd.Series([2.0, 2.1, 1.9, 2.0, 2.05, 1.95], index=idx)  # 2 mm lower on every unit, tightly
     assert C.compare(a, b, name_a="A", name_b="B")["verdict"] == "holds"
     res = C.compare(a, b, name_a="A", name_b="B", floor=3.0)
-    assert res["verdict"] == "tie" and res["rule"] == "noise floor" and "within the noise floor" in res["text"]
+    assert res["verdict"] == "tie" and res["rule"] == "noise floor" and "noise band" in res["text"]
     assert res["detectable"] >= 3.0 and "detectable" in res["text"]
+    old = C.compare(a, b, name_a="A", name_b="B", floor=3.0, floor_rule="effect")
+    assert old["verdict"] == "tie" and "within the noise floor" in old["text"]
     assert C.compare(a, b, name_a="A", name_b="B", floor=1.0)["verdict"] == "holds"
     assert C.compare(b, a, name_a="B", name_b="A", floor=1.0)["verdict"] == "fails"

@@ -423,7 +423,7 @@ def test_a_lead_within_the_noise_floor_of_the_null_row_is_a_tie():
     nf = noise_floors(TB.build_tables(store(rows + null), real=False))["RMSE"]
     assert nf["floor"] == pytest.approx(floor) and nf["rel"] == pytest.approx(floor / 1490.0)
     assert claim(c, "4")["verdict"] == "tie"
-    assert "within the noise floor" in claim(c, "4")["evidence"]
+    assert "noise band" in claim(c, "4")["evidence"]
     assert f"noise floor {floor / 1490.0 * 1480.0:.1f}" in claim(c, "4")["evidence"]  # scaled to BML+OA's level
     # claim 1 pairs X with X+OA (one model): no floor, the OA gains of 10 mm and more still hold
     assert claim(c, "1")["verdict"] == "holds" and "noise floor" not in claim(c, "1")["evidence"]
@@ -473,3 +473,61 @@ def test_the_rerun_check_counts_changed_verdicts_and_cell_moves():
     assert {"5", "5b"} <= set(part["summary"]["not_compared_ids"])
     assert not {"5", "5b"} & set(part["summary"]["changed_ids"])
     assert part["summary"]["compared"] == part["summary"]["claims"] - len(part["summary"]["not_compared_ids"])
+
+
+def test_the_rerun_noise_is_the_rms_of_each_models_relative_move_per_table_metric_and_family(tmp_path):
+    """Three seeds of Table I; in the second run BML+OA moves by -1 / +2 / -3 % on its seeds (every video alike) and
+    L_f(-) by +10 % on seed 0: the 'model' family's RMSE noise is the root mean square over every model cell and seed
+    of Table I (the fills and CoarseNet maps are reference rows: left out), the '(-)' rows have their own."""
+    from metacomp_lite.reporting.rerun_verdicts import read_rerun_noise, rerun_noise, write_rerun_noise
+    from metacomp_lite.reporting import paper_tables as TB
+
+    base = [row(lab, v, seed=s) for s in range(3) for lab, v in {**T1, "DML+OA": 1460.0}.items()]
+    base.append({**row("L_f", 1600.0), "label": "nearest", "key": "nearest-fill"})
+    move = {"BML+OA": {0: -0.01, 1: 0.02, 2: -0.03}, "L_f(-)": {0: 0.10}}
+    moved = [_revideo({**r, **{m: r[m] * (1 + move[r["label"]][r["seed"]]) for m in ("rmse", "mae", "imae",
+                                                                                       "irmse")}})
+             if r["seed"] in move.get(r["label"], {}) else r for r in base]
+    noise = rerun_noise(TB.build_tables(store(base), real=False), TB.build_tables(store(moved), real=False))
+    t1 = noise["table_1"]["RMSE"]
+    n_model = sum(1 for lab in {**T1, "DML+OA": 0} if "(-)" not in lab) * 3
+    assert t1["model"]["n"] == n_model
+    assert t1["model"]["rms"] == pytest.approx(math.sqrt((0.01 ** 2 + 0.02 ** 2 + 0.03 ** 2) / n_model))
+    assert t1["no_coarse"]["rms"] == pytest.approx(math.sqrt(0.1 ** 2 / 12)) and t1["no_coarse"]["max"] == \
+        pytest.approx(0.1)
+    assert noise["table_1"]["MAE"]["model"]["rms"] == pytest.approx(t1["model"]["rms"])
+    # written and read back in the shape the claims read; a folder finds its file; a foreign file is a clear error
+    write_rerun_noise(tmp_path / "rerun_noise.json", noise, a="run a", b="run b")
+    back = read_rerun_noise(tmp_path)
+    assert back["table_1"]["RMSE"]["model"] == pytest.approx(t1["model"]["rms"])
+    assert read_rerun_noise(tmp_path / "nothing_here") is None
+    (tmp_path / "bad.json").write_text('{"tables": 1}')
+    with pytest.raises(ValueError, match="bad.json.*not a rerun-noise measurement"):
+        read_rerun_noise(tmp_path / "bad.json")
+
+
+def test_the_rerun_floor_turns_a_lead_that_a_rerun_can_undo_into_a_tie():
+    """DML+OA leads BML+OA by 20 mm on every unit of three seeds (claim 4 holds on the null floor alone). A measured
+    rerun noise of 1 % of a model's value gives the floor 1.96 * sqrt((0.01 * 1460)^2 + (0.01 * 1480)^2) / sqrt(3)
+    = 23.5 mm: a rerun may move the lead by more than itself, so claim 4 is a tie and its text names the rerun floor;
+    at 0.1 % (2.35 mm) it holds again. Claim 1's OA gains (10 mm and more) within one model get the rerun floor too."""
+    from metacomp_lite.reporting import paper_tables as TB
+    from metacomp_lite.reporting.paper_claims import RERUN_Z, rerun_floor
+
+    rows = [row(lab, v, seed=s) for s in range(3) for lab, v in {**T1, "DML": 1490.0, "DML+OA": 1460.0}.items()]
+    st = store(rows)
+    assert claim(R.claims(st, real=False), "4")["verdict"] == "holds"
+    fam = {m: {"model": 0.01, "no_coarse": 0.05} for m in ("RMSE", "MAE", "iRMSE", "iMAE")}
+    tables = TB.build_tables(st, real=False)
+    from metacomp_lite.reporting.table_layout import unit_getter
+    u = unit_getter(tables["table_1"])
+    fl = rerun_floor(fam, "RMSE", {"DML+OA": u("DML+OA", "RMSE"), "BML+OA": u("BML+OA", "RMSE")})
+    assert fl == pytest.approx(RERUN_Z * math.hypot(0.01 * 1460.0, 0.01 * 1480.0) / math.sqrt(3))
+    c = R.claims(st, real=False, rerun_noise={"table_1": fam})
+    assert claim(c, "4")["verdict"] == "tie"
+    assert f"noise floor {fl:.1f} (rerun {fl:.1f})" in claim(c, "4")["evidence"]
+    assert "noise band" in claim(c, "4")["evidence"]
+    small = {m: {"model": 0.001, "no_coarse": 0.005} for m in fam}
+    assert claim(R.claims(st, real=False, rerun_noise={"table_1": small}), "4")["verdict"] == "holds"
+    # no measurement for this table: the null floor alone (here none), as without rerun_noise
+    assert claim(R.claims(st, real=False, rerun_noise={"table_2": fam}), "4")["verdict"] == "holds"

@@ -26,8 +26,12 @@ NOT_ENOUGH_CELLS = "n/a (not enough cells)"
 
 
 Getter = Callable[[str, str, str], float]
-#: (row a, row b, column, b's units) -> the noise floor of that comparison (absolute) or None (same trained model)
-FloorFn = Callable[[str, str, str, pd.Series], "float | None"]
+#: (row a, row b, column, {row: its units} of every row the difference is made of, the units whose mean is the
+#: null floor's level) -> (the noise floor of that comparison, absolute, or None; what it is made of, for the text)
+FloorFn = Callable[[str, str, str, Mapping[str, pd.Series], pd.Series], "tuple[float | None, str]"]
+#: the quantile of the rerun floor: a rerun moves a difference by less than this many of its standard deviations 95 %
+#: of the time
+RERUN_Z = 1.959963984540054
 
 
 def _model(row: str) -> str:
@@ -37,20 +41,68 @@ def _model(row: str) -> str:
     return base[:-3] if base.endswith("+OA") else base
 
 
-def _no_floor(a: str, b: str, column: str, level: pd.Series) -> None:  # noqa: ARG001
-    return None
+def _no_floor(a: str, b: str, column: str, units: Mapping[str, pd.Series],  # noqa: ARG001
+              level: pd.Series) -> tuple[None, str]:  # noqa: ARG001
+    return None, ""
 
 
-def floor_fn(rel: Mapping[str, float]) -> FloorFn:
-    """The noise floor of a comparison of two different trained models: the null row's relative floor (per metric
-    column; other columns, Table III's densities and Table V's conditions, are RMSE) times the mean of b's units.
-    Comparisons within one model (X against X+OA: training noise shared) have no floor."""
-    def floor(a: str, b: str, column: str, level: pd.Series) -> float | None:
-        if _model(a) == _model(b):
+def _family(row: str) -> str:
+    """The rerun noise's family of a row: ``no_coarse`` for the models without CoarseNet (the "(-)" rows, whose
+    training a rerun moves by percent), ``model`` for every other trained model."""
+    return "no_coarse" if "(-)" in row else "model"
+
+
+def rerun_floor(noise: Mapping[str, Mapping[str, float]] | None, column: str,
+                units: Mapping[str, pd.Series]) -> float | None:
+    """How far a rerun with other CPU kernels moves a difference made of the rows ``units`` (row -> its units), at
+    95 %: ``RERUN_Z * sqrt(sum_rows (m_row * level_row)^2) / sqrt(k)``, with ``m_row`` the table's measured RMS
+    relative move of one model's per-seed value (``noise[metric][family]``, :func:`metacomp_lite.reporting.
+    rerun_verdicts.rerun_noise`; Table III's density and Table V's condition columns are RMSE), ``level_row`` the
+    row's mean and ``k`` the seeds the rows share. The rows are taken as moving independently, which overstates the
+    move of a difference within one model (X against X+OA move together): a conservative floor. None without a
+    measurement for this table, metric and every family."""
+    if not noise or not units:
+        return None
+    metric = column if column in noise else "RMSE"
+    per = noise.get(metric) or {}
+    var, seeds = 0.0, []
+    for row, u in units.items():
+        m = per.get(_family(row))
+        if m is None or not np.isfinite(m) or not len(u):
             return None
-        r = rel.get(column, rel.get("RMSE", math.nan))
-        lv = float(level.mean()) if len(level) else math.nan
-        return r * lv if np.isfinite(r) and np.isfinite(lv) else None
+        var += (m * float(u.mean())) ** 2
+        seeds.append(u.index.get_level_values("seed").nunique())
+    return RERUN_Z * math.sqrt(var) / math.sqrt(max(1, min(seeds)))
+
+
+def floor_fn(rel: Mapping[str, float], rerun: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None,
+             table: str = "") -> FloorFn:
+    """The noise floor of a comparison: the larger of
+
+    - the null row's relative floor (per metric column; other columns, Table III's densities and Table V's
+      conditions, are RMSE) times the mean of ``level``, for two **different trained models** only (comparisons
+      within one model, X against X+OA, share its training noise);
+    - the rerun floor (:func:`rerun_floor`) of every comparison, when ``rerun`` (table name -> metric -> family ->
+      RMS relative move, measured by ``make rerun-check``) has a measurement for ``table``.
+
+    Returns ``(floor or None, what it is made of)``."""
+    noise = (rerun or {}).get(table)
+
+    def floor(a: str, b: str, column: str, units: Mapping[str, pd.Series],
+              level: pd.Series) -> tuple[float | None, str]:
+        parts: dict[str, float] = {}
+        if _model(a) != _model(b):
+            r = rel.get(column, rel.get("RMSE", math.nan))
+            lv = float(level.mean()) if len(level) else math.nan
+            if np.isfinite(r) and np.isfinite(lv):
+                parts["null"] = r * lv
+        rf = rerun_floor(noise, column, units)
+        if rf is not None:
+            parts["rerun"] = rf
+        if not parts:
+            return None, ""
+        return max(parts.values()), ", ".join(f"{k} {v:.1f}" for k, v in parts.items()) if len(parts) > 1 or \
+            "rerun" in parts else ""
     return floor
 
 
@@ -169,11 +221,16 @@ def _claim_lowest_mean(get: Getter) -> tuple[bool | None, str]:
                                                           for x in P.TABLE_5_ROWS) + f" ({text})"
 
 
+def _floor_kw(fl: tuple[float | None, str]) -> dict[str, Any]:
+    return {"floor": fl[0], "floor_text": fl[1]}
+
+
 def _ci_pairs(u: UnitGetter, pairs: list[tuple[str, str]], column: str = "RMSE",
               floor: FloorFn = _no_floor) -> tuple[str, str]:
     """Each pair (a, b): "b lower than a" (b = a+OA, or a with CoarseNet); verdict of all and the evidence."""
     res = [C.compare(u(b, column, ""), u(a, column, ""), name_a=b, name_b=a,
-                     floor=floor(b, a, column, u(a, column, ""))) for a, b in pairs]
+                     **_floor_kw(floor(b, a, column, {b: u(b, column, ""), a: u(a, column, "")}, u(a, column, ""))))
+           for a, b in pairs]
     return C.combine(r["verdict"] for r in res), f"{column}: " + "; ".join(r["text"] for r in res)
 
 
@@ -184,7 +241,9 @@ def _ci_meta_gains_more(u: UnitGetter, floor: FloorFn = _no_floor) -> tuple[str,
         return (x.loc[shared] - y.loc[shared]) if len(shared) else pd.Series(dtype=float)
     # the floor of a difference of drops: the null's relative floor at the level of the control's adapted RMSE
     res = [C.compare(drop(lf), drop(meta), name_a=f"drop {lf}", name_b=f"drop {meta}",
-                     floor=floor(lf, meta, "RMSE", u(lf + "+OA", "RMSE", "")))
+                     **_floor_kw(floor(lf, meta, "RMSE", {r: u(r, "RMSE", "") for r in (lf, lf + "+OA", meta,
+                                                                                         meta + "+OA")},
+                                       u(lf + "+OA", "RMSE", ""))))
            for lf, meta in (("L_f(-)", "BML(-)"), ("L_f", "BML"))]
     return C.combine(r["verdict"] for r in res), ("RMSE drop from OA (X - X+OA; the claim: the meta row's drop is "
                                                    "larger): " + "; ".join(r["text"] for r in res))
@@ -199,7 +258,8 @@ def _ci_lowest(u: UnitGetter, rows: list[str], columns: list[str], focus: str = 
             mine = u(focus, c, g)
             if groups is not None and not len(mine):
                 continue  # a density cell this profile does not run
-            part = [C.compare(mine, u(r, c, g), name_a=focus, name_b=r, floor=floor(focus, r, c, u(r, c, g)))
+            part = [C.compare(mine, u(r, c, g), name_a=focus, name_b=r,
+                              **_floor_kw(floor(focus, r, c, {focus: mine, r: u(r, c, g)}, u(r, c, g))))
                     for r in rows if r != focus]
             res += part
             where = f"{g + ' / ' if g else ''}{c}"
@@ -247,7 +307,8 @@ def _ci_lowest_mean(table: Table, u: UnitGetter, rows: list[str], focus: str = "
         parts = [p for p in parts if len(p)]
         return pd.concat(parts) if parts else pd.Series(dtype=float)
     res = [C.compare(units(focus), units(r), name_a=focus, name_b=r, unit="condition",
-                     floor=floor(focus, r, "RMSE", units(r))) for r in rows if r != focus]
+                     **_floor_kw(floor(focus, r, "RMSE", {focus: units(focus), r: units(r)}, units(r))))
+           for r in rows if r != focus]
     return C.combine(r["verdict"] for r in res), "RMSE over conditions: " + "; ".join(r["text"] for r in res)
 
 
@@ -335,13 +396,17 @@ def _noted(note: str, result: tuple[Any, str]) -> tuple[Any, str]:
     return result[0], note + result[1]
 
 
-def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> list[dict[str, Any]]:
+def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True,
+                       rerun_noise: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """The claims of the paper's Sec. IV checked on built tables (see :func:`claims`)."""
     metric_cols = [METRIC_TITLES[m] for m in P.METRICS]
     t3 = tables["table_3"]
     groups = list(dict.fromkeys(t3.numeric["group"]))
     cols3 = list(dict.fromkeys(t3.numeric["column"]))
-    fl = floor_fn({c: nf["rel"] for c, nf in noise_floors(tables).items()})
+    rel = {c: nf["rel"] for c, nf in noise_floors(tables).items()}
+
+    def fl(table: Table) -> FloorFn:
+        return floor_fn(rel, rerun_noise, table.name)
     Spec = tuple[str, str, str, Callable[[Getter], tuple[bool | None, str]], Callable[[Table], tuple[str, str]]]
     specs: list[Spec] = []
     t1_names = ["table_1"] + (["table_1_real"] if real and "table_1_real" in tables else [])
@@ -349,34 +414,34 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> lis
         suffix = "" if tname == "table_1" else "r"
         specs += [
             ("1" + suffix, "Online adaptation lowers RMSE for every method (X+OA < X, five pairs)", tname,
-             _claim_oa_helps, lambda t: _ci_pairs(unit_getter(t), _OA_PAIRS, floor=fl)),
+             _claim_oa_helps, lambda t: _ci_pairs(unit_getter(t), _OA_PAIRS, floor=fl(t))),
             ("2" + suffix, "Meta-learning gains more from OA than L_f: RMSE drop (c)-(d) > (a)-(b) and "
                            "(g)-(h) > (e)-(f)", tname, _claim_meta_gains_more,
-             lambda t: _ci_meta_gains_more(unit_getter(t), floor=fl)),
+             lambda t: _ci_meta_gains_more(unit_getter(t), floor=fl(t))),
             ("3" + suffix, "CoarseNet helps: (e)-(h) have lower RMSE than (a)-(d), pairwise", tname,
-             _claim_coarse_helps, lambda t: _ci_pairs(unit_getter(t), _COARSE_PAIRS, floor=fl)),
+             _claim_coarse_helps, lambda t: _ci_pairs(unit_getter(t), _COARSE_PAIRS, floor=fl(t))),
             ("4" + suffix, "DML+OA has the lowest RMSE in Table I", tname,
              lambda g: _claim_best(g, P.TABLE_1_ROWS, ["RMSE"]),
-             lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, ["RMSE"], floor=fl)),
+             lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, ["RMSE"], floor=fl(t))),
             ("4b" + suffix, "DML+OA is lowest in Table I on all four metrics (RMSE, MAE, iRMSE, iMAE)", tname,
              lambda g: _claim_best(g, P.TABLE_1_ROWS, metric_cols),
-             lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, metric_cols, floor=fl)),
+             lambda t: _ci_lowest(unit_getter(t), P.TABLE_1_ROWS, metric_cols, floor=fl(t))),
         ]
     t2, gap_note = table_2_block(tables)
     specs += [
         ("5", "DML+OA has the lowest RMSE in Table II (VOID -> KITTI)", t2,
          lambda g: _claim_best(g, P.TABLE_2_ROWS, ["RMSE"]),
-         lambda t: _noted(gap_note, _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, ["RMSE"], floor=fl))),
+         lambda t: _noted(gap_note, _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, ["RMSE"], floor=fl(t)))),
         ("5b", "DML+OA is lowest in Table II on all four metrics", t2,
          lambda g: _claim_best(g, P.TABLE_2_ROWS, metric_cols),
-         lambda t: _noted(gap_note, _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, metric_cols, floor=fl))),
+         lambda t: _noted(gap_note, _ci_lowest(unit_getter(t), P.TABLE_2_ROWS, metric_cols, floor=fl(t)))),
         ("6", "DML+OA has the lowest RMSE at every (training, test) density of Table III", "table_3",
          lambda g: _claim_best_every_density(g, groups, cols3),
-         lambda t: _ci_lowest(unit_getter(t), P.TABLE_3_ROWS, cols3, groups=groups, floor=fl)),
+         lambda t: _ci_lowest(unit_getter(t), P.TABLE_3_ROWS, cols3, groups=groups, floor=fl(t))),
         ("7", "DML+OA has the lowest across-condition standard deviation among the OA rows of Table V", "table_5",
          _claim_lowest_std, lambda t: _ci_lowest_std(t, unit_getter(t), ["L_f+OA", "BML+OA", "DML+OA"])),
         ("7b", "DML+OA has the lowest mean RMSE over the conditions of Table V", "table_5", _claim_lowest_mean,
-         lambda t: _ci_lowest_mean(t, unit_getter(t), P.TABLE_5_ROWS, floor=fl)),
+         lambda t: _ci_lowest_mean(t, unit_getter(t), P.TABLE_5_ROWS, floor=fl(t))),
     ]
     for tname in ["table_s2"] + (["table_s2_real"] if real and "table_s2_real" in tables else []):
         if tname not in tables:
@@ -386,7 +451,7 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> lis
         specs.append(("8" + suffix, "DML+OA beats the best simpler online-adaptation rule: lower RMSE than L_f+OA "
                                     "and than every rule of S2 applied to the L_f model (not a claim of the paper)",
                       tname, lambda g, rows=simpler: _claim_best(g, rows + ["DML+OA"], ["RMSE"]),
-                      lambda t, rows=simpler: _ci_lowest(unit_getter(t), rows + ["DML+OA"], ["RMSE"], floor=fl)))
+                      lambda t, rows=simpler: _ci_lowest(unit_getter(t), rows + ["DML+OA"], ["RMSE"], floor=fl(t))))
     out = []
     for cid, text, tname, paper_fn, ours_fn in specs:
         table = tables[tname]
@@ -399,7 +464,8 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True) -> lis
     return out
 
 
-def claims(store: pd.DataFrame, *, real: bool = True) -> list[dict[str, Any]]:
+def claims(store: pd.DataFrame, *, real: bool = True,
+           rerun_noise: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
     """The paper's Sec. IV conclusions, each decided on our numbers by paired intervals over the seeds and the noise
     floor of the null row (:mod:`metacomp_lite.reporting.statistics`), and checked on the
     paper's own numbers.
@@ -413,6 +479,9 @@ def claims(store: pd.DataFrame, *, real: bool = True) -> list[dict[str, Any]]:
     Args:
         store: the result store DataFrame (with its ``per_video`` column: the units of the bootstrap).
         real: also check Table I on the real KITTI frames.
+        rerun_noise: the rerun floor's measurement (:func:`metacomp_lite.reporting.rerun_verdicts.read_rerun_noise`:
+            table -> metric -> family -> RMS relative move of a model under other CPU kernels); None: the null
+            row's floor alone.
     Returns:
         One dict per claim: ``id``, ``claim``, ``table``, ``verdict`` (ours: ``holds`` / ``fails`` / ``tie`` /
         ``n/a``, :mod:`metacomp_lite.reporting.statistics`: every paired comparison's 95 % CI over (video, seed) below 0, any
@@ -420,7 +489,7 @@ def claims(store: pd.DataFrame, *, real: bool = True) -> list[dict[str, Any]]:
         CIs), ``means`` (the strict comparison of our means, for reference), ``paper_holds`` and ``paper_evidence``
         (the strict test on the paper's printed numbers, which carry no CI).
     """
-    return claims_from_tables(build_tables(store, real=real), real=real)
+    return claims_from_tables(build_tables(store, real=real), real=real, rerun_noise=rerun_noise)
 
 
 def verdict_text(x: Any, missing: str = C.NA) -> str:

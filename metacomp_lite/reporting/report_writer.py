@@ -23,22 +23,25 @@ from .paper_claims import (claims, claims_frame, claims_from_tables, noise_floor
 from ..study.result_store import REFERENCE_SOURCE, normalise_store  # noqa: F401
 from .table_layout import (COARSE_REFERENCE_ROWS, CONDITION_TITLES, FILL_REFERENCE_ROWS, MEAN_COL,  # noqa: F401
                            METRIC_TITLES, MISSING, REFERENCE_NAMES, REFERENCE_ROWS, STD_COL, Table)
+from .rerun_verdicts import read_rerun_noise  # noqa: F401
 from .paper_tables import (CONTROL_ROW, SUPPLEMENTARY_BASE, SUPPLEMENTARY_VARIANTS, build_tables, table_1,  # noqa: F401
                            table_2, table_3, table_4, table_5, table_rules, table_supplementary)
 
 __all__ = ["MISSING", "REFERENCE_ROWS", "FILL_REFERENCE_ROWS", "COARSE_REFERENCE_ROWS", "Table", "normalise_store",
            "table_1", "table_2", "table_3", "table_4", "table_5", "table_rules", "build_tables", "claims", "claims_from_tables",
-           "claims_frame", "write_tables", "write_readme"]
+           "claims_frame", "write_tables", "write_readme", "read_rerun_noise"]
 
 
 #: how a claim is decided, as the claims file and the README say it (metacomp_lite/reporting/statistics.py)
 CLAIM_RULE = ("paired differences with a 95 % interval over the seeds (the trained models: a Student-t interval of "
               "the per-seed paired means; one seed: the videos of that one model, which does not cover training "
-              "noise); a comparison of two different trained models must also exceed the noise floor of the null "
-              "row (L_f continued with a 1e-7 weight jitter)")
+              "noise); the interval must clear a noise band: for two different trained models the noise floor of the "
+              "null row (L_f continued with a 1e-7 weight jitter), for every comparison the rerun floor (how far "
+              "other CPU kernels move it, when measured), whichever is larger")
 
 
-def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike) -> dict[str, Any]:
+def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike,
+                 rerun_noise: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Write every table (``<name>.csv`` numeric long frame, ``.md`` and ``.tex`` display) and the claims.
 
     Files: ``table_1``, ``table_1_real``, ``table_2`` ... ``table_5`` (each ``.csv/.md/.tex``),
@@ -47,12 +50,13 @@ def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike) -> dict[str, A
     Args:
         store: the result store DataFrame.
         out_dir: the destination folder (created).
+        rerun_noise: the rerun floor's measurement (:func:`read_rerun_noise`); None: the null row's floor alone.
     Returns:
         ``{"tables": {name: Table}, "claims": [dict], "files": [Path]}``.
     """
     out = Path(out_dir)
     tables = build_tables(store)
-    claim_list = claims_from_tables(tables)
+    claim_list = claims_from_tables(tables, rerun_noise=rerun_noise)
     files: list[Path] = []
     for name, t in tables.items():
         for ext, text in (("csv", t.to_csv()), ("md", f"**{t.title}.** {t.caption}\n\n{t.to_markdown()}\n"),
@@ -65,10 +69,11 @@ def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike) -> dict[str, A
     md = cf[["id", "claim", "table", "ours", "evidence", "paper", "paper_evidence"]].to_markdown(
         index=False, disable_numparse=True)
     n = C.counts(claim_list)
-    head = ("**Claims of Sec. IV**, decided on our numbers by " + CLAIM_RULE + " (holds: the interval is below 0 and "
-            "the effect beyond the floor; fails: above 0 and beyond the floor; tie: otherwise, with the smallest detectable effect; "
+    head = ("**Claims of Sec. IV**, decided on our numbers by " + CLAIM_RULE + " (holds: the whole interval is below "
+            "-floor; fails: the whole interval is above +floor; tie: otherwise, with the smallest detectable effect; "
             f"metacomp_lite/reporting/statistics.py), and checked strictly on the paper's printed numbers. Ours: {n['holds']} hold, "
             f"{n['fails']} fail, {n['tie']} tie, {n['n/a']} n/a of {len(claim_list)}.\n\n")
+    head += _rerun_line(rerun_noise) + "\n\n"
     floors = noise_floors(tables)
     if floors:
         head += "Noise floors (the null row against the control): " + "; ".join(
@@ -80,6 +85,20 @@ def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike) -> dict[str, A
         atomic.write_text(out / "power.csv", power.to_csv(index=False))
         files.append(out / "power.csv")
     return {"tables": tables, "claims": claim_list, "files": files}
+
+
+def _rerun_line(rerun_noise: Mapping[str, Any] | None) -> str:
+    """One line on the rerun floor: measured for which tables, and the RMSE noise of a model there."""
+    if not rerun_noise:
+        return ("Rerun floor: not measured (no `rerun_check/rerun_noise.json`; `make rerun-check` measures it): the null "
+                "row's floor decides alone.")
+    parts = []
+    for name, metrics in sorted(rerun_noise.items()):
+        fam = metrics.get("RMSE", {})
+        parts.append(f"{name} " + ", ".join(f"{k} {v * 100:.2f} %" for k, v in sorted(fam.items())))
+    return ("Rerun floor (`make rerun-check`: one trained model's RMS relative move under other CPU kernels, RMSE; "
+            "`model`: the rows with CoarseNet, `no_coarse`: the (-) rows; a difference's floor is 1.96 x its rows' moves "
+            "combined / sqrt(seeds)): " + "; ".join(parts) + ".")
 
 
 def _floor_lines(tables: Mapping[str, Any]) -> list[str]:

@@ -15,10 +15,21 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from .paper_claims import claims_from_tables
-from .paper_tables import FPS_COL, build_tables
+import json
+from pathlib import Path
 
-__all__ = ["compare_runs", "cell_moves", "verdict_changes"]
+from ..method import atomic
+from . import statistics as C
+from .paper_claims import _family, claims_from_tables
+from .paper_tables import FPS_COL, build_tables
+from .table_layout import METRIC_TITLES, unit_getter
+
+__all__ = ["compare_runs", "cell_moves", "verdict_changes", "rerun_noise", "read_rerun_noise", "write_rerun_noise",
+           "RERUN_NOISE_FILE"]
+
+#: the rerun floor's measurement, written by ``scripts/rerun_check.py`` into its output folder (which ``make
+#: rerun-check`` copies to ``paper_figures/rerun_check/``); notebook 09 reads it from there
+RERUN_NOISE_FILE = "rerun_noise.json"
 
 
 def verdict_changes(claims_a: list[dict[str, Any]], claims_b: list[dict[str, Any]],
@@ -66,18 +77,96 @@ def cell_moves(tables_a: dict[str, Any], tables_b: dict[str, Any]) -> pd.DataFra
     return pd.DataFrame(recs, columns=["table", "group", "row", "column", "a", "b", "rel"])
 
 
+def rerun_noise(tables_a: dict[str, Any], tables_b: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]:
+    """What a rerun with other CPU kernels does to one trained model, per table, metric and family of rows.
+
+    For every cell of our rows (reference rows and the measured frames per second left out) that both runs have,
+    each seed's value (the mean over the cell's videos; Table V: one condition) gives a relative move
+    (b - a) / a. Per table, metric (``RMSE``, ``MAE``, ``iRMSE``, ``iMAE``; Table III's density and Table V's
+    condition columns count as RMSE) and family (``model``, or ``no_coarse`` for the "(-)" rows; paper_claims.
+    _family) the root mean square of the moves is ``m``: one model's value moves by about ``m`` of itself between
+    two runs (a move is the difference of two runs' round-off, so this already holds both runs' share). Returns
+    ``{table: {metric: {family: {"rms", "n", "max"}}}}``; a table, metric or family without cells is absent."""
+    metric_names = set(METRIC_TITLES.values())
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for name, ta in tables_a.items():
+        tb = tables_b.get(name)
+        if tb is None:
+            continue
+        num = ta.numeric
+        refs = set(num.loc[num["reference"], "row"]) if "reference" in num else set()
+        ua, ub = unit_getter(ta), unit_getter(tb)
+        moves: dict[tuple[str, str], list[float]] = {}
+        for g, row, col in ta.cells:
+            if row in refs or col == FPS_COL or (g, row, col) not in tb.cells:
+                continue
+            sa, sb = C.seed_means(ua(row, col, g)), C.seed_means(ub(row, col, g))
+            shared = sa.index.intersection(sb.index)
+            rel = ((sb.loc[shared] - sa.loc[shared]) / sa.loc[shared]).to_numpy(float)
+            rel = rel[np.isfinite(rel)]
+            if len(rel):
+                key = (col if col in metric_names else "RMSE", _family(row))
+                moves.setdefault(key, []).extend(rel.tolist())
+        for (metric, fam), vals in moves.items():
+            v = np.asarray(vals)
+            out.setdefault(name, {}).setdefault(metric, {})[fam] = {
+                "rms": float(np.sqrt(np.mean(v ** 2))), "n": int(len(v)), "max": float(np.abs(v).max())}
+    return out
+
+
+def _as_floor_noise(noise: dict[str, dict[str, dict[str, Any]]]) -> dict[str, dict[str, dict[str, float]]]:
+    """{table: {metric: {family: rms}}}, the shape paper_claims.floor_fn reads."""
+    return {t: {m: {f: float(v["rms"]) for f, v in fams.items()} for m, fams in metrics.items()}
+            for t, metrics in noise.items()}
+
+
+def write_rerun_noise(path: str | Path, noise: dict[str, Any], **about: Any) -> Path:
+    """Write :func:`rerun_noise`'s measurement (and ``about``: the two runs, the kernels) as JSON, atomically."""
+    path = Path(path)
+    atomic.write_text(path, json.dumps({"noise": noise, **about}, indent=2, sort_keys=True))
+    return path
+
+
+def read_rerun_noise(path: str | Path) -> dict[str, dict[str, dict[str, float]]] | None:
+    """The rerun floor's measurement for the claims (``rerun_noise`` of :func:`metacomp_lite.reporting.paper_claims.
+    claims`): ``path`` is the JSON file or the folder holding :data:`RERUN_NOISE_FILE`. None when there is none (the
+    claims then rest on the null row's floor alone). A file that is not such a measurement raises ValueError naming
+    it."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / RERUN_NOISE_FILE
+    if not path.exists():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+        noise = doc["noise"]
+        return _as_floor_noise(noise)
+    except (ValueError, KeyError, TypeError, AttributeError) as e:
+        raise ValueError(f"{path}: not a rerun-noise measurement (expected JSON with 'noise': {{table: {{metric: "
+                         f"{{family: {{'rms': float}}}}}}}}, as scripts/rerun_check.py writes): {e}") from e
+
+
 def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = True) -> dict[str, Any]:
     """Tables and claims of both stores (the same code), their verdict changes and cell moves.
 
-    Returns ``{"verdicts": DataFrame (verdict_changes), "cells": DataFrame (cell_moves), "summary": {...}}``; the
-    summary holds ``changed`` (how many verdicts changed), ``claims``, ``changed_ids`` and per table the median and
-    the largest |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
+    The verdicts are decided twice: with the null row's floor alone (the claims of a single run, columns ``a`` /
+    ``b``) and with the rerun floor measured from these two runs (:func:`rerun_noise`; columns ``a_rerun`` /
+    ``b_rerun``, ``changed_rerun``). Returns ``{"verdicts": DataFrame, "cells": DataFrame (cell_moves), "noise":
+    rerun_noise(...), "summary": {...}}``; the summary holds ``changed`` / ``changed_rerun`` (how many verdicts changed
+    under each floor), ``claims``, ``changed_ids`` / ``changed_ids_rerun`` and per table the median and the largest
+    |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
     ta, tb = build_tables(store_a, real=real), build_tables(store_b, real=real)
     # a claim is compared only where both runs scored the same cells of its table (a partial rerun, e.g. notebooks
     # 01-05, leaves the tables of 06-08 out or holds a part of them: their claims are "not compared", not "changed")
     both = {t.title for name, t in ta.items()
             if name in tb and _our_cells(t) and _our_cells(t) == _our_cells(tb[name])}
     verdicts = verdict_changes(claims_from_tables(ta, real=real), claims_from_tables(tb, real=real), both)
+    noise = rerun_noise(ta, tb)
+    floor_noise = _as_floor_noise(noise)
+    with_floor = verdict_changes(claims_from_tables(ta, real=real, rerun_noise=floor_noise),
+                                 claims_from_tables(tb, real=real, rerun_noise=floor_noise), both)
+    verdicts["a_rerun"], verdicts["b_rerun"] = with_floor["a"].to_numpy(), with_floor["b"].to_numpy()
+    verdicts["changed_rerun"] = with_floor["changed"].to_numpy()
     cells = cell_moves(ta, tb)
     moves = {}
     rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE", FPS_COL])]  # RMSE, the density / condition columns
@@ -87,5 +176,7 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
     summary = {"claims": int(len(verdicts)), "compared": int(verdicts["compared"].sum()),
                "changed": int(verdicts["changed"].sum()),
                "changed_ids": verdicts.loc[verdicts["changed"], "id"].tolist(),
+               "changed_rerun": int(verdicts["changed_rerun"].sum()),
+               "changed_ids_rerun": verdicts.loc[verdicts["changed_rerun"], "id"].tolist(),
                "not_compared_ids": verdicts.loc[~verdicts["compared"], "id"].tolist(), "rmse_moves": moves}
-    return {"verdicts": verdicts, "cells": cells, "summary": summary}
+    return {"verdicts": verdicts, "cells": cells, "noise": noise, "summary": summary}

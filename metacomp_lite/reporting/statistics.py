@@ -18,10 +18,16 @@ covered``; such comparisons rest on the noise floor below.
 difference that a run differing from the control by nothing meaningful produced (the null row, docs/decisions.md,
 "Noise-floor control"). One comparison is
 
-- **holds** when the whole interval is below 0 and the difference is larger than the floor,
-- **fails** when the whole interval is above 0 and the difference is larger than the floor,
-- **tie** otherwise (the interval contains 0, or the effect is within the floor; the text says which rule decided,
-  and gives the smallest effect the design could have detected); **n/a** without shared units.
+- **holds** when the whole interval is below ``-floor`` (it excludes the noise band [-floor, +floor], not only 0),
+- **fails** when the whole interval is above ``+floor``,
+- **tie** otherwise (the interval contains 0, or it excludes 0 but reaches into the band; the text says which rule
+  decided, and gives the smallest effect the design could have detected); **n/a** without shared units.
+
+That is :data:`FLOOR_RULE` ``"band"``. The former rule, ``"effect"``, asked only that the interval exclude 0 and the
+estimate exceed the floor: an interval that ends a few mm beyond 0 then decides a verdict that a rerun on another CPU
+moves back (docs/decisions.md, "Verdicts that survive a rerun"). The floor may combine the null row's (a comparison of
+two different trained models) with the **rerun floor** (every comparison): how far a rerun with other CPU kernels
+moves the difference, measured by ``make rerun-check`` (:mod:`metacomp_lite.reporting.rerun_verdicts`).
 
 A claim made of several comparisons (five OA pairs, "lowest of six rows") holds when every comparison holds,
 fails when any fails, and is a tie otherwise; a "lowest" claim is therefore a rank decided by the same rule.
@@ -51,6 +57,10 @@ POWER = 0.8
 #: how a paired difference's interval is computed (module docstring); "seeds" is every claim's
 INTERVALS = ("seeds", "cluster", "units")
 INTERVAL = "seeds"
+#: how the noise floor enters a verdict (module docstring): "band" (the interval must exclude [-floor, +floor]) or
+#: "effect" (the former rule: the interval excludes 0 and |estimate| > floor)
+FLOOR_RULES = ("band", "effect")
+FLOOR_RULE = "band"
 
 
 def unit_values(rows: pd.DataFrame, metric: str, *, unit: str = "video") -> pd.Series:
@@ -216,15 +226,20 @@ def combine(verdicts: Iterable[str]) -> str:
 
 
 def compare(a: pd.Series, b: pd.Series, *, name_a: str, name_b: str, unit: str = "video",
-            n_boot: int = N_BOOT, interval: str = INTERVAL, floor: float | None = None) -> dict[str, Any]:
+            n_boot: int = N_BOOT, interval: str = INTERVAL, floor: float | None = None,
+            floor_rule: str = FLOOR_RULE, floor_text: str = "") -> dict[str, Any]:
     """Paired comparison "a lower than b": the mean of a - b over the shared units, its interval and verdict.
 
     ``interval``: :func:`paired_interval` (default: over the seeds, the trained models). ``floor``: the noise floor
-    (units of a - b; None: none), for comparisons of two different trained models: the verdict is holds / fails only
-    when the interval excludes 0 **and** |a - b| exceeds the floor. Returns ``{"a", "b", "diff", "lo", "hi", "rel",
-    "n", "seeds", "how", "floor", "detectable", "rule", "verdict", "text"}``; ``rel`` = diff / mean(b) (a fraction);
-    ``rule`` = which rule decided (``"interval"``, or ``"noise floor"`` when the interval alone excluded 0).
+    (units of a - b; None: none). ``floor_rule`` ``"band"``: holds / fails only when the whole interval lies beyond
+    ``-floor`` / ``+floor``; ``"effect"``: when the interval excludes 0 **and** |a - b| exceeds the floor.
+    ``floor_text``: what the floor is made of, for the text (e.g. "null 12.3, rerun 21.0"). Returns ``{"a", "b",
+    "diff", "lo", "hi", "rel", "n", "seeds", "how", "floor", "detectable", "rule", "verdict", "text"}``; ``rel`` =
+    diff / mean(b) (a fraction); ``rule`` = which rule decided (``"interval"``, or ``"noise floor"`` when the interval
+    excluded 0 and the floor made it a tie).
     """
+    if floor_rule not in FLOOR_RULES:
+        raise ValueError(f"floor_rule must be one of {FLOOR_RULES}, got {floor_rule!r}")
     shared = a.index.intersection(b.index) if len(a) and len(b) else []
     d = (a.loc[shared] - b.loc[shared]) if len(shared) else pd.Series(dtype=float)
     iv = paired_interval(d, interval=interval, n_boot=n_boot)
@@ -234,18 +249,23 @@ def compare(a: pd.Series, b: pd.Series, *, name_a: str, name_b: str, unit: str =
     verdict = verdict_of(lo, hi) if len(d) >= 2 else NA
     rule = "interval"
     fl = float(floor) if floor is not None and np.isfinite(floor) else None
-    if fl is not None and verdict in (HOLDS, FAILS) and abs(est) <= fl:
-        verdict, rule = TIE, "noise floor"
+    if fl is not None and verdict in (HOLDS, FAILS):
+        inside = (hi >= -fl if verdict == HOLDS else lo <= fl) if floor_rule == "band" else abs(est) <= fl
+        if inside:
+            verdict, rule = TIE, "noise floor"
     detectable = iv["detectable"]
     if fl is not None and np.isfinite(detectable):
-        detectable = max(detectable, fl)
+        # band: the interval must clear the floor, so the detectable effect grows by it; effect: at least the floor
+        detectable = detectable + fl if floor_rule == "band" else max(detectable, fl)
     seeds = iv["seeds"]
     if len(d):
         text = (f"{name_a} - {name_b} = {est:+.1f} [{lo:+.1f}, {hi:+.1f}] ({rel * 100:+.2f} %; {len(d)} {unit}s x "
                 f"seeds, {seeds} seed{'s' if seeds != 1 else ''}, {iv['how']}"
-                + (f"; noise floor {fl:.1f}" if fl is not None else "") + f"): {verdict}")
+                + (f"; noise floor {fl:.1f}" + (f" ({floor_text})" if floor_text else "") if fl is not None else "")
+                + f"): {verdict}")
         if rule == "noise floor":
-            text += " (the interval excludes 0, the effect is within the noise floor)"
+            text += (" (the interval excludes 0 but reaches into the noise band)" if floor_rule == "band"
+                     else " (the interval excludes 0, the effect is within the noise floor)")
         if verdict == TIE and np.isfinite(detectable):
             pct = f", {detectable / base * 100:.2f} %" if base and np.isfinite(base) else ""
             text += f" (detectable: |diff| >= {detectable:.1f}{pct})"
