@@ -137,6 +137,7 @@ PROFILES: dict[str, dict[str, Any]] = {
             "kitti": {"height": 32, "width": 112, "videos": {"train": [6], "val": [5, 8]}},
             "void": {"height": 48, "width": 64, "sequences": {"train": [6], "test": [5]}},
             "kitti_real_downscale": 2,  # the committed 64x224 real sample read at 32x112
+            "vkitti2_source_pattern": "scan",  # as quick, so that the smoke runs take its path
         },
         "train": _train(2, 2, 2, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=2, warm_start=2, curve_every=2,
                         augment=_AUGMENT, budget={"share13": 3, "share100": None}),
@@ -169,6 +170,10 @@ PROFILES: dict[str, dict[str, Any]] = {
             # the first 39 frames of each of the two real videos: the 78 real frames per evaluation of the one-video
             # sample, so the second video costs no time (docs/decisions.md, "Real KITTI: a second drive ...")
             "kitti_real_max_frames": 39,
+            # the source's sparse input: the kitti-like LiDAR's rings cast on the vkitti-like ground truth instead of
+            # the paper's binomial 5 % (DepthNet's gain over its CoarseNet map on the kitti-like *train* videos: 3.2 %
+            # binomial, 7.3 % scan; docs/decisions.md, "The source's sensor pattern")
+            "vkitti2_source_pattern": "scan",
         },
         # alpha = gamma = 1e-3: the "adam" inner rule takes the online step (docs/decisions.md, "Inner update rule");
         # lr = beta = 1e-3 (the paper's ratio beta = baseline lr, at the rate that trains in 300 steps).
@@ -191,7 +196,9 @@ PROFILES: dict[str, dict[str, Any]] = {
         # the noise-floor control beside Table I (every seed); the first-order variants run in the full profile: their
         # 2 x 3 runs and 12 cells paid for meta-training's larger share (docs/decisions.md, "Meta-learning's share")
         "supplementary": ["null"],
-        "online_rules": _online_rules(),  # supplementary table S2 at seed 0 only (its cost: docs/decisions.md)
+        # supplementary table S2 at seed 0 only (its cost: docs/decisions.md); the three-steps-per-frame rule k3 (533 of
+        # S2's 1234 cell-seconds) runs in the full profile only, to pay for the 45 minutes
+        "online_rules": {k: v for k, v in _online_rules().items() if k != "k3"},
         "table_s2": dict(_TABLE_S2),
         # Table II's second block: the same rows with DepthNet's linear output (Ma's), the block with a domain gap
         "table_2_variants": ["linear"],
@@ -207,6 +214,7 @@ PROFILES: dict[str, dict[str, Any]] = {
             "kitti": {"height": 64, "width": 224, "videos": {"train": [80] * 5, "val": [66, 40, 120, 200]}},
             "void": {"height": 96, "width": 128, "sequences": {"train": [100] * 4, "test": [60, 60]}},
             "kitti_real_downscale": 1,
+            "vkitti2_source_pattern": "scan",  # as quick (docs/decisions.md, "The source's sensor pattern")
         },
         "train": _train(2100, 1400, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=2100,
                         curve_every=500, augment=_AUGMENT, budget={"share13": 3045, "share100": None}),
