@@ -194,6 +194,9 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s",
                         handlers=[logging.FileHandler(out / "factors.log"), logging.StreamHandler(sys.stdout)])
     ctx = specs.context("quick", out, device="cpu", progress=False)
+    # the factors' base is the recipe they were measured against: the source's binomial 5 % (quick has trained on the
+    # LiDAR-like scan since; the "scan" factors name it)
+    ctx.profile["data"]["vkitti2_source_pattern"] = "binomial"
     spec, preset = specs.target_spec(ctx, "kitti")
     seqs = load_sequences(spec["kind"], spec["root"], **{**spec["options"], "split": "train"})
     log.info("%d kitti-like train videos (%s), first %d frames each", len(seqs), [s.name for s in seqs],

@@ -18,6 +18,7 @@ from metacomp_lite import experiments as X
 from metacomp_lite.study import scheduler as S
 from metacomp_lite.reporting import paper_numbers as P
 from metacomp_lite.method.online import MODES
+from metacomp_lite.study.profiles import resolve
 
 #: row label -> (training method, CoarseNet, online adaptation mode)
 EXPECTED = {
@@ -117,3 +118,26 @@ def test_evaluate_cells_trains_and_adapts_each_row_as_named(ctx, monkeypatch):
         assert trained[str(ctx.out / row["run_dir"])] == (method, coarse), row["label"]  # what train() was asked
         assert MODES[int(row["rmse"])] == mode, row["label"]  # what the evaluation tool was asked
     assert {run for run, _ in evaluated} == set(trained)  # every evaluation loaded a model this grid trained
+
+
+def test_the_source_pattern_of_the_profile_reaches_the_training_data_and_the_run_key(tmp_path):
+    """``data.vkitti2_source_pattern``: "scan" reaches the vkitti2 source's reader options (and so the run's key);
+    "binomial" leaves the options, and the keys of the runs trained before the key existed, as they were; the other
+    sources never carry it."""
+    threads = torch.get_num_threads()
+    try:
+        runs = {}
+        for pattern in ("binomial", "scan"):
+            prof = resolve("smoke", **{"data.vkitti2_source_pattern": pattern})
+            c = X.context(prof, tmp_path / "out", progress=False)
+            spec = X.run_spec(c, method="lf")
+            runs[pattern] = spec
+            assert X.run_spec(c, method="lf", source="void")["kwargs"]["data"]["options"].get("sparse_pattern") is None
+        prof = resolve("smoke")
+        del prof["data"]["vkitti2_source_pattern"]  # a profile written before the key
+        old = X.run_spec(X.context(prof, tmp_path / "out", progress=False), method="lf")
+    finally:
+        torch.set_num_threads(threads)
+    assert "sparse_pattern" not in runs["binomial"]["kwargs"]["data"]["options"]
+    assert runs["scan"]["kwargs"]["data"]["options"]["sparse_pattern"] == "scan"
+    assert runs["binomial"]["out_dir"] == old["out_dir"] != runs["scan"]["out_dir"]
