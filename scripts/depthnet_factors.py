@@ -85,6 +85,8 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     # the source's sensor pattern: the vkitti-like ground truth scanned by the kitti-like world's LiDAR rings
     # (metacomp_lite.method.sparsify.scan_sparsify) instead of the paper's binomial 5 %
     "scan": ("source pattern", "LiDAR-like scan", {"data": {"sparse_pattern": "scan"}}),
+    # half the source frames scanned, half binomial (a seeded coin per frame): corrections for neither pattern alone
+    "mix": ("source pattern", "scan or binomial per frame", {"data": {"sparse_pattern": "mix"}}),
     "scan+width0.25": ("source pattern", "scan + width 1/4", {"data": {"sparse_pattern": "scan"},
                                                               "profile": {"model.width": 0.25}}),
     "scan+frames48": ("source pattern", "scan + 48 frames per video", {

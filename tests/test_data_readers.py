@@ -253,6 +253,25 @@ def test_vkitti2_scan_pattern_is_a_deterministic_subset_of_the_ground_truth(tmp_
         load_sequences("kitti", tmp_path, sparse_pattern="scan")
 
 
+def test_vkitti2_mix_pattern_draws_each_frame_from_one_of_the_two_patterns(tmp_path):
+    """``sparse_pattern="mix"``: every frame's sparse map equals either the scan of its ground truth or the binomial
+    draw of the same seed, both occur over the frames, and the choice repeats for the same seed."""
+    write_vkitti2_tree(tmp_path, frames=range(8), size=(40, 64))
+    kw = dict(conditions=["clone"], sparse_density=0.05)
+    mix = load_sequences("vkitti2", tmp_path, sparse_pattern="mix", **kw)[0]
+    scan = load_sequences("vkitti2", tmp_path, sparse_pattern="scan", **kw)[0]
+    binom = load_sequences("vkitti2", tmp_path, **kw)[0]
+    again = load_sequences("vkitti2", tmp_path, sparse_pattern="mix", **kw)[0]
+    chosen = []
+    for i in range(len(mix)):
+        m = mix[i]["sparse"]
+        is_scan, is_binom = torch.equal(m, scan[i]["sparse"]), torch.equal(m, binom[i]["sparse"])
+        assert is_scan != is_binom, i
+        chosen.append(is_scan)
+        assert torch.equal(again[i]["sparse"], m)
+    assert any(chosen) and not all(chosen)
+
+
 def test_vkitti2_gap_text_errors_and_truncated_jpeg(tmp_path):
     info = write_vkitti2_tree(tmp_path, conditions=("clone",), frames=[0, 1, 2, 4, 5])
     seqs = load_sequences("vkitti2", tmp_path)

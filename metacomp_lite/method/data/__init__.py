@@ -33,7 +33,7 @@ def _name_set(values: Iterable[Any] | str | int | None) -> set[str] | None:
 
 
 #: how load_sequences draws VKITTI2's sparse input from its ground truth
-SPARSE_PATTERNS = ("binomial", "scan")
+SPARSE_PATTERNS = ("binomial", "scan", "mix")
 
 
 def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = None,
@@ -65,7 +65,8 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
             pixels the scanner aims at.
         sparse_pattern: vkitti2 only: ``"binomial"`` (the paper's random 5 % of the ground truth) or ``"scan"``
             (a 64-beam LiDAR-like scan of the ground truth, :func:`metacomp_lite.method.sparsify.scan_sparsify`:
-            rings as the kitti-like world's simulated LiDAR; deterministic).
+            rings as the kitti-like world's simulated LiDAR; deterministic) or ``"mix"`` (each frame one of the two,
+            by a fair coin seeded by ``sparse_seed``, the video and the frame: a DepthNet that sees both patterns).
         resample_density: any kind: thin the sparse map to this fraction of the image pixels
             (:func:`metacomp_lite.method.sparsify.resample_to_density`; warns and keeps all points when the map is
             already sparser).

@@ -40,6 +40,7 @@ ON_BAD_FRAME = ("error", "skip")
 # Seed-stream salts: the binomial draw of VKITTI2 and the resampling use independent streams.
 _SALT_BINOMIAL = 0
 _SALT_RESAMPLE = 1
+_SALT_PATTERN = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,7 +77,8 @@ class FrameOptions:
     sparse_density: float | None = None
     resample_density: float | None = None
     sparse_seed: int = 0
-    #: how a sparse map is drawn from the ground truth (VKITTI2): "binomial" (the paper's) or "scan" (LiDAR-like)
+    #: how a sparse map is drawn from the ground truth (VKITTI2): "binomial" (the paper's), "scan" (LiDAR-like) or
+    #: "mix" (each frame one of the two, by a seeded coin)
     sparse_pattern: str = "binomial"
 
 
@@ -392,7 +394,11 @@ class Sequence:
             if sparse is None:  # derived from the ground truth (VKITTI2)
                 if opt.sparse_density is None:
                     raise ValueError(f"{self.name}: this dataset has no sparse input files; pass sparse_density")
-                if opt.sparse_pattern == "scan":  # deterministic: the scanner's beams on this frame's depth
+                pattern = opt.sparse_pattern
+                if pattern == "mix":  # each frame one of the two, by a fair coin seeded by (seed, video, frame)
+                    coin = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_PATTERN).random()
+                    pattern = "scan" if coin < 0.5 else "binomial"
+                if pattern == "scan":  # deterministic: the scanner's beams on this frame's depth
                     sparse = scan_sparsify(gt, K, target_density=opt.sparse_density)
                 else:
                     rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_BINOMIAL)

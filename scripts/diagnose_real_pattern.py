@@ -1,0 +1,55 @@
+"""Which sparse pattern DepthNet's corrections carry to: the factor runs of ``scripts/depthnet_factors.py`` (``base``:
+the binomial source, ``scan``, ``mix``) scored on the real drive 0013's frames 40-119, which no table reports (quick
+scores its first 39), with the real target's protocol (the LiDAR thinned at random to 5 % of the pixels) and with
+the LiDAR as read (every second ring, ~30 % of the 64x224 pixels). Final depth and CoarseNet only, no adaptation.
+
+    OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors
+
+Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output.
+"""
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import torch  # noqa: E402
+
+from metacomp_lite.study import run_specs as specs  # noqa: E402
+from metacomp_lite.method.data import load_sequences  # noqa: E402
+from metacomp_lite.method.model import build_model  # noqa: E402
+from metacomp_lite.method.checkpoint import load_weights  # noqa: E402
+from metacomp_lite.method.online import evaluate  # noqa: E402
+from metacomp_lite.study.reference_fills import evaluate_reference  # noqa: E402
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    factors = Path(sys.argv[1] if len(sys.argv) > 1 else "results/factors")
+    ctx = specs.context("quick", factors, device="cpu", progress=False)
+    spec, preset = specs.target_spec(ctx, "kitti_real")
+    runs = {p.name.split("-")[0]: p for p in (factors / "runs").iterdir() if (p / "final.json").exists()}
+    for dens in (0.05, None):
+        o = {**spec["options"], "resample_density": dens}
+        o.pop("max_frames", None)
+        o["sequences"] = [s for s in o["sequences"] if "0013" in s]
+        seqs = load_sequences(spec["kind"], spec["root"], **o)
+        for s in seqs:
+            s.records = s.records[40:]
+        near = evaluate_reference(seqs, "nearest", preset)["overall"]
+        n = sum(len(s.records) for s in seqs)
+        print(f"density {dens}: {n} frames, nearest {near['rmse']:.1f} / {near['mae']:.1f}")
+        for name in [n for n in ("base", "scan", "mix") if n in runs]:
+            cfg = json.loads((runs[name] / "config.json").read_text())["model_config"]
+            m = build_model(**cfg)
+            m.load_state_dict(load_weights(runs[name] / "model.safetensors"))
+            m.eval()
+            f = evaluate(m, seqs, mode="none", preset=preset, device="cpu")["overall"]
+            c = evaluate(m, seqs, mode="none", preset=preset, device="cpu", output="coarse")["overall"]
+            print(f"  {name}: final {f['rmse']:.1f} / {f['mae']:.1f}  coarse {c['rmse']:.1f} / {c['mae']:.1f}  "
+                  f"gain {100 * (1 - f['rmse'] / c['rmse']):.1f} %", flush=True)
+
+
+if __name__ == "__main__":
+    main()
