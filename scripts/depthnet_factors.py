@@ -167,11 +167,14 @@ def _cpu_from_log(done: dict[str, dict[str, Any]], log_path: Path) -> None:
             row["s_per_step"] = round(cpu / float(row["steps"]), 3)
 
 
-def score(weights: Path, config: dict[str, Any], seqs: list[Any], max_frames: int) -> dict[str, float]:
+def score(weights: Path, config: dict[str, Any], seqs: list[Any], max_frames: int | None,
+          preset: str = "kitti") -> dict[str, float]:
+    """RMSE / MAE (mm) of a saved model's final depth and of its CoarseNet map alone, no adaptation, on the first
+    ``max_frames`` frames of each sequence (None: all); also used by ``diagnose_real_pattern.py``."""
     model = build_model(**config)
     model.load_state_dict(load_weights(weights), strict=True)
     model.eval()
-    kw = dict(mode="none", preset="kitti", max_frames=max_frames, device="cpu")
+    kw = dict(mode="none", preset=preset, max_frames=max_frames, device="cpu")
     fin = evaluate(model, seqs, **kw)["overall"]
     coarse = evaluate(model, seqs, output="coarse", **kw)["overall"]
     return {"rmse_final": fin["rmse"], "mae_final": fin["mae"], "rmse_coarse": coarse["rmse"],

@@ -16,11 +16,9 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import torch  # noqa: E402
 
+from depthnet_factors import score  # noqa: E402  (this folder: the factor runs' scorer)
 from metacomp_lite.study import run_specs as specs  # noqa: E402
 from metacomp_lite.method.data import load_sequences  # noqa: E402
-from metacomp_lite.method.model import build_model  # noqa: E402
-from metacomp_lite.method.checkpoint import load_weights  # noqa: E402
-from metacomp_lite.method.online import evaluate  # noqa: E402
 from metacomp_lite.study.reference_fills import evaluate_reference  # noqa: E402
 
 
@@ -42,13 +40,10 @@ def main() -> None:
         print(f"density {dens}: {n} frames, nearest {near['rmse']:.1f} / {near['mae']:.1f}")
         for name in [n for n in ("base", "scan", "mix") if n in runs]:
             cfg = json.loads((runs[name] / "config.json").read_text())["model_config"]
-            m = build_model(**cfg)
-            m.load_state_dict(load_weights(runs[name] / "model.safetensors"))
-            m.eval()
-            f = evaluate(m, seqs, mode="none", preset=preset, device="cpu")["overall"]
-            c = evaluate(m, seqs, mode="none", preset=preset, device="cpu", output="coarse")["overall"]
-            print(f"  {name}: final {f['rmse']:.1f} / {f['mae']:.1f}  coarse {c['rmse']:.1f} / {c['mae']:.1f}  "
-                  f"gain {100 * (1 - f['rmse'] / c['rmse']):.1f} %", flush=True)
+            r = score(runs[name] / "model.safetensors", cfg, seqs, None, preset=preset)
+            print(f"  {name}: final {r['rmse_final']:.1f} / {r['mae_final']:.1f}  "
+                  f"coarse {r['rmse_coarse']:.1f} / {r['mae_coarse']:.1f}  "
+                  f"gain {100 * (1 - r['rmse_final'] / r['rmse_coarse']):.1f} %", flush=True)
 
 
 if __name__ == "__main__":

@@ -101,8 +101,10 @@ def floor_fn(rel: Mapping[str, float], rerun: Mapping[str, Mapping[str, Mapping[
             parts["rerun"] = rf
         if not parts:
             return None, ""
-        return max(parts.values()), ", ".join(f"{k} {v:.1f}" for k, v in parts.items()) if len(parts) > 1 or \
-            "rerun" in parts else ""
+        # the null floor alone needs no words (it is the claims' default); a rerun floor, or both, are named
+        described = "rerun" in parts or len(parts) > 1
+        text = ", ".join(f"{k} {v:.1f}" for k, v in parts.items()) if described else ""
+        return max(parts.values()), text
     return floor
 
 
