@@ -93,6 +93,20 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "data": {"sparse_pattern": "scan", "scenes": list(range(1, 10))}, "root": "data_big/vkitti2"}),
     "scan+steps600": ("source pattern", "scan + 600 steps", {"data": {"sparse_pattern": "scan"},
                                                              "profile": {"train.lf.steps": 600}}),
+    # the depth input again, now that the source's sparse pattern is the kitti-like target's: the sparse map (and
+    # CoarseNet's confidence) beside the coarse map hurt when they showed the binomial pattern the target lacks
+    "scan+in-sparse": ("source pattern", "scan + coarse + sparse", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.depth_input": "dense+sparse"}}),
+    "scan+in-sparse-conf": ("source pattern", "scan + coarse + sparse + confidence", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.depth_input": "dense+sparse+confidence"}}),
+    # the residual output's log-depth gain (0.1: a unit of DepthNet's last layer is a 10 % correction): how fast
+    # DepthNet can learn large corrections within 300 steps; and a higher rate for the whole run
+    "scan+rgain0.3": ("source pattern", "scan + residual gain 0.3", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.residual_gain": 0.3}}),
+    "scan+rgain0.03": ("source pattern", "scan + residual gain 0.03", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.residual_gain": 0.03}}),
+    "scan+lr3e-3": ("source pattern", "scan + lr 3e-3", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"train.lf.lr": 3e-3}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 
