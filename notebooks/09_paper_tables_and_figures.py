@@ -30,7 +30,8 @@ VKITTI2_ROOT = None  # a real Virtual KITTI 2 root replaces the vkitti-like worl
 KITTI_ROOT = None  # a real KITTI (depth completion + raw) root replaces the kitti-like world
 VOID_ROOT = None  # a real VOID root replaces the void-like world
 KITTI_REAL_ROOT = None  # None: the committed real sample data/kitti_snippet
-RERUN_NOISE = None  # None: FIGURES_DIR/rerun_check/rerun_noise.json (make rerun-check) when it exists
+RERUN_NOISE = None  # None: FIGURES_DIR/rerun_check/rerun_noise.json (make rerun-check) when it exists; its folder's
+# verdicts.csv names the claims that changed between the check's runs
 
 # %% [markdown]
 # Derived values (never in the parameters cell, so that papermill's injected values reach them):
@@ -50,15 +51,18 @@ print(f"{len(store)} evaluations in the store")
 # %% [markdown]
 # The claims are decided with the noise floor of the null row and, when `make rerun-check` has measured it, the rerun
 # floor: how far a rerun with other CPU kernels moves a trained model (docs/decisions.md, "Verdicts that survive a
-# rerun"). Without the measurement the null row's floor decides alone.
+# rerun"). Without the measurement the null row's floor decides alone. A claim whose verdict changed between the
+# rerun check's two runs even with that floor is called a tie (its evidence says so).
 
 # %%
 rerun_noise = X.report.read_rerun_noise(RERUN_NOISE or f"{FIGURES_DIR}/rerun_check")
+unstable = X.report.read_unstable(RERUN_NOISE or f"{FIGURES_DIR}/rerun_check")
 print("rerun floor:", "measured for " + ", ".join(sorted(rerun_noise)) if rerun_noise else "not measured")
+print("verdicts that changed in the rerun check (called ties):", unstable or "none")
 
 # %%
-tables = X.report.write_tables(store, FIGURES_DIR, rerun_noise=rerun_noise)
-claims = X.report.claims(store, rerun_noise=rerun_noise)
+tables = X.report.write_tables(store, FIGURES_DIR, rerun_noise=rerun_noise, unstable=unstable)
+claims = X.report.claims(store, rerun_noise=rerun_noise, unstable=unstable)
 X.views.claims_frame(claims)
 
 # %%

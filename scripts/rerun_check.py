@@ -7,7 +7,9 @@ Each argument is a results folder (its ``store/results.csv``). Prints the verdic
 median and largest relative move of its RMSE cells; with ``--out``, writes ``verdicts.csv``, ``cells.csv``,
 ``summary.json`` and ``rerun_noise.json`` there. The verdicts are decided twice: with the null row's floor alone (what
 one run decides) and with the rerun floor these two runs measure (``rerun_noise.json``: how far other kernels move one
-trained model, per table, metric and family of rows), which notebook 09 reads from ``paper_figures/rerun_check/``. ``make rerun-check`` makes the two folders: the quick profile under the machine's default
+trained model, per table, metric and family of rows), which notebook 09 reads from ``paper_figures/rerun_check/``.
+With ``--holdout FILE`` a third time, with a floor another pair of runs measured (an out-of-sample test of the
+floor). ``make rerun-check`` makes the two folders: the quick profile under the machine's default
 kernels and under ``ATEN_CPU_CAPABILITY=default`` (ATen's scalar kernels: another machine's round-off), and runs
 the fast test suite under the second setting too.
 """
@@ -20,7 +22,8 @@ import sys
 from pathlib import Path
 
 from metacomp_lite.method import atomic
-from metacomp_lite.reporting.rerun_verdicts import RERUN_NOISE_FILE, compare_runs, write_rerun_noise
+from metacomp_lite.reporting.rerun_verdicts import (RERUN_NOISE_FILE, compare_runs, read_rerun_noise,
+                                                     write_rerun_noise)
 from metacomp_lite.study.result_store import read_store
 
 
@@ -30,7 +33,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("b", help="results folder of the second run")
     ap.add_argument("--out", help="folder for verdicts.csv, cells.csv, summary.json, rerun_noise.json")
     ap.add_argument("--env-b", default="", help="the second run's kernel setting, recorded in rerun_noise.json")
+    ap.add_argument("--holdout", help="a rerun_noise.json measured by another pair of runs: decide the verdicts a "
+                                      "third time with that floor (does a floor carry over to runs it did not see?)")
     args = ap.parse_args(argv)
+    holdout = None
+    if args.holdout:
+        holdout = read_rerun_noise(args.holdout)
+        if holdout is None:
+            print(f"error: {args.holdout}: no rerun-noise file there", file=sys.stderr)
+            return 2
     stores = []
     for folder in (args.a, args.b):
         path = Path(folder) / "store" / "results.csv"
@@ -38,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {path}: no result store (expected a results folder of `make reproduce`)", file=sys.stderr)
             return 2
         stores.append(read_store(path))
-    res = compare_runs(*stores)
+    res = compare_runs(*stores, holdout_noise=holdout)
     s = res["summary"]
     print(f"null floor alone: {s['changed']} of {s['compared']} verdicts compared changed"
           + (f": {', '.join(s['changed_ids'])}" if s["changed"] else "")
@@ -46,9 +57,15 @@ def main(argv: list[str] | None = None) -> int:
              if s["not_compared_ids"] else ""))
     print(f"with the rerun floor: {s['changed_rerun']} of {s['compared']} changed"
           + (f": {', '.join(s['changed_ids_rerun'])}" if s["changed_rerun"] else ""))
-    changed = res["verdicts"][res["verdicts"]["changed"] | res["verdicts"]["changed_rerun"]]
+    if holdout is not None:
+        print(f"with the held-out floor ({args.holdout}): {s['changed_holdout']} of {s['compared']} changed"
+              + (f": {', '.join(s['changed_ids_holdout'])}" if s["changed_holdout"] else ""))
+    v = res["verdicts"]
+    flags = [c for c in ("changed", "changed_rerun", "changed_holdout") if c in v]
+    changed = v[v[flags].any(axis=1)]
     if len(changed):
-        print(changed[["id", "a", "b", "a_rerun", "b_rerun", "claim"]].to_string(index=False))
+        cols = ["id", "a", "b", "a_rerun", "b_rerun"] + (["a_holdout", "b_holdout"] if holdout is not None else [])
+        print(changed[cols + ["claim"]].to_string(index=False))
     for name, m in s["rmse_moves"].items():
         print(f"{name}: RMSE cells moved by a median {m['median'] * 100:.3f} %, at most {m['max'] * 100:.3f} % "
               f"({m['cells']} cells)")

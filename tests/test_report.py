@@ -453,7 +453,7 @@ def test_the_noise_floor_and_the_power_of_the_design_are_written_beside_the_clai
 
 
 def test_the_rerun_check_counts_changed_verdicts_and_cell_moves():
-    from metacomp_lite.reporting.rerun_verdicts import compare_runs
+    from metacomp_lite.reporting.rerun_verdicts import _as_floor_noise, compare_runs
 
     base = _full_store_rows()
     same = compare_runs(store(base), store(base))
@@ -473,6 +473,51 @@ def test_the_rerun_check_counts_changed_verdicts_and_cell_moves():
     assert {"5", "5b"} <= set(part["summary"]["not_compared_ids"])
     assert not {"5", "5b"} & set(part["summary"]["changed_ids"])
     assert part["summary"]["compared"] == part["summary"]["claims"] - len(part["summary"]["not_compared_ids"])
+    # a held-out floor: the pair's own measurement decides as the in-sample floor does; a floor of 50 % of every
+    # model's value (another pair's, say) makes claim 1's moved comparison a tie in both runs: no change
+    own = compare_runs(store(base), store(moved), holdout_noise=_as_floor_noise(res["noise"]))
+    assert (own["verdicts"]["changed_holdout"] == own["verdicts"]["changed_rerun"]).all()
+    assert own["summary"]["changed_ids_holdout"] == res["summary"]["changed_ids_rerun"]
+    wide = {"table_1": {m: {"model": 0.5, "no_coarse": 0.5} for m in ("RMSE", "MAE", "iRMSE", "iMAE")}}
+    held = compare_runs(store(base), store(moved), holdout_noise=wide)
+    v = held["verdicts"].set_index("id")
+    assert v.loc["1", "a_holdout"] == "tie" and v.loc["1", "b_holdout"] == "tie"
+    assert "1" not in held["summary"]["changed_ids_holdout"] and "changed_holdout" not in res["summary"]
+
+
+def test_a_verdict_that_changed_in_the_rerun_check_is_called_a_tie(tmp_path):
+    """The rerun check's verdicts.csv names the claims that changed under the rerun floor; rendered beside it, a claim
+    that holds (or fails) in this run is called a tie with the reason in its evidence, a tie stays a tie, the other
+    claims keep their verdicts, and the claims' head lists them."""
+    from metacomp_lite.reporting.rerun_verdicts import compare_runs, read_unstable
+
+    base = _full_store_rows()
+    moved = [(_revideo({**r, "rmse": 1506.0}) if (r["label"] == "BML+OA" and r["target"] == "kitti"
+                                                  and r["source"] == "vkitti2" and math.isnan(r["test_density"]))
+              else r) for r in base]
+    res = compare_runs(store(base), store(moved))
+    # this pair's own floor absorbs the move; take the verdicts of a check whose floor did not (the null floor's)
+    v = res["verdicts"].copy()
+    v["a_rerun"], v["b_rerun"], v["changed_rerun"] = v["a"], v["b"], v["changed"]
+    assert "1" in set(v.loc[v["changed_rerun"], "id"])
+    v.to_csv(tmp_path / "verdicts.csv", index=False)
+    (tmp_path / "rerun_noise.json").write_text("{}")
+    unstable = read_unstable(tmp_path)
+    assert set(unstable) == set(v.loc[v["changed_rerun"], "id"]) and unstable["1"].startswith("run a: holds")
+    assert read_unstable(tmp_path / "rerun_noise.json") == unstable  # the noise file's path finds its neighbour
+    assert read_unstable(tmp_path / "absent") == {}
+    plain = {c["id"]: c for c in R.claims(store(base))}
+    called = {c["id"]: c for c in R.claims(store(base), unstable=unstable)}
+    assert plain["1"]["verdict"] == "holds" and called["1"]["verdict"] == "tie"
+    assert "changed between the rerun check's two runs" in called["1"]["evidence"]
+    assert "this run alone: holds" in called["1"]["evidence"]
+    assert all(called[i]["verdict"] == plain[i]["verdict"] for i in plain if i not in unstable)
+    out = R.write_tables(store(base), tmp_path / "figs", unstable=unstable)
+    assert "Called ties because their verdict changed" in (tmp_path / "figs" / "claims.md").read_text()
+    assert {c["id"]: c["verdict"] for c in out["claims"]}["1"] == "tie"
+    (tmp_path / "bad.csv").write_text("id,verdict\n1,holds\n")
+    with pytest.raises(ValueError, match="bad.csv"):
+        read_unstable(tmp_path / "bad.csv")
 
 
 def test_the_rerun_noise_is_the_rms_of_each_models_relative_move_per_table_metric_and_family(tmp_path):

@@ -399,7 +399,8 @@ def _noted(note: str, result: tuple[Any, str]) -> tuple[Any, str]:
 
 
 def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True,
-                       rerun_noise: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+                       rerun_noise: Mapping[str, Any] | None = None,
+                       unstable: Mapping[str, str] | None = None) -> list[dict[str, Any]]:
     """The claims of the paper's Sec. IV checked on built tables (see :func:`claims`)."""
     metric_cols = [METRIC_TITLES[m] for m in P.METRICS]
     t3 = tables["table_3"]
@@ -458,6 +459,10 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True,
     for cid, text, tname, paper_fn, ours_fn in specs:
         table = tables[tname]
         verdict, evidence = ours_fn(table)
+        if unstable and cid in unstable and verdict in (C.HOLDS, C.FAILS):
+            evidence = (f"called a tie: its verdict changed between the rerun check's two runs ({unstable[cid]}), so it "
+                        f"does not survive a rerun (this run alone: {verdict}) | " + evidence)
+            verdict = C.TIE
         means = paper_fn(_getter(table, "mean"))[1]  # our means compared strictly (for reference only)
         paper_holds, paper_evidence = paper_fn(_getter(table, "paper"))
         out.append({"id": cid, "claim": text, "table": table.title, "verdict": verdict,
@@ -467,7 +472,8 @@ def claims_from_tables(tables: Mapping[str, Table], *, real: bool = True,
 
 
 def claims(store: pd.DataFrame, *, real: bool = True,
-           rerun_noise: Mapping[str, Any] | None = None) -> list[dict[str, Any]]:
+           rerun_noise: Mapping[str, Any] | None = None,
+           unstable: Mapping[str, str] | None = None) -> list[dict[str, Any]]:
     """The paper's Sec. IV conclusions, each decided on our numbers by paired intervals over the seeds and the noise
     floor of the null row (:mod:`metacomp_lite.reporting.statistics`), and checked on the
     paper's own numbers.
@@ -484,6 +490,9 @@ def claims(store: pd.DataFrame, *, real: bool = True,
         rerun_noise: the rerun floor's measurement (:func:`metacomp_lite.reporting.rerun_verdicts.read_rerun_noise`:
             table -> metric -> family -> RMS relative move of a model under other CPU kernels); None: the null
             row's floor alone.
+        unstable: claim id -> how its verdict changed between the rerun check's two runs (:func:`metacomp_lite.
+            reporting.rerun_verdicts.read_unstable`); such a claim is called a tie whatever this run decides, and
+            its evidence says so (issue: "if some still change, they are the ones to call ties").
     Returns:
         One dict per claim: ``id``, ``claim``, ``table``, ``verdict`` (ours: ``holds`` / ``fails`` / ``tie`` /
         ``n/a``, :mod:`metacomp_lite.reporting.statistics`: every paired comparison's 95 % CI over (video, seed) below 0, any
@@ -491,7 +500,7 @@ def claims(store: pd.DataFrame, *, real: bool = True,
         CIs), ``means`` (the strict comparison of our means, for reference), ``paper_holds`` and ``paper_evidence``
         (the strict test on the paper's printed numbers, which carry no CI).
     """
-    return claims_from_tables(build_tables(store, real=real), real=real, rerun_noise=rerun_noise)
+    return claims_from_tables(build_tables(store, real=real), real=real, rerun_noise=rerun_noise, unstable=unstable)
 
 
 def verdict_text(x: Any, missing: str = C.NA) -> str:

@@ -23,13 +23,13 @@ from .paper_claims import (claims, claims_frame, claims_from_tables, noise_floor
 from ..study.result_store import REFERENCE_SOURCE, normalise_store  # noqa: F401
 from .table_layout import (COARSE_REFERENCE_ROWS, CONDITION_TITLES, FILL_REFERENCE_ROWS, MEAN_COL,  # noqa: F401
                            METRIC_TITLES, MISSING, REFERENCE_NAMES, REFERENCE_ROWS, STD_COL, Table)
-from .rerun_verdicts import read_rerun_noise  # noqa: F401
+from .rerun_verdicts import read_rerun_noise, read_unstable  # noqa: F401
 from .paper_tables import (CONTROL_ROW, SUPPLEMENTARY_BASE, SUPPLEMENTARY_VARIANTS, build_tables, table_1,  # noqa: F401
                            table_2, table_3, table_4, table_5, table_rules, table_supplementary)
 
 __all__ = ["MISSING", "REFERENCE_ROWS", "FILL_REFERENCE_ROWS", "COARSE_REFERENCE_ROWS", "Table", "normalise_store",
            "table_1", "table_2", "table_3", "table_4", "table_5", "table_rules", "build_tables", "claims", "claims_from_tables",
-           "claims_frame", "write_tables", "write_readme", "read_rerun_noise"]
+           "claims_frame", "write_tables", "write_readme", "read_rerun_noise", "read_unstable"]
 
 
 #: how a claim is decided, as the claims file and the README say it (metacomp_lite/reporting/statistics.py)
@@ -41,7 +41,8 @@ CLAIM_RULE = ("paired differences with a 95 % interval over the seeds (the train
 
 
 def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike,
-                 rerun_noise: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                 rerun_noise: Mapping[str, Any] | None = None,
+                 unstable: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Write every table (``<name>.csv`` numeric long frame, ``.md`` and ``.tex`` display) and the claims.
 
     Files: ``table_1``, ``table_1_real``, ``table_2`` ... ``table_5`` (each ``.csv/.md/.tex``),
@@ -51,12 +52,13 @@ def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike,
         store: the result store DataFrame.
         out_dir: the destination folder (created).
         rerun_noise: the rerun floor's measurement (:func:`read_rerun_noise`); None: the null row's floor alone.
+        unstable: the claims whose verdict changed between the rerun check's runs (:func:`read_unstable`): ties.
     Returns:
         ``{"tables": {name: Table}, "claims": [dict], "files": [Path]}``.
     """
     out = Path(out_dir)
     tables = build_tables(store)
-    claim_list = claims_from_tables(tables, rerun_noise=rerun_noise)
+    claim_list = claims_from_tables(tables, rerun_noise=rerun_noise, unstable=unstable)
     files: list[Path] = []
     for name, t in tables.items():
         for ext, text in (("csv", t.to_csv()), ("md", f"**{t.title}.** {t.caption}\n\n{t.to_markdown()}\n"),
@@ -74,6 +76,9 @@ def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike,
             f"metacomp_lite/reporting/statistics.py), and checked strictly on the paper's printed numbers. Ours: {n['holds']} hold, "
             f"{n['fails']} fail, {n['tie']} tie, {n['n/a']} n/a of {len(claim_list)}.\n\n")
     head += _rerun_line(rerun_noise) + "\n\n"
+    if unstable:
+        head += ("Called ties because their verdict changed between the rerun check's two runs (with the rerun floor): "
+                 + "; ".join(f"{k} ({v})" for k, v in unstable.items()) + ".\n\n")
     floors = noise_floors(tables)
     if floors:
         head += "Noise floors (the null row against the control): " + "; ".join(

@@ -25,11 +25,14 @@ from .paper_tables import FPS_COL, build_tables
 from .table_layout import METRIC_TITLES, unit_getter
 
 __all__ = ["compare_runs", "cell_moves", "verdict_changes", "rerun_noise", "read_rerun_noise", "write_rerun_noise",
-           "RERUN_NOISE_FILE"]
+           "read_unstable", "RERUN_NOISE_FILE", "RERUN_VERDICTS_FILE"]
 
 #: the rerun floor's measurement, written by ``scripts/rerun_check.py`` into its output folder (which ``make
 #: rerun-check`` copies to ``paper_figures/rerun_check/``); notebook 09 reads it from there
 RERUN_NOISE_FILE = "rerun_noise.json"
+#: the verdicts of both runs (``scripts/rerun_check.py``): the claims that changed under the rerun floor are called
+#: ties when the tables are rendered beside it (:func:`read_unstable`)
+RERUN_VERDICTS_FILE = "verdicts.csv"
 
 
 def verdict_changes(claims_a: list[dict[str, Any]], claims_b: list[dict[str, Any]],
@@ -146,12 +149,37 @@ def read_rerun_noise(path: str | Path) -> dict[str, dict[str, dict[str, float]]]
                          f"{{family: {{'rms': float}}}}}}}}, as scripts/rerun_check.py writes): {e}") from e
 
 
-def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = True) -> dict[str, Any]:
+def read_unstable(path: str | Path) -> dict[str, str]:
+    """The claims whose verdict changed between the rerun check's two runs under the rerun floor: ``{id: "run a:
+    holds, run b: tie"}``. ``path`` is the check's folder, its ``verdicts.csv`` or its ``rerun_noise.json`` (the file
+    beside it is read); no file: ``{}``. A file without the columns ``id``, ``changed_rerun``, ``a_rerun``,
+    ``b_rerun`` raises ValueError naming it."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / RERUN_VERDICTS_FILE
+    elif path.suffix == ".json":
+        path = path.with_name(RERUN_VERDICTS_FILE)
+    if not path.exists():
+        return {}
+    df = pd.read_csv(path, dtype={"id": str})
+    need = {"id", "changed_rerun", "a_rerun", "b_rerun"}
+    if not need <= set(df.columns):
+        raise ValueError(f"{path}: not the rerun check's verdicts (expected the columns {sorted(need)}, as "
+                         f"scripts/rerun_check.py writes; found {list(df.columns)})")
+    changed = df[df["changed_rerun"].astype(str).str.lower() == "true"]
+    return {str(r["id"]): f"run a: {r['a_rerun']}, run b: {r['b_rerun']}" for r in changed.to_dict("records")}
+
+
+def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = True,
+                 holdout_noise: dict[str, dict[str, dict[str, float]]] | None = None) -> dict[str, Any]:
     """Tables and claims of both stores (the same code), their verdict changes and cell moves.
 
     The verdicts are decided twice: with the null row's floor alone (the claims of a single run, columns ``a`` /
     ``b``) and with the rerun floor measured from these two runs (:func:`rerun_noise`; columns ``a_rerun`` /
-    ``b_rerun``, ``changed_rerun``). Returns ``{"verdicts": DataFrame, "cells": DataFrame (cell_moves), "noise":
+    ``b_rerun``, ``changed_rerun``). With ``holdout_noise`` (:func:`read_rerun_noise` of a floor measured by *another*
+    pair of runs) a third time, with that floor (columns ``a_holdout`` / ``b_holdout``, ``changed_holdout``; summary
+    ``changed_holdout`` / ``changed_ids_holdout``): the in-sample floor is measured by the very moves it then judges,
+    a held-out one says whether a floor carries over to a run it did not see. Returns ``{"verdicts": DataFrame, "cells": DataFrame (cell_moves), "noise":
     rerun_noise(...), "summary": {...}}``; the summary holds ``changed`` / ``changed_rerun`` (how many verdicts changed
     under each floor), ``claims``, ``changed_ids`` / ``changed_ids_rerun`` and per table the median and the largest
     |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
@@ -167,6 +195,11 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
                                  claims_from_tables(tb, real=real, rerun_noise=floor_noise), both)
     verdicts["a_rerun"], verdicts["b_rerun"] = with_floor["a"].to_numpy(), with_floor["b"].to_numpy()
     verdicts["changed_rerun"] = with_floor["changed"].to_numpy()
+    if holdout_noise is not None:
+        held = verdict_changes(claims_from_tables(ta, real=real, rerun_noise=holdout_noise),
+                               claims_from_tables(tb, real=real, rerun_noise=holdout_noise), both)
+        verdicts["a_holdout"], verdicts["b_holdout"] = held["a"].to_numpy(), held["b"].to_numpy()
+        verdicts["changed_holdout"] = held["changed"].to_numpy()
     cells = cell_moves(ta, tb)
     moves = {}
     rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE", FPS_COL])]  # RMSE, the density / condition columns
@@ -179,4 +212,7 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
                "changed_rerun": int(verdicts["changed_rerun"].sum()),
                "changed_ids_rerun": verdicts.loc[verdicts["changed_rerun"], "id"].tolist(),
                "not_compared_ids": verdicts.loc[~verdicts["compared"], "id"].tolist(), "rmse_moves": moves}
+    if holdout_noise is not None:
+        summary["changed_holdout"] = int(verdicts["changed_holdout"].sum())
+        summary["changed_ids_holdout"] = verdicts.loc[verdicts["changed_holdout"], "id"].tolist()
     return {"verdicts": verdicts, "cells": cells, "noise": noise, "summary": summary}
