@@ -56,6 +56,9 @@ RERUN_NOTEBOOKS ?=
 # the comparison and the rerun floor it measures (rerun_noise.json), which notebook 09 reads from paper_figures/rerun_check;
 # the check ends by rendering paper_figures from the first run with that floor
 RERUN_OUT ?= paper_figures/rerun_check
+# RERUN_HOLDOUT: a rerun_noise.json of another pair (e.g. paper_figures/rerun_check/holdout_floor_binomial_profile.json):
+# the verdicts decided a third time with that floor, an out-of-sample test of the pair's own
+RERUN_HOLDOUT ?=
 rerun-check: setup
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a \
 		--figures results/$(PROFILE)-kernels-a/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
@@ -63,7 +66,7 @@ rerun-check: setup
 		--figures results/$(PROFILE)-kernels-b/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
 	env $(RERUN_ENV) $(PY) -m pytest -q -m "not notebooks"
 	$(PY) scripts/rerun_check.py results/$(PROFILE)-kernels-a results/$(PROFILE)-kernels-b --out $(RERUN_OUT) \
-		--env-b "$(RERUN_ENV)"
+		--env-b "$(RERUN_ENV)" $(if $(RERUN_HOLDOUT),--holdout $(RERUN_HOLDOUT))
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a --figures paper_figures \
 		--notebooks 09_paper_tables_and_figures
 

@@ -179,8 +179,8 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
     ``b_rerun``, ``changed_rerun``). With ``holdout_noise`` (:func:`read_rerun_noise` of a floor measured by *another*
     pair of runs) a third time, with that floor (columns ``a_holdout`` / ``b_holdout``, ``changed_holdout``; summary
     ``changed_holdout`` / ``changed_ids_holdout``): the in-sample floor is measured by the very moves it then judges,
-    a held-out one says whether a floor carries over to a run it did not see. Returns ``{"verdicts": DataFrame, "cells": DataFrame (cell_moves), "noise":
-    rerun_noise(...), "summary": {...}}``; the summary holds ``changed`` / ``changed_rerun`` (how many verdicts changed
+    a held-out one says whether a floor carries over to a run it did not see. Returns ``{"verdicts": DataFrame,
+    "cells": DataFrame (cell_moves), "noise": rerun_noise(...), "summary": {...}}``; the summary holds ``changed`` / ``changed_rerun`` (how many verdicts changed
     under each floor), ``claims``, ``changed_ids`` / ``changed_ids_rerun`` and per table the median and the largest
     |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
     ta, tb = build_tables(store_a, real=real), build_tables(store_b, real=real)
