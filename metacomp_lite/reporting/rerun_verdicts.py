@@ -188,18 +188,17 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
     # 01-05, leaves the tables of 06-08 out or holds a part of them: their claims are "not compared", not "changed")
     both = {t.title for name, t in ta.items()
             if name in tb and _our_cells(t) and _our_cells(t) == _our_cells(tb[name])}
-    verdicts = verdict_changes(claims_from_tables(ta, real=real), claims_from_tables(tb, real=real), both)
+    def decided(floor_noise: Any = None) -> pd.DataFrame:
+        return verdict_changes(claims_from_tables(ta, real=real, rerun_noise=floor_noise),
+                               claims_from_tables(tb, real=real, rerun_noise=floor_noise), both)
+
+    verdicts = decided()
     noise = rerun_noise(ta, tb)
-    floor_noise = _as_floor_noise(noise)
-    with_floor = verdict_changes(claims_from_tables(ta, real=real, rerun_noise=floor_noise),
-                                 claims_from_tables(tb, real=real, rerun_noise=floor_noise), both)
-    verdicts["a_rerun"], verdicts["b_rerun"] = with_floor["a"].to_numpy(), with_floor["b"].to_numpy()
-    verdicts["changed_rerun"] = with_floor["changed"].to_numpy()
-    if holdout_noise is not None:
-        held = verdict_changes(claims_from_tables(ta, real=real, rerun_noise=holdout_noise),
-                               claims_from_tables(tb, real=real, rerun_noise=holdout_noise), both)
-        verdicts["a_holdout"], verdicts["b_holdout"] = held["a"].to_numpy(), held["b"].to_numpy()
-        verdicts["changed_holdout"] = held["changed"].to_numpy()
+    floors = {"rerun": _as_floor_noise(noise), **({"holdout": holdout_noise} if holdout_noise is not None else {})}
+    for name, floor_noise in floors.items():
+        other = decided(floor_noise)
+        verdicts[f"a_{name}"], verdicts[f"b_{name}"] = other["a"].to_numpy(), other["b"].to_numpy()
+        verdicts[f"changed_{name}"] = other["changed"].to_numpy()
     cells = cell_moves(ta, tb)
     moves = {}
     rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE", FPS_COL])]  # RMSE, the density / condition columns
