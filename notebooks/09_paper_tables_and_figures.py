@@ -50,9 +50,9 @@ print(f"{len(store)} evaluations in the store")
 
 # %% [markdown]
 # The claims are decided with the noise floor of the null row and, when `make rerun-check` has measured it, the rerun
-# floor: how far a rerun with other CPU kernels moves a trained model (docs/decisions.md, "Verdicts that survive a
-# rerun"). Without the measurement the null row's floor decides alone. A claim whose verdict changed between the
-# rerun check's two runs even with that floor is called a tie (its evidence says so).
+# floor: how far a rerun with other CPU kernels moves a paired difference of two rows (docs/decisions.md, "Verdicts
+# that survive a rerun"). Without the measurement the null row's floor decides alone. A claim whose verdict changed
+# between the rerun check's two runs even with that floor is called a tie (its evidence says so).
 
 # %%
 rerun_noise = X.report.read_rerun_noise(RERUN_NOISE or f"{FIGURES_DIR}/rerun_check")
@@ -74,5 +74,6 @@ figures = X.views.paper_figures(ctx, FIGURES_DIR, seed=SEEDS[0])
 sorted(figures)
 
 # %%
-readme = X.views.paper_readme(ctx, FIGURES_DIR, tables=tables, claims=claims, figures=figures)
+readme = X.views.paper_readme(ctx, FIGURES_DIR, tables=tables, claims=claims, figures=figures,
+                               rerun_noise=rerun_noise)
 print(readme)

@@ -5,9 +5,11 @@
 
 Each argument is a results folder (its ``store/results.csv``). Prints the verdicts that changed and, per table, the
 median and largest relative move of its RMSE cells; with ``--out``, writes ``verdicts.csv``, ``cells.csv``,
-``summary.json`` and ``rerun_noise.json`` there. The verdicts are decided twice: with the null row's floor alone (what
-one run decides) and with the rerun floor these two runs measure (``rerun_noise.json``: how far other kernels move one
-trained model, per table, metric and family of rows), which notebook 09 reads from ``paper_figures/rerun_check/``.
+``summary.json`` and ``rerun_noise.json`` there. The verdicts are decided three times: with the null row's floor alone
+(what one run decides), with the rerun floor these two runs measure on the paired differences (``rerun_noise.json``:
+how far other kernels move a difference of two rows, and one trained model, per table, metric and family), which
+notebook 09 reads from ``paper_figures/rerun_check/``, and with the same measurement's rows alone (a comparison's rows
+taken as moving independently, the floor before the paired one).
 With ``--holdout FILE`` a third time, with a floor another pair of runs measured (an out-of-sample test of the
 floor). ``make rerun-check`` makes the two folders: the quick profile under the machine's default
 kernels and under ``ATEN_CPU_CAPABILITY=default`` (ATen's scalar kernels: another machine's round-off), and runs
@@ -55,16 +57,20 @@ def main(argv: list[str] | None = None) -> int:
           + (f": {', '.join(s['changed_ids'])}" if s["changed"] else "")
           + (f" (not compared, their tables are not in both runs: {', '.join(s['not_compared_ids'])})"
              if s["not_compared_ids"] else ""))
-    print(f"with the rerun floor: {s['changed_rerun']} of {s['compared']} changed"
-          + (f": {', '.join(s['changed_ids_rerun'])}" if s["changed_rerun"] else ""))
+    print(f"with the rerun floor of the paired differences (the claims' floor): {s['changed_rerun']} of "
+          f"{s['compared']} changed" + (f": {', '.join(s['changed_ids_rerun'])}" if s["changed_rerun"] else ""))
+    print(f"with the rerun floor of the rows (taken as moving independently): {s['changed_rerun_rows']} of "
+          f"{s['compared']} changed" + (f": {', '.join(s['changed_ids_rerun_rows'])}" if s["changed_rerun_rows"]
+                                          else ""))
     if holdout is not None:
         print(f"with the held-out floor ({args.holdout}): {s['changed_holdout']} of {s['compared']} changed"
               + (f": {', '.join(s['changed_ids_holdout'])}" if s["changed_holdout"] else ""))
     v = res["verdicts"]
-    flags = [c for c in ("changed", "changed_rerun", "changed_holdout") if c in v]
+    flags = [c for c in ("changed", "changed_rerun", "changed_rerun_rows", "changed_holdout") if c in v]
     changed = v[v[flags].any(axis=1)]
     if len(changed):
-        cols = ["id", "a", "b", "a_rerun", "b_rerun"] + (["a_holdout", "b_holdout"] if holdout is not None else [])
+        cols = (["id", "a", "b", "a_rerun", "b_rerun", "a_rerun_rows", "b_rerun_rows"]
+                + (["a_holdout", "b_holdout"] if holdout is not None else []))
         print(changed[cols + ["claim"]].to_string(index=False))
     for name, m in s["rmse_moves"].items():
         print(f"{name}: RMSE cells moved by a median {m['median'] * 100:.3f} %, at most {m['max'] * 100:.3f} % "

@@ -576,3 +576,101 @@ def test_the_rerun_floor_turns_a_lead_that_a_rerun_can_undo_into_a_tie():
     assert claim(R.claims(st, real=False, rerun_noise={"table_1": small}), "4")["verdict"] == "holds"
     # no measurement for this table: the null floor alone (here none), as without rerun_noise
     assert claim(R.claims(st, real=False, rerun_noise={"table_2": fam}), "4")["verdict"] == "holds"
+
+
+def test_the_rerun_noise_of_a_paired_difference_is_pooled_per_pair_family():
+    """BML+OA moves by -1 / +2 / -3 % on its three seeds in the second run, nothing else moves. The difference of
+    BML and BML+OA (one model: ``pair_same:model``) then moves by 1480 * m / ((1505 + 1480) / 2) on seed s; the
+    three same-model pairs of Table I x three seeds pool to its RMS. Every difference of BML+OA with another model
+    moves too (``pair_between:model``), the (-) rows' pairs form their own families, and a measurement stripped of
+    the pair families (rows_only) is the rows' own."""
+    from metacomp_lite.reporting import paper_tables as TB
+    from metacomp_lite.reporting.rerun_verdicts import rerun_noise, rows_only
+
+    vals = {**T1, "DML+OA": 1460.0}
+    base = [row(lab, v, seed=s) for s in range(3) for lab, v in vals.items()]
+    move = {0: -0.01, 1: 0.02, 2: -0.03}
+    moved = [_revideo({**r, **{m: r[m] * (1 + move[r["seed"]]) for m in ("rmse", "mae", "imae", "irmse")}})
+             if r["label"] == "BML+OA" else r for r in base]
+    noise = rerun_noise(TB.build_tables(store(base), real=False), TB.build_tables(store(moved), real=False))
+    t1 = noise["table_1"]["RMSE"]
+    same = [1480.0 * m / ((1505.0 + 1480.0) / 2) for m in move.values()]
+    assert t1["pair_same:model"]["n"] == 3 * 3
+    assert t1["pair_same:model"]["rms"] == pytest.approx(math.sqrt(sum(x * x for x in same) / 9))
+    # of the between-models pairs among the rows with CoarseNet, those with BML+OA move (against L_f, L_f+OA, DML,
+    # DML+OA); the rest are zeros of the pool
+    models = [lab for lab in vals if "(-)" not in lab]
+    between = [(a, b) for i, a in enumerate(models) for b in models[i + 1:] if a.split("+")[0] != b.split("+")[0]]
+    assert t1["pair_between:model"]["n"] == len(between) * 3
+    expect = [1480.0 * m / ((vals[o] + 1480.0) / 2) for o in models if o.split("+")[0] != "BML" for m in move.values()]
+    assert t1["pair_between:model"]["rms"] == pytest.approx(math.sqrt(sum(x * x for x in expect)
+                                                                       / (len(between) * 3)))
+    assert t1["pair_between:no_coarse"]["max"] > 0 and t1["pair_same:no_coarse"]["max"] == 0
+    assert set(rows_only(noise)["table_1"]["RMSE"]) == {"model", "no_coarse"}
+
+
+def test_the_paired_rerun_floor_is_the_pairs_move_and_falls_back_to_the_rows():
+    """A within-model difference (DML+OA - DML) gets 1.96 x the same-model pairs' move x their mean level / sqrt(3);
+    a difference of two models the between-models move; a difference of two drops both pairs' in quadrature; without
+    pair families the rows' formula (the rows taken as independent). A 30 mm OA gain of DML is a tie under the rows'
+    floor (1 % per row: 47.7 mm) and holds under a measured same-model move of 0.1 % (3.3 mm)."""
+    from metacomp_lite.reporting import paper_tables as TB
+    from metacomp_lite.reporting.paper_claims import RERUN_Z, rerun_floor
+    from metacomp_lite.reporting.table_layout import unit_getter
+
+    vals = {**T1, "DML": 1490.0, "DML+OA": 1460.0}
+    st = store([row(lab, v, seed=s) for s in range(3) for lab, v in vals.items()])
+    u = unit_getter(TB.build_tables(st, real=False)["table_1"])
+    rows_noise = {"RMSE": {"model": 0.01, "no_coarse": 0.05}}
+    paired = {"RMSE": {**rows_noise["RMSE"], "pair_same:model": 0.001, "pair_between:model": 0.02,
+                       "pair_same:no_coarse": 0.1, "pair_between:no_coarse": 0.2}}
+    z3 = RERUN_Z / math.sqrt(3)
+
+    def fl(noise, *labels):
+        return rerun_floor(noise, "RMSE", {lab: u(lab, "RMSE", "") for lab in labels})
+    assert fl(paired, "DML+OA", "DML") == pytest.approx(z3 * 0.001 * (1460.0 + 1490.0) / 2)
+    assert fl(paired, "DML+OA", "BML+OA") == pytest.approx(z3 * 0.02 * (1460.0 + 1480.0) / 2)
+    assert fl(paired, "L_f", "L_f(-)") == pytest.approx(z3 * 0.2 * (1500.0 + 3000.0) / 2)
+    assert fl(paired, "L_f", "L_f+OA", "BML", "BML+OA") == pytest.approx(
+        z3 * math.hypot(0.001 * (1500.0 + 1490.0) / 2, 0.001 * (1505.0 + 1480.0) / 2))
+    assert fl(rows_noise, "DML+OA", "DML") == pytest.approx(z3 * math.hypot(0.01 * 1460.0, 0.01 * 1490.0))
+    # a pair family that was not measured: the rows' formula
+    assert fl({"RMSE": {**rows_noise["RMSE"], "pair_between:model": 0.02}}, "DML+OA", "DML") == \
+        pytest.approx(fl(rows_noise, "DML+OA", "DML"))
+    assert claim(R.claims(st, real=False, rerun_noise={"table_1": rows_noise}), "1")["verdict"] == "tie"
+    assert claim(R.claims(st, real=False, rerun_noise={"table_1": {"RMSE": {
+        "model": 0.01, "no_coarse": 0.0001, "pair_same:model": 0.001, "pair_same:no_coarse": 0.0001}}}),
+        "1")["verdict"] == "holds"
+
+
+def test_the_power_beyond_the_rerun_floor_adds_the_floor_and_counts_the_seeds_for_one_percent(tmp_path):
+    """The supplementary table's BML+OA against the control: the band rule's detectable difference is the interval's
+    plus 1.96 x the measured move of a difference of two models x the control's level / sqrt(seeds); the seeds for
+    1 % are the fewest at which that is <= 1 % (brute force here); a larger move needs more seeds."""
+    from metacomp_lite.reporting import paper_tables as TB
+    from metacomp_lite.reporting import statistics as S
+    from metacomp_lite.reporting.paper_claims import RERUN_Z, power_analysis
+
+    rows = [row(lab, v, seed=s) for s in range(3) for lab, v in {**T1, "DML+OA": 1460.0}.items()]
+    for s, off in enumerate((3.0, -3.0, 1.5)):
+        r = row("L_f+OA", 1480.0 + off, seed=s)
+        rows.append({**r, "label": "BML+OA", "method": "bml", "key": r["key"] + "-bml"})
+    tables = TB.build_tables(store(rows), real=False)
+    m = 0.005
+    p = power_analysis(tables, rerun_noise={"table_s1": {"RMSE": {"pair_between:model": m}}}).set_index("comparison")
+    r = p.loc["BML+OA - L_f+OA"]
+    level = 1490.0
+    assert r["beyond rerun floor 3x4 (%)"] == pytest.approx(r["detectable 3x4 (%)"]
+                                                            + RERUN_Z * m * 100 / math.sqrt(3), rel=1e-6)
+    from metacomp_lite.reporting.table_layout import unit_getter
+    u = unit_getter(tables["table_s1"])
+    vc = S.variance_components(u("BML+OA", "RMSE", "") - u("L_f+OA", "RMSE", ""))
+
+    def band(ns):
+        return (S.detectable_effect(vc["seed"], vc["video"], n_seeds=ns, n_videos=4)
+                + RERUN_Z * m * level / math.sqrt(ns)) / level * 100
+    want = next(ns for ns in range(2, 65) if band(ns) <= 1.0)
+    assert r["seeds for 1 %"] == want and band(want - 1) > 1.0
+    more = power_analysis(tables, rerun_noise={"table_s1": {"RMSE": {"pair_between:model": 2 * m}}})
+    assert more.set_index("comparison").loc["BML+OA - L_f+OA", "seeds for 1 %"] > want
+    assert "beyond rerun floor 3x4 (%)" not in power_analysis(tables).columns  # no measurement: no such column

@@ -456,13 +456,14 @@ def provenance(ctx: Context) -> dict[str, Any]:
 
 
 def paper_readme(ctx: Context, figures_dir: str | os.PathLike, *, tables: Any, claims: list[dict[str, Any]],
-                 figures: dict[str, str]) -> str:
-    """Write ``figures_dir/README.md`` (every table and figure, one paragraph each) and return its text."""
+                 figures: dict[str, str], rerun_noise: dict[str, Any] | None = None) -> str:
+    """Write ``figures_dir/README.md`` (every table and figure, one paragraph each; with ``rerun_noise``, the power
+    beyond the rerun floor) and return its text."""
     from .report_writer import write_readme  # noqa: PLC0415
 
     if isinstance(tables, dict) and "tables" in tables:  # the return value of report.write_tables
         tables = tables["tables"]
-    path = write_readme(figures_dir, tables, claims, figures, provenance(ctx))
+    path = write_readme(figures_dir, tables, claims, figures, provenance(ctx), rerun_noise=rerun_noise)
     return Path(path).read_text() if path else ""
 
 

@@ -52,27 +52,63 @@ def _family(row: str) -> str:
     return "no_coarse" if "(-)" in row else "model"
 
 
+def pair_family(a: str, b: str) -> str:
+    """The rerun noise's family of a *difference* of rows ``a`` and ``b``: ``pair_same:`` (the rows of one trained
+    model: X and X+OA, or two online rules of S2 applied to it) or ``pair_between:`` (two trained models), followed by
+    ``no_coarse`` when either row is a "(-)" row, else ``model``."""
+    kind = "pair_same" if _model(a) == _model(b) else "pair_between"
+    fam = "no_coarse" if "no_coarse" in (_family(a), _family(b)) else "model"
+    return f"{kind}:{fam}"
+
+
+def is_pair_family(family: str) -> bool:
+    """True for the families of :func:`pair_family` (a difference's move), False for a row's own (:func:`_family`)."""
+    return family.startswith("pair_")
+
+
 def rerun_floor(noise: Mapping[str, Mapping[str, float]] | None, column: str,
                 units: Mapping[str, pd.Series]) -> float | None:
     """How far a rerun with other CPU kernels moves a difference made of the rows ``units`` (row -> its units), at
-    95 %: ``RERUN_Z * sqrt(sum_rows (m_row * level_row)^2) / sqrt(k)``, with ``m_row`` the table's measured RMS
-    relative move of one model's per-seed value (``noise[metric][family]``, :func:`metacomp_lite.reporting.
-    rerun_verdicts.rerun_noise`; Table III's density and Table V's condition columns are RMSE), ``level_row`` the
-    row's mean and ``k`` the seeds the rows share. The rows are taken as moving independently, which overstates the
-    move of a difference within one model (X against X+OA move together): a conservative floor. None without a
-    measurement for this table, metric and every family."""
+    95 %, from the table's measurement ``noise[metric][family]`` (RMS relative moves, :func:`metacomp_lite.reporting.
+    rerun_verdicts.rerun_noise`; Table III's density and Table V's condition columns are RMSE).
+
+    - **Paired** (the default whenever the measurement has the pair families of :func:`pair_family`): the rows are
+      taken two by two, (rows[0], rows[1]) and, for a difference of two differences, (rows[2], rows[3]); each pair's
+      difference moves by ``m_pair * level_pair``, with ``m_pair`` the measured RMS move of such differences (relative
+      to the mean level of their two rows) and ``level_pair`` the mean of the pair's two rows; the floor is ``RERUN_Z *
+      sqrt(sum_pairs (m_pair * level_pair)^2) / sqrt(k)``. Two rows of one model move together, and a difference's
+      own move says so.
+    - **Rows** (a measurement without pair families, e.g. an older ``rerun_noise.json``, or any other number of
+      rows): ``RERUN_Z * sqrt(sum_rows (m_row * level_row)^2) / sqrt(k)``, ``m_row`` the RMS relative move of one
+      model's value (``noise[metric][family of the row]``): the rows taken as moving independently, which overstates
+      the move of a difference within one model (a conservative floor).
+
+    ``k`` is the number of seeds the rows share. None without a measurement for this table, metric and every family
+    needed."""
     if not noise or not units:
         return None
     metric = column if column in noise else "RMSE"
     per = noise.get(metric) or {}
-    var, seeds = 0.0, []
+    rows = list(units)
+    if any(not len(u) for u in units.values()):
+        return None
+    k = max(1, min(u.index.get_level_values("seed").nunique() for u in units.values()))
+    if any(is_pair_family(f) for f in per) and len(rows) in (2, 4):
+        var = 0.0
+        for a, b in zip(rows[0::2], rows[1::2]):
+            m = per.get(pair_family(a, b))
+            if m is None or not np.isfinite(m):
+                break
+            var += (m * (float(units[a].mean()) + float(units[b].mean())) / 2) ** 2
+        else:
+            return RERUN_Z * math.sqrt(var) / math.sqrt(k)
+    var = 0.0
     for row, u in units.items():
         m = per.get(_family(row))
-        if m is None or not np.isfinite(m) or not len(u):
+        if m is None or not np.isfinite(m):
             return None
         var += (m * float(u.mean())) ** 2
-        seeds.append(u.index.get_level_values("seed").nunique())
-    return RERUN_Z * math.sqrt(var) / math.sqrt(max(1, min(seeds)))
+    return RERUN_Z * math.sqrt(var) / math.sqrt(k)
 
 
 def floor_fn(rel: Mapping[str, float], rerun: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None,
@@ -326,6 +362,9 @@ def noise_floors(tables: Mapping[str, Table]) -> dict[str, dict[str, Any]]:
     return {} if t is None else {METRIC_TITLES[m]: noise_floor(t, METRIC_TITLES[m]) for m in P.METRICS}
 
 
+#: the RMSE difference (% of the control) the design should resolve: :func:`power_analysis` says how many
+#: seeds would resolve it beyond the rerun floor
+POWER_TARGET_PCT = 1.0
 #: the designs (seeds x videos) for which :func:`power_analysis` states the smallest detectable effect
 POWER_DESIGNS = ((3, 4), (5, 4), (8, 4), (3, 8), (5, 2), (8, 2))
 #: the comparisons of the power analysis: each OA row of the supplementary table against the control
@@ -333,12 +372,21 @@ POWER_ROWS = ("L_f-NULL+OA", "BML+OA", "DML+OA", "BML-FO+OA", "DML-FO+OA")
 
 
 def power_analysis(tables: Mapping[str, Table], *, rows: tuple[str, ...] = POWER_ROWS,
-                   designs: tuple[tuple[int, int], ...] = POWER_DESIGNS, column: str = "RMSE") -> pd.DataFrame:
+                   designs: tuple[tuple[int, int], ...] = POWER_DESIGNS, column: str = "RMSE",
+                   rerun_noise: Mapping[str, Any] | None = None, target_pct: float = POWER_TARGET_PCT,
+                   max_seeds: int = 64) -> pd.DataFrame:
     """Variance components of the paired differences ``row - L_f+OA`` on the supplementary table (seed = trained
     model, video within seed; :func:`metacomp_lite.reporting.statistics.variance_components`) and, for each design (seeds x
     videos), the smallest mean difference the seed-level interval detects at 95 % with 80 % power
     (:func:`metacomp_lite.reporting.statistics.detectable_effect`), in mm and in % of the control. Frames enter through the video
-    component (a video's value is the mean of its frames). One row per comparison; empty without the table."""
+    component (a video's value is the mean of its frames). One row per comparison; empty without the table.
+
+    With ``rerun_noise`` (:func:`metacomp_lite.reporting.rerun_verdicts.read_rerun_noise`) holding the supplementary
+    table's move of a difference of two models (family ``pair_between:model``, RMS relative move ``m``), the band rule's
+    detectable effect is also given: ``detectable + RERUN_Z * m * level / sqrt(seeds)`` (``beyond rerun floor
+    {seeds}x{videos} (%)``), and ``seeds for {target_pct} %``: the fewest seeds (at this store's videos, up to
+    ``max_seeds``; NaN beyond) at which that effect is at most ``target_pct`` % of the control."""
+    m_pair = ((rerun_noise or {}).get("table_s1", {}).get(column) or {}).get(pair_family("BML+OA", CONTROL_ROW))
     t = tables.get("table_s1")
     recs = []
     if t is None:
@@ -361,6 +409,16 @@ def power_analysis(tables: Mapping[str, Table], *, rows: tuple[str, ...] = POWER
                    if np.isfinite(vc["seed"]) and np.isfinite(vc["video"]) else math.nan)
             rec[f"detectable {ns}x{nv} (mm)"] = eff
             rec[f"detectable {ns}x{nv} (%)"] = eff / level * 100 if level else math.nan
+        if m_pair is not None and np.isfinite(m_pair) and level and np.isfinite(vc["seed"]) \
+                and np.isfinite(vc["video"]):
+            def band(ns: int, nv: int) -> float:
+                return (C.detectable_effect(vc["seed"], vc["video"], n_seeds=ns, n_videos=nv)
+                        + RERUN_Z * m_pair * level / math.sqrt(ns)) / level * 100
+            for ns, nv in designs:
+                rec[f"beyond rerun floor {ns}x{nv} (%)"] = band(ns, nv)
+            nv_here = max(1, int(round(vc["videos"]))) if np.isfinite(vc["videos"]) else 1
+            rec[f"seeds for {target_pct:g} %"] = next((ns for ns in range(2, max_seeds + 1)
+                                                      if band(ns, nv_here) <= target_pct), math.nan)
         recs.append(rec)
     return pd.DataFrame(recs)
 

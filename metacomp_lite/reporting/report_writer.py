@@ -85,7 +85,7 @@ def write_tables(store: pd.DataFrame, out_dir: str | os.PathLike,
             nf["text"] for nf in floors.values()) + "\n\n"
     atomic.write_text(out / "claims.md", head + md + "\n")
     files += [out / "claims.csv", out / "claims.md"]
-    power = power_analysis(tables)
+    power = power_analysis(tables, rerun_noise=rerun_noise)
     if len(power):
         atomic.write_text(out / "power.csv", power.to_csv(index=False))
         files.append(out / "power.csv")
@@ -101,26 +101,36 @@ def _rerun_line(rerun_noise: Mapping[str, Any] | None) -> str:
     for name, metrics in sorted(rerun_noise.items()):
         fam = metrics.get("RMSE", {})
         parts.append(f"{name} " + ", ".join(f"{k} {v * 100:.2f} %" for k, v in sorted(fam.items())))
-    return ("Rerun floor (`make rerun-check`: one trained model's RMS relative move under other CPU kernels, RMSE; "
-            "`model`: the rows with CoarseNet, `no_coarse`: the (-) rows; a difference's floor is 1.96 x its rows' moves "
-            "combined / sqrt(seeds)): " + "; ".join(parts) + ".")
+    return ("Rerun floor (`make rerun-check`: the RMS relative move under other CPU kernels, RMSE, of one trained "
+            "model (`model`: the rows with CoarseNet, `no_coarse`: the (-) rows) and of a paired difference "
+            "(`pair_same`: two rows of one model, `pair_between`: two models); a difference's floor is 1.96 x its "
+            "pair's move / sqrt(seeds), or its rows' moves combined where no pair was measured): "
+            + "; ".join(parts) + ".")
 
 
-def _floor_lines(tables: Mapping[str, Any]) -> list[str]:
-    """The README's lines on the noise floor and the power of the design (none without the supplementary table)."""
+def _floor_lines(tables: Mapping[str, Any], rerun_noise: Mapping[str, Any] | None = None) -> list[str]:
+    """The README's lines on the noise floor and the power of the design (none without the supplementary table);
+    with ``rerun_noise``, the power beyond the rerun floor too."""
     floors = noise_floors(tables) if "table_s1" in tables else {}
     if not floors or not any(math.isfinite(nf["floor"]) for nf in floors.values()):
         return []
     out = ["**Noise floor** (the null row L_f-NULL+OA against the control L_f+OA): "
            + "; ".join(nf["text"] for nf in floors.values()) + ".", ""]
-    power = power_analysis(tables)
+    power = power_analysis(tables, rerun_noise=rerun_noise)
     if len(power):
         cols = ["comparison", "diff", "seeds", "videos", "sd_seed", "sd_video"] + [
-            c for c in power.columns if c.endswith("(%)")]
+            c for c in power.columns if c.startswith("detectable") and c.endswith("(%)")]
         out += ["**Power** ([power.csv](power.csv)): the paired differences' standard deviation between trained models "
                 "(`sd_seed`) and between videos of one model (`sd_video`), mm, and the smallest RMSE difference (% of "
                 "the control) that the seed-level interval detects at 95 % with 80 % power, per design (seeds x "
                 "videos):", "", power[cols].to_markdown(index=False, floatfmt=".2f"), ""]
+        beyond = [c for c in power.columns if c.startswith(("beyond rerun floor", "seeds for"))]
+        if beyond:
+            out += ["Beyond the rerun floor (the band rule: the interval must also clear 1.96 x the measured move of a "
+                    "difference of two models under other CPU kernels / sqrt(seeds)), the smallest detectable "
+                    "difference (% of the control) per design, and the fewest seeds at this store's videos that "
+                    "resolve the target difference:", "",
+                    power[["comparison", *beyond]].to_markdown(index=False, floatfmt=".2f"), ""]
     return out
 
 
@@ -139,7 +149,8 @@ def _provenance_line(provenance: Mapping[str, Any] | str | None) -> str:
 
 def write_readme(out_dir: str | os.PathLike, tables: Mapping[str, Any], claims: Sequence[Mapping[str, Any]],
                  figures: Mapping[str, Any], provenance: Mapping[str, Any] | str | None = None, *,
-                 title: str = "MetaComp-lite: the paper's tables and figures, reproduced") -> Path:
+                 title: str = "MetaComp-lite: the paper's tables and figures, reproduced",
+                 rerun_noise: Mapping[str, Any] | None = None) -> Path:
     """Write ``<out_dir>/README.md``: every table inline, every figure linked, the claims, the provenance.
 
     Args:
@@ -153,6 +164,7 @@ def write_readme(out_dir: str | os.PathLike, tables: Mapping[str, Any], claims: 
             :data:`metacomp_lite.reporting.paper_figures.FIGURE_TEXT` is used.
         provenance: ``{"profile", "commit", "date", "seconds", ...}`` or a line of text.
         title: the page title.
+        rerun_noise: the rerun floor's measurement (:func:`read_rerun_noise`), for the power beyond it; None: none.
     Returns:
         The README path.
     """
@@ -173,7 +185,7 @@ def write_readme(out_dir: str | os.PathLike, tables: Mapping[str, Any], claims: 
                   "the floor; tie: otherwise; a rank is decided the same way; docs/decisions.md, \"Claims decided by "
                   "statistics\"). On the paper's own numbers (strict "
                   f"comparisons, no CI) {paper} of {n} hold.", "",
-                  *_floor_lines(tables),
+                  *_floor_lines(tables, rerun_noise),
                   "| id | claim | table | ours | evidence (ours: difference [95 % CI]) | paper |",
                   "|---|---|---|---|---|---|"]
         for c, v in zip(claims, verdicts):

@@ -20,12 +20,12 @@ from pathlib import Path
 
 from ..method import atomic
 from . import statistics as C
-from .paper_claims import _family, claims_from_tables
+from .paper_claims import _family, claims_from_tables, is_pair_family, pair_family
 from .paper_tables import FPS_COL, build_tables
 from .table_layout import METRIC_TITLES, unit_getter
 
 __all__ = ["compare_runs", "cell_moves", "verdict_changes", "rerun_noise", "read_rerun_noise", "write_rerun_noise",
-           "read_unstable", "RERUN_NOISE_FILE", "RERUN_VERDICTS_FILE"]
+           "read_unstable", "rows_only", "RERUN_NOISE_FILE", "RERUN_VERDICTS_FILE"]
 
 #: the rerun floor's measurement, written by ``scripts/rerun_check.py`` into its output folder (which ``make
 #: rerun-check`` copies to ``paper_figures/rerun_check/``); notebook 09 reads it from there
@@ -81,15 +81,24 @@ def cell_moves(tables_a: dict[str, Any], tables_b: dict[str, Any]) -> pd.DataFra
 
 
 def rerun_noise(tables_a: dict[str, Any], tables_b: dict[str, Any]) -> dict[str, dict[str, dict[str, Any]]]:
-    """What a rerun with other CPU kernels does to one trained model, per table, metric and family of rows.
+    """What a rerun with other CPU kernels does to one trained model, and to a difference of two rows, per table,
+    metric and family.
 
     For every cell of our rows (reference rows and the measured frames per second left out) that both runs have,
-    each seed's value (the mean over the cell's videos; Table V: one condition) gives a relative move
-    (b - a) / a. Per table, metric (``RMSE``, ``MAE``, ``iRMSE``, ``iMAE``; Table III's density and Table V's
-    condition columns count as RMSE) and family (``model``, or ``no_coarse`` for the "(-)" rows; paper_claims.
-    _family) the root mean square of the moves is ``m``: one model's value moves by about ``m`` of itself between
-    two runs (a move is the difference of two runs' round-off, so this already holds both runs' share). Returns
-    ``{table: {metric: {family: {"rms", "n", "max"}}}}``; a table, metric or family without cells is absent."""
+    each seed's value (the mean over the cell's videos; Table V: one condition) gives a relative move (b - a) / a.
+    Per table, metric (``RMSE``, ``MAE``, ``iRMSE``, ``iMAE``; Table III's density and Table V's condition columns
+    count as RMSE) and family (``model``, or ``no_coarse`` for the "(-)" rows; paper_claims._family) the root mean
+    square of the moves is ``m``: one model's value moves by about ``m`` of itself between two runs (a move is the
+    difference of two runs' round-off, so this already holds both runs' share).
+
+    The same for the **paired differences**: for every two of our rows with the same cell (group and column) and a
+    seed in both runs, the difference d = row2 - row1 of that seed moves by (d_b - d_a) / level, with level the mean of
+    the two rows' values in run a; pooled per table, metric and pair family (paper_claims.pair_family:
+    ``pair_same:*`` for two rows of one trained model, ``pair_between:*`` for two models). This is what moves a
+    claim's comparison; rows of one model move together, so it is smaller than the rows' own moves.
+
+    Returns ``{table: {metric: {family: {"rms", "n", "max"}}}}``; a table, metric or family without cells is
+    absent."""
     metric_names = set(METRIC_TITLES.values())
     out: dict[str, dict[str, dict[str, Any]]] = {}
     for name, ta in tables_a.items():
@@ -100,21 +109,48 @@ def rerun_noise(tables_a: dict[str, Any], tables_b: dict[str, Any]) -> dict[str,
         refs = set(num.loc[num["reference"], "row"]) if "reference" in num else set()
         ua, ub = unit_getter(ta), unit_getter(tb)
         moves: dict[tuple[str, str], list[float]] = {}
+        per_cell: dict[tuple[str, str], dict[str, tuple[pd.Series, pd.Series]]] = {}
         for g, row, col in ta.cells:
             if row in refs or col == FPS_COL or (g, row, col) not in tb.cells:
                 continue
             sa, sb = C.seed_means(ua(row, col, g)), C.seed_means(ub(row, col, g))
             shared = sa.index.intersection(sb.index)
+            if not len(shared):
+                continue
+            per_cell.setdefault((g, col), {})[row] = (sa.loc[shared], sb.loc[shared])
             rel = ((sb.loc[shared] - sa.loc[shared]) / sa.loc[shared]).to_numpy(float)
             rel = rel[np.isfinite(rel)]
             if len(rel):
                 key = (col if col in metric_names else "RMSE", _family(row))
                 moves.setdefault(key, []).extend(rel.tolist())
+        for (g, col), rows in per_cell.items():
+            metric = col if col in metric_names else "RMSE"
+            names = list(rows)
+            for i, r1 in enumerate(names):
+                for r2 in names[i + 1:]:
+                    (a1, b1), (a2, b2) = rows[r1], rows[r2]
+                    shared = a1.index.intersection(a2.index)
+                    if not len(shared):
+                        continue
+                    d_a = a2.loc[shared] - a1.loc[shared]
+                    d_b = b2.loc[shared] - b1.loc[shared]
+                    level = (a1.loc[shared] + a2.loc[shared]) / 2
+                    rel = ((d_b - d_a) / level).to_numpy(float)
+                    rel = rel[np.isfinite(rel)]
+                    if len(rel):
+                        moves.setdefault((metric, pair_family(r1, r2)), []).extend(rel.tolist())
         for (metric, fam), vals in moves.items():
             v = np.asarray(vals)
             out.setdefault(name, {}).setdefault(metric, {})[fam] = {
                 "rms": float(np.sqrt(np.mean(v ** 2))), "n": int(len(v)), "max": float(np.abs(v).max())}
     return out
+
+
+def rows_only(noise: dict[str, dict[str, dict[str, Any]]]) -> dict[str, dict[str, dict[str, Any]]]:
+    """The measurement without its pair families: the rerun floor then takes a comparison's rows as moving
+    independently (paper_claims.rerun_floor's "rows" unit), as before the paired differences were measured."""
+    return {t: {m: {f: v for f, v in fams.items() if not is_pair_family(f)} for m, fams in metrics.items()}
+            for t, metrics in noise.items()}
 
 
 def _as_floor_noise(noise: dict[str, dict[str, dict[str, Any]]]) -> dict[str, dict[str, dict[str, float]]]:
@@ -174,14 +210,17 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
                  holdout_noise: dict[str, dict[str, dict[str, float]]] | None = None) -> dict[str, Any]:
     """Tables and claims of both stores (the same code), their verdict changes and cell moves.
 
-    The verdicts are decided twice: with the null row's floor alone (the claims of a single run, columns ``a`` /
-    ``b``) and with the rerun floor measured from these two runs (:func:`rerun_noise`; columns ``a_rerun`` /
-    ``b_rerun``, ``changed_rerun``). With ``holdout_noise`` (:func:`read_rerun_noise` of a floor measured by *another*
+    The verdicts are decided three times: with the null row's floor alone (the claims of a single run, columns ``a``
+    / ``b``), with the rerun floor measured from these two runs on the paired differences (:func:`rerun_noise`;
+    columns ``a_rerun`` / ``b_rerun``, ``changed_rerun``: the floor the claims use) and with the same measurement's
+    rows alone (:func:`rows_only`: the rows of a comparison taken as moving independently; columns ``a_rerun_rows`` /
+    ``b_rerun_rows``, ``changed_rerun_rows``). With ``holdout_noise`` (:func:`read_rerun_noise` of a floor measured by *another*
     pair of runs) a third time, with that floor (columns ``a_holdout`` / ``b_holdout``, ``changed_holdout``; summary
     ``changed_holdout`` / ``changed_ids_holdout``): the in-sample floor is measured by the very moves it then judges,
     a held-out one says whether a floor carries over to a run it did not see. Returns ``{"verdicts": DataFrame,
-    "cells": DataFrame (cell_moves), "noise": rerun_noise(...), "summary": {...}}``; the summary holds ``changed`` / ``changed_rerun`` (how many verdicts changed
-    under each floor), ``claims``, ``changed_ids`` / ``changed_ids_rerun`` and per table the median and the largest
+    "cells": DataFrame (cell_moves), "noise": rerun_noise(...), "summary": {...}}``; the summary holds ``changed`` / ``changed_rerun`` /
+    ``changed_rerun_rows`` (how many verdicts changed under each floor), ``claims``, ``changed_ids`` /
+    ``changed_ids_rerun`` / ``changed_ids_rerun_rows`` and per table the median and the largest
     |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
     ta, tb = build_tables(store_a, real=real), build_tables(store_b, real=real)
     # a claim is compared only where both runs scored the same cells of its table (a partial rerun, e.g. notebooks
@@ -194,7 +233,8 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
 
     verdicts = decided()
     noise = rerun_noise(ta, tb)
-    floors = {"rerun": _as_floor_noise(noise), **({"holdout": holdout_noise} if holdout_noise is not None else {})}
+    floors = {"rerun": _as_floor_noise(noise), "rerun_rows": _as_floor_noise(rows_only(noise)),
+              **({"holdout": holdout_noise} if holdout_noise is not None else {})}
     for name, floor_noise in floors.items():
         other = decided(floor_noise)
         verdicts[f"a_{name}"], verdicts[f"b_{name}"] = other["a"].to_numpy(), other["b"].to_numpy()
@@ -210,6 +250,8 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
                "changed_ids": verdicts.loc[verdicts["changed"], "id"].tolist(),
                "changed_rerun": int(verdicts["changed_rerun"].sum()),
                "changed_ids_rerun": verdicts.loc[verdicts["changed_rerun"], "id"].tolist(),
+               "changed_rerun_rows": int(verdicts["changed_rerun_rows"].sum()),
+               "changed_ids_rerun_rows": verdicts.loc[verdicts["changed_rerun_rows"], "id"].tolist(),
                "not_compared_ids": verdicts.loc[~verdicts["compared"], "id"].tolist(), "rmse_moves": moves}
     if holdout_noise is not None:
         summary["changed_holdout"] = int(verdicts["changed_holdout"].sum())
