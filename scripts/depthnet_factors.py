@@ -107,6 +107,25 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.residual_gain": 0.03}}),
     "scan+lr3e-3": ("source pattern", "scan + lr 3e-3", {
         "data": {"sparse_pattern": "scan"}, "profile": {"train.lf.lr": 3e-3}}),
+    # the sparse-depth term is 83 % of L_f at the end of the quick run (1.78 of 2.14; L_sd is a mean in m^2, a scale
+    # the paper leaves open): a smaller w_sd leaves more of each update to the photometric term
+    "scan+wsd0.1": ("sparse-depth weight", "scan + w_sd 0.1", {
+        "data": {"sparse_pattern": "scan"}, "loss": {"w_sd": 0.1}}),
+    "scan+wsd0.01": ("sparse-depth weight", "scan + w_sd 0.01", {
+        "data": {"sparse_pattern": "scan"}, "loss": {"w_sd": 0.01}}),
+    "scan+scales3": ("photometric scales", "scan + 3 scales", {
+        "data": {"sparse_pattern": "scan"}, "loss": {"num_scales": 3}}),
+    "scan+automask+minreproj": ("photometric mask", "scan + auto-mask + min reprojection", {
+        "data": {"sparse_pattern": "scan"}, "loss": {"auto_mask": True, "min_reprojection": True}}),
+    "scan+width0.5": ("source pattern", "scan + width 1/2", {"data": {"sparse_pattern": "scan"},
+                                                             "profile": {"model.width": 0.5}}),
+    # Table V's source (kitti-like train split) with each frame either its LiDAR file or a binomial 5 % of its ground
+    # truth, the pattern Table V evaluates on (docs/decisions.md, "Why the kitti-pretrained DepthNet is worse ...");
+    # scored here on its own train videos, and on the unreported vkitti-like Scene02 by diagnose_appearance.py --run
+    "kitti-mix": ("source pattern (Table V)", "kitti-like source, LiDAR or binomial 5 % per frame", {
+        "source": "kitti", "data": {"sparse_pattern": "mix", "sparse_density": 0.05}}),
+    "scan+width0.25+rgain0.03": ("combination", "scan + width 1/4 + residual gain 0.03", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.width": 0.25, "model.residual_gain": 0.03}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 

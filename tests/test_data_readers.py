@@ -39,6 +39,42 @@ def test_kitti_decodes_depth_image_and_K(tmp_path):
         assert "pose" not in item
 
 
+def test_kitti_mix_makes_each_frame_the_files_map_or_a_binomial_of_its_ground_truth(tmp_path):
+    """sparse_pattern="mix" on a layout with sparse files: by a seeded coin per frame, either the file's map exactly
+    or a binomial draw of the frame's ground truth (every kept value a ground-truth value, about sparse_density of
+    the valid pixels); a frame without ground truth keeps its file; the draw is the same on every read; "scan" and a
+    mix without a density are clear errors."""
+    frames = list(range(5, 45))
+    info = write_kitti_tree(tmp_path, drives={DRIVE: frames}, size=(48, 64), gt_missing=[(DRIVE, 44)])
+    (seq,) = load_sequences("kitti", tmp_path, sparse_pattern="mix", sparse_density=0.2)
+    kinds = []
+    for i, f in enumerate(seq.frame_ids):
+        sp = seq[i]["sparse"][0].numpy()
+        native = info["sparse"][(DRIVE, f)] / 256.0
+        if f == 44:
+            np.testing.assert_allclose(sp, native, rtol=1e-6)
+            continue
+        gt = info["gt"][(DRIVE, f)] / 256.0
+        if np.allclose(sp, native, rtol=1e-6):
+            kinds.append("file")
+            continue
+        kept = sp > 0
+        assert kept.any() and (gt[kept] > 0).all()
+        np.testing.assert_allclose(sp[kept], gt[kept], rtol=1e-6)
+        assert abs(kept.sum() / (gt > 0).sum() - 0.2) < 0.08
+        kinds.append("binomial")
+    assert 8 <= kinds.count("binomial") <= 31 and "file" in kinds  # a fair coin over 39 frames
+    (again,) = load_sequences("kitti", tmp_path, sparse_pattern="mix", sparse_density=0.2)
+    for i in range(0, len(seq), 7):
+        assert torch.equal(seq[i]["sparse"], again[i]["sparse"])
+    with pytest.raises(ValueError, match="'scan' applies to vkitti2 only"):
+        load_sequences("kitti", tmp_path, sparse_pattern="scan")
+    with pytest.raises(ValueError, match="'mix' on 'kitti' needs sparse_density"):
+        load_sequences("kitti", tmp_path, sparse_pattern="mix")
+    with pytest.raises(ValueError, match="sparse_density applies to vkitti2 only"):
+        load_sequences("kitti", tmp_path, sparse_density=0.05)
+
+
 def test_kitti_gap_splits_drive_and_filters(tmp_path):
     write_kitti_tree(tmp_path, drives={DRIVE: [5, 6, 7, 10, 11], "2011_09_26_drive_0002_sync": [5, 6, 7]})
     seqs = load_sequences("kitti", tmp_path)

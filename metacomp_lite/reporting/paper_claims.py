@@ -371,6 +371,14 @@ POWER_DESIGNS = ((3, 4), (5, 4), (8, 4), (3, 8), (5, 2), (8, 2))
 POWER_ROWS = ("L_f-NULL+OA", "BML+OA", "DML+OA", "BML-FO+OA", "DML-FO+OA")
 
 
+def _beyond_rerun_floor(vc: Mapping[str, float], level: float, m_pair: float, n_seeds: int, n_videos: int) -> float:
+    """The band rule's smallest detectable difference, % of ``level`` (the control's mean, mm): the seed-level
+    interval's detectable effect (variance components ``vc``, mm^2) plus the rerun floor RERUN_Z x ``m_pair`` x
+    ``level`` / sqrt(seeds) (``m_pair``: the relative move of a difference of two models)."""
+    return (C.detectable_effect(vc["seed"], vc["video"], n_seeds=n_seeds, n_videos=n_videos) / level
+            + RERUN_Z * m_pair / math.sqrt(n_seeds)) * 100
+
+
 def power_analysis(tables: Mapping[str, Table], *, rows: tuple[str, ...] = POWER_ROWS,
                    designs: tuple[tuple[int, int], ...] = POWER_DESIGNS, column: str = "RMSE",
                    rerun_noise: Mapping[str, Any] | None = None, target_pct: float = POWER_TARGET_PCT,
@@ -411,14 +419,12 @@ def power_analysis(tables: Mapping[str, Table], *, rows: tuple[str, ...] = POWER
             rec[f"detectable {ns}x{nv} (%)"] = eff / level * 100 if level else math.nan
         if m_pair is not None and np.isfinite(m_pair) and level and np.isfinite(vc["seed"]) \
                 and np.isfinite(vc["video"]):
-            def band(ns: int, nv: int) -> float:
-                return (C.detectable_effect(vc["seed"], vc["video"], n_seeds=ns, n_videos=nv)
-                        + RERUN_Z * m_pair * level / math.sqrt(ns)) / level * 100
             for ns, nv in designs:
-                rec[f"beyond rerun floor {ns}x{nv} (%)"] = band(ns, nv)
+                rec[f"beyond rerun floor {ns}x{nv} (%)"] = _beyond_rerun_floor(vc, level, m_pair, ns, nv)
             nv_here = max(1, int(round(vc["videos"]))) if np.isfinite(vc["videos"]) else 1
-            rec[f"seeds for {target_pct:g} %"] = next((ns for ns in range(2, max_seeds + 1)
-                                                      if band(ns, nv_here) <= target_pct), math.nan)
+            rec[f"seeds for {target_pct:g} %"] = next(
+                (ns for ns in range(2, max_seeds + 1)
+                 if _beyond_rerun_floor(vc, level, m_pair, ns, nv_here) <= target_pct), math.nan)
         recs.append(rec)
     return pd.DataFrame(recs)
 

@@ -60,13 +60,19 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         crop: ``(H, W)`` KITTI-style bottom crop, horizontally centred (``left = (W0 - W) // 2``); K adjusted.
         downscale: integer f >= 1 applied after the crop: image by area averaging, depth maps by the nearest
             (smallest positive) depth per f x f block; K adjusted (``fx / f``, ``cx = (cx + 0.5) / f - 0.5``).
-        sparse_density: vkitti2 only: binomial keep-probability of each valid depth pixel (default
+        sparse_density: vkitti2: binomial keep-probability of each valid depth pixel (default
             ``defaults.TRAIN_DENSITY``, the paper's 5 %); with ``sparse_pattern="scan"``, the fraction of the image's
-            pixels the scanner aims at.
-        sparse_pattern: vkitti2 only: ``"binomial"`` (the paper's random 5 % of the ground truth) or ``"scan"``
+            pixels the scanner aims at. kitti / void: only with ``sparse_pattern="mix"`` (required there), the
+            keep-probability of the binomial frames.
+        sparse_pattern: vkitti2: ``"binomial"`` (the paper's random 5 % of the ground truth) or ``"scan"``
             (a 64-beam LiDAR-like scan of the ground truth, :func:`metacomp_lite.method.sparsify.scan_sparsify`:
             rings as the kitti-like world's simulated LiDAR; deterministic) or ``"mix"`` (each frame one of the two,
             by a fair coin seeded by ``sparse_seed``, the video and the frame: a DepthNet that sees both patterns).
+            kitti / void, whose sparse input is on disk: ``"binomial"`` (the default) reads the files as they are;
+            ``"mix"`` makes each frame, by the same seeded coin, either the file's map or a binomial
+            ``sparse_density`` of the frame's ground truth (the sensor's pattern and the paper's synthetic one, so
+            that a kitti-pretrained DepthNet also sees the pattern Table V evaluates on; frames without ground truth
+            keep the file's).
         resample_density: any kind: thin the sparse map to this fraction of the image pixels
             (:func:`metacomp_lite.method.sparsify.resample_to_density`; warns and keeps all points when the map is
             already sparser).
@@ -108,9 +114,10 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         raise ValueError(f"load_sequences: on_bad_frame must be one of {ON_BAD_FRAME}, got {on_bad_frame!r}")
     if max_frames is not None and int(max_frames) < 1:
         raise ValueError(f"load_sequences: max_frames must be >= 1, got {max_frames}")
-    if sparse_density is not None and kind != "vkitti2":
+    if sparse_density is not None and kind != "vkitti2" and sparse_pattern != "mix":
         raise ValueError(f"load_sequences: sparse_density applies to vkitti2 only (kind {kind!r} has sparse "
-                         f"inputs on disk); use resample_density to thin them")
+                         f"inputs on disk; with sparse_pattern='mix' it is the binomial frames' density); use "
+                         f"resample_density to thin them")
     if kind != "vkitti2" and (scenes is not None or conditions is not None or camera is not None):
         raise ValueError(f"load_sequences: scenes / conditions / camera apply to vkitti2 only, not {kind!r}")
     for name, d in (("sparse_density", sparse_density), ("resample_density", resample_density)):
@@ -118,9 +125,12 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
             raise ValueError(f"load_sequences: {name} must be a fraction in [0, 1], got {d}")
     if sparse_pattern not in SPARSE_PATTERNS:
         raise ValueError(f"load_sequences: sparse_pattern must be one of {SPARSE_PATTERNS}, got {sparse_pattern!r}")
-    if sparse_pattern != "binomial" and kind != "vkitti2":
-        raise ValueError(f"load_sequences: sparse_pattern applies to vkitti2 only (kind {kind!r} has sparse "
-                         "input files)")
+    if sparse_pattern == "scan" and kind != "vkitti2":
+        raise ValueError(f"load_sequences: sparse_pattern 'scan' applies to vkitti2 only (kind {kind!r} has sparse "
+                         "input files: 'binomial' reads them, 'mix' mixes them with a binomial of the ground truth)")
+    if sparse_pattern == "mix" and kind != "vkitti2" and sparse_density is None:
+        raise ValueError(f"load_sequences: sparse_pattern 'mix' on {kind!r} needs sparse_density (the binomial "
+                         "frames' keep-probability of the ground truth, e.g. 0.05)")
     if kind == "vkitti2" and sparse_density is None:
         sparse_density = D.TRAIN_DENSITY
     options = FrameOptions(crop=crop, downscale=int(downscale),

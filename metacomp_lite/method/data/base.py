@@ -78,7 +78,8 @@ class FrameOptions:
     resample_density: float | None = None
     sparse_seed: int = 0
     #: how a sparse map is drawn from the ground truth (VKITTI2): "binomial" (the paper's), "scan" (LiDAR-like) or
-    #: "mix" (each frame one of the two, by a seeded coin)
+    #: "mix" (each frame one of the two, by a seeded coin); with sparse files on disk (KITTI, VOID): "binomial" reads
+    #: them, "mix" makes each frame the file's map or a binomial ``sparse_density`` of its ground truth
     sparse_pattern: str = "binomial"
 
 
@@ -401,6 +402,11 @@ class Sequence:
                 if pattern == "scan":  # deterministic: the scanner's beams on this frame's depth
                     sparse = scan_sparsify(gt, K, target_density=opt.sparse_density)
                 else:
+                    rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_BINOMIAL)
+                    sparse = binomial_sparsify(gt, opt.sparse_density, generator=rng).astype(np.float32)
+            elif opt.sparse_pattern == "mix" and (gt > 0).any():  # files on disk: the file's map or a binomial of gt
+                coin = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_PATTERN).random()
+                if coin >= 0.5:
                     rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_BINOMIAL)
                     sparse = binomial_sparsify(gt, opt.sparse_density, generator=rng).astype(np.float32)
             if opt.resample_density is not None:
