@@ -10,7 +10,7 @@ median and largest relative move of its RMSE cells; with ``--out``, writes ``ver
 how far other kernels move a difference of two rows, and one trained model, per table, metric and family), which
 notebook 09 reads from ``paper_figures/rerun_check/``, and with the same measurement's rows alone (a comparison's rows
 taken as moving independently, the floor before the paired one).
-With ``--holdout FILE`` a third time, with a floor another pair of runs measured (an out-of-sample test of the
+With ``--holdout FILE`` once more, with a floor another pair of runs measured (an out-of-sample test of the
 floor). ``make rerun-check`` makes the two folders: the quick profile under the machine's default
 kernels and under ``ATEN_CPU_CAPABILITY=default`` (ATen's scalar kernels: another machine's round-off), and runs
 the fast test suite under the second setting too.

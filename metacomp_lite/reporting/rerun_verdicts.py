@@ -214,14 +214,14 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
     / ``b``), with the rerun floor measured from these two runs on the paired differences (:func:`rerun_noise`;
     columns ``a_rerun`` / ``b_rerun``, ``changed_rerun``: the floor the claims use) and with the same measurement's
     rows alone (:func:`rows_only`: the rows of a comparison taken as moving independently; columns ``a_rerun_rows`` /
-    ``b_rerun_rows``, ``changed_rerun_rows``). With ``holdout_noise`` (:func:`read_rerun_noise` of a floor measured by *another*
-    pair of runs) a third time, with that floor (columns ``a_holdout`` / ``b_holdout``, ``changed_holdout``; summary
-    ``changed_holdout`` / ``changed_ids_holdout``): the in-sample floor is measured by the very moves it then judges,
-    a held-out one says whether a floor carries over to a run it did not see. Returns ``{"verdicts": DataFrame,
-    "cells": DataFrame (cell_moves), "noise": rerun_noise(...), "summary": {...}}``; the summary holds ``changed`` / ``changed_rerun`` /
-    ``changed_rerun_rows`` (how many verdicts changed under each floor), ``claims``, ``changed_ids`` /
-    ``changed_ids_rerun`` / ``changed_ids_rerun_rows`` and per table the median and the largest
-    |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
+    ``b_rerun_rows``, ``changed_rerun_rows``). With ``holdout_noise`` (:func:`read_rerun_noise` of a floor measured
+    by *another* pair of runs) once more, with that floor (columns ``a_holdout`` / ``b_holdout``, ``changed_holdout``;
+    summary ``changed_holdout`` / ``changed_ids_holdout``): the in-sample floor is measured by the very moves it then
+    judges, a held-out one says whether a floor carries over to a run it did not see. Returns ``{"verdicts":
+    DataFrame, "cells": DataFrame (cell_moves), "noise": rerun_noise(...), "summary": {...}}``; the summary holds
+    ``changed`` / ``changed_rerun`` / ``changed_rerun_rows`` (how many verdicts changed under each floor),
+    ``claims``, ``changed_ids`` / ``changed_ids_rerun`` / ``changed_ids_rerun_rows`` and per table the median and the
+    largest |relative move| of its RMSE cells (``rmse_moves``: {table: {"median", "max", "cells"}})."""
     ta, tb = build_tables(store_a, real=real), build_tables(store_b, real=real)
     # a claim is compared only where both runs scored the same cells of its table (a partial rerun, e.g. notebooks
     # 01-05, leaves the tables of 06-08 out or holds a part of them: their claims are "not compared", not "changed")
