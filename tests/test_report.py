@@ -659,12 +659,12 @@ def test_the_power_beyond_the_rerun_floor_adds_the_floor_and_counts_the_seeds_fo
     m = 0.005
     p = power_analysis(tables, rerun_noise={"table_s1": {"RMSE": {"pair_between:model": m}}}).set_index("comparison")
     r = p.loc["BML+OA - L_f+OA"]
-    level = 1490.0
     assert r["beyond rerun floor 3x4 (%)"] == pytest.approx(r["detectable 3x4 (%)"]
                                                             + RERUN_Z * m * 100 / math.sqrt(3), rel=1e-6)
     from metacomp_lite.reporting.table_layout import unit_getter
     u = unit_getter(tables["table_s1"])
     vc = S.variance_components(u("BML+OA", "RMSE", "") - u("L_f+OA", "RMSE", ""))
+    level = float(u("L_f+OA", "RMSE", "").mean())  # the control's level, as power_analysis takes it
 
     def band(ns):
         return (S.detectable_effect(vc["seed"], vc["video"], n_seeds=ns, n_videos=4)
