@@ -126,6 +126,22 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "source": "kitti", "data": {"sparse_pattern": "mix", "sparse_density": 0.05}}),
     "scan+width0.25+rgain0.03": ("combination", "scan + width 1/4 + residual gain 0.03", {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.width": 0.25, "model.residual_gain": 0.03}}),
+    # held-out sparse points (docs/decisions.md, "Held-out sparse points"): the model sees a random share of each
+    # training frame's points and L_sd scores all of them, so it is told what the coarse map gets wrong between points
+    "scan+keep0.8": ("held-out sparse points", "scan + 80 % of the points shown", {
+        "data": {"sparse_pattern": "scan"}, "train": {"augment": {"jitter": 0.1, "flip": 0.5, "sparse_keep": 0.8}}}),
+    "scan+keep0.5": ("held-out sparse points", "scan + 50 % of the points shown", {
+        "data": {"sparse_pattern": "scan"}, "train": {"augment": {"jitter": 0.1, "flip": 0.5, "sparse_keep": 0.5}}}),
+    # a diagnostic, not a recipe: the same run with a supervised term (L_sd on the source's dense ground truth up to
+    # 80 m) added, i.e. what DepthNet can learn at this width, resolution and step count when the training signal is
+    # not the limit. (The first scan+gt run, before the 80 m cap, took every pixel up to the vkitti-like world's 286 m.)
+    "scan+gt": ("training signal (diagnostic)", "scan + supervised term on the source's ground truth", {
+        "data": {"sparse_pattern": "scan"}, "loss": {"w_gt": 1.0}}),
+    "scan+gt+width0.25": ("training signal (diagnostic)", "scan + supervised term + width 1/4", {
+        "data": {"sparse_pattern": "scan"}, "loss": {"w_gt": 1.0}, "profile": {"model.width": 0.25}}),
+    # the same on the kitti-like train split itself, scored on its own frames: an in-sample ceiling
+    "kitti+gt": ("training signal (diagnostic)", "kitti-like source (in-sample) + supervised term", {
+        "source": "kitti", "loss": {"w_gt": 1.0}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from metacomp_lite.method.augment import augment_triplets
+from metacomp_lite.method.data import pair_t, pair_t1
 from metacomp_lite.method.geometry import warp
 
 
@@ -69,3 +71,51 @@ def test_zero_strength_is_the_identity():
     out = augment_triplets(b, seed=0, step=0, jitter=0.0, flip=0.0)
     for key in ("image", "sparse", "K"):
         assert torch.equal(out[key], b[key])
+
+
+def _sparse_batch(b=4, h=24, w=40, density=0.3, seed=5):
+    """A batch whose sparse maps are 0 except at ``density`` of the pixels (depths 1-21 m)."""
+    batch = _batch(b=b, h=h, w=w, seed=seed)
+    g = torch.Generator().manual_seed(seed + 1)
+    for key in ("sparse", "sparse_next"):
+        batch[key] = torch.where(torch.rand(b, 1, h, w, generator=g) < density, 1.0 + batch[key].abs(),
+                                 torch.zeros(b, 1, h, w))
+    return batch
+
+
+def test_held_out_points_leave_the_input_a_subset_of_the_target_and_the_target_the_full_map():
+    b = _sparse_batch()
+    full = augment_triplets(b, seed=3, step=11, flip=0.5)
+    held = augment_triplets(b, seed=3, step=11, flip=0.5, sparse_keep=0.6)
+    assert "sparse_target" not in full  # sparse_keep = 1 (the paper) adds nothing
+    for key in ("sparse", "sparse_next"):
+        # the target is the map the model would have seen without held-out points (same flip, same values)
+        assert torch.equal(held[key + "_target"], full[key])
+        shown, target = held[key], held[key + "_target"]
+        # every shown point is a target point with its value; some target points are hidden
+        assert torch.equal(shown[shown > 0], target[shown > 0])
+        n_target, n_shown = int((target > 0).sum()), int((shown > 0).sum())
+        assert 0.5 < n_shown / n_target < 0.7, (n_shown, n_target)
+    # the images, K and the other maps are exactly those of the run without it
+    for key in ("image_prev", "image", "image_next", "gt", "K"):
+        assert torch.equal(held[key], full[key])
+    # the pairs of Algorithm 1 / 2 carry each frame's target to the loss
+    assert pair_t(held)["sparse_target"] is held["sparse_target"] and pair_t(held)["sparse"] is held["sparse"]
+    assert pair_t1(held)["sparse_target"] is held["sparse_next_target"]
+    assert "sparse_target" not in pair_t(full) and "sparse_target" not in pair_t1(full)
+
+
+def test_held_out_draws_depend_on_seed_and_step_and_a_slice_gets_its_part():
+    b = _sparse_batch()
+    one = augment_triplets(b, seed=4, step=2, sparse_keep=0.5)
+    assert torch.equal(one["sparse"], augment_triplets(b, seed=4, step=2, sparse_keep=0.5)["sparse"])
+    assert not torch.equal(one["sparse"], augment_triplets(b, seed=4, step=3, sparse_keep=0.5)["sparse"])
+    part = augment_triplets({k: v[1:] for k, v in b.items()}, seed=4, step=2, sparse_keep=0.5, first=1, total=4)
+    assert torch.equal(part["sparse"], one["sparse"][1:])
+    assert torch.equal(part["sparse_next_target"], one["sparse_next_target"][1:])
+
+
+def test_held_out_share_outside_zero_one_is_refused():
+    for bad in (0.0, -0.1, 1.5):
+        with pytest.raises(ValueError, match="sparse_keep"):
+            augment_triplets(_batch(), seed=0, step=0, sparse_keep=bad)

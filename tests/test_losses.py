@@ -178,6 +178,37 @@ def test_loss_f_c_fc_combine_their_terms():
     torch.testing.assert_close(loss_fc(out, D), lf_def + defaults.LAMBDA_C * lc_def)
 
 
+def test_held_out_points_score_the_sparse_terms_on_the_target_and_leave_the_rest_alone():
+    """With ``sparse_target`` (the model saw part of the points), L_sd of P and of C is taken on the full target;
+    the photometric and smoothness terms do not read the sparse map, so they are unchanged."""
+    out, D = _pair()
+    shown = torch.where(torch.arange(D["sparse"].numel()).view_as(D["sparse"]) % 2 == 0, D["sparse"],
+                        torch.zeros_like(D["sparse"]))
+    held = {**D, "sparse": shown, "sparse_target": D["sparse"]}
+    assert loss_sd(out["depth"], shown).item() != loss_sd(out["depth"], D["sparse"]).item()  # the maps differ
+    _, t = loss_fc(out, held, return_terms=True)
+    _, ref = loss_fc(out, D, return_terms=True)
+    for k in ("sd", "csd", "ph", "sm", "cph"):
+        torch.testing.assert_close(t[k], ref[k], rtol=0, atol=0)
+
+
+def test_the_supervised_diagnostic_term_is_l_sd_on_the_dense_ground_truth():
+    out, D = _pair()
+    D = {**D, "gt": 1.0 + 4.0 * torch.rand_like(D["sparse"])}
+    base, t0 = loss_f(out, D, return_terms=True)
+    total, t = loss_f(out, D, w_gt=0.5, return_terms=True)
+    assert "gt" not in t0  # off by default: the paper's loss, unchanged
+    torch.testing.assert_close(t["gt"], loss_sd(out["depth"], D["gt"]))
+    torch.testing.assert_close(total, base + 0.5 * loss_sd(out["depth"], D["gt"]))
+    with pytest.raises(ValueError, match="gt"):
+        loss_f(out, {k: v for k, v in D.items() if k != "gt"}, w_gt=1.0)
+    # pixels beyond gt_max_depth leave the term (as if they had no ground truth)
+    _, t_cut = loss_f(out, D, w_gt=1.0, gt_max_depth=3.0, return_terms=True)
+    near = torch.where(D["gt"] <= 3.0, D["gt"], torch.zeros_like(D["gt"]))
+    assert 0 < int((near > 0).sum()) < near.numel()
+    torch.testing.assert_close(t_cut["gt"], loss_sd(out["depth"], near))
+
+
 def test_reduction_sum_is_sum_of_per_item_losses():
     out, D = _pair(batch=3)
     singles = []

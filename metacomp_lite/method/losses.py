@@ -14,17 +14,20 @@ docs/decisions.md. Images are RGB in [0, 1]; depths in metres.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 
 from metacomp_lite.method import defaults
 from metacomp_lite.method.geometry import resize_intrinsics, warp
 
-__all__ = ["ssim", "photometric_error", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc", "photometric_term",
+__all__ = ["ssim", "photometric_error", "sd_target", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc", "photometric_term",
            "split_loss_kwargs", "require_unit_range", "F_WEIGHTS", "C_WEIGHTS", "SHARED_OPTIONS"]
 
 #: The weights of :func:`loss_f` (Eq. 4) and of :func:`loss_c` (Eq. 5), and the options both take.
-F_WEIGHTS = ("w_sd", "w_ph", "w_sm")
+#: (``w_gt`` and its range ``gt_max_depth``: L_f's supervised diagnostic, off by default.)
+F_WEIGHTS = ("w_sd", "w_ph", "w_sm", "w_gt", "gt_max_depth")
 C_WEIGHTS = ("w_csd", "w_cph")
 SHARED_OPTIONS = ("alpha", "num_scales", "exclude_sparse", "padding_mode", "min_depth", "auto_mask",
                   "min_reprojection")
@@ -89,6 +92,14 @@ def ssim(x: torch.Tensor, y: torch.Tensor, *, c1: float = 0.01**2, c2: float = 0
     num = (2 * mu_x * mu_y + c1) * (2 * sigma_xy + c2)
     den = (mu_x * mu_x + mu_y * mu_y + c1) * (sigma_x + sigma_y + c2)
     return num / den
+
+
+def sd_target(D: dict[str, Any]) -> torch.Tensor:
+    """The sparse-depth loss's target map of a pair: ``D["sparse_target"]`` when the model was shown only part of
+    the points (held-out sparse points, :func:`metacomp_lite.method.augment.augment_triplets`), else ``D["sparse"]``
+    (the paper: the input itself). ``(B,1,H,W)`` metres, 0 = no point."""
+    target = D.get("sparse_target")
+    return D["sparse"] if target is None else target
 
 
 def loss_sd(pred: torch.Tensor, sparse: torch.Tensor, *, reduction: str = "mean") -> torch.Tensor:
@@ -255,7 +266,7 @@ def photometric_term(
         sources.append((D["image_next"], T_t_to_next))
     keep = None
     if exclude_sparse:
-        keep = (D["sparse"] <= 0).to(depth.dtype)
+        keep = (sd_target(D) <= 0).to(depth.dtype)
     terms = []
     for s in range(num_scales):
         if s > 0:
@@ -355,6 +366,8 @@ def loss_f(
     w_sd: float = defaults.W_SD,
     w_ph: float = defaults.W_PH,
     w_sm: float = defaults.W_SM,
+    w_gt: float = 0.0,
+    gt_max_depth: float = 80.0,
     alpha: float = defaults.SSIM_ALPHA,
     num_scales: int = 1,
     exclude_sparse: bool = False,
@@ -373,6 +386,12 @@ def loss_f(
         D: pair dict with ``"image_prev"``, ``"image"`` (``(B,3,H,W)`` in [0, 1]), ``"sparse"``
             (``(B,1,H,W)`` metres) and ``"K"`` (``(B,3,3)``).
         w_sd, w_ph, w_sm: weights (paper: 1, 2, 0.1).
+        w_gt: weight of a *supervised* term, L_sd taken on the dense ground truth ``D["gt"]`` (m^2; 0, the default:
+            off, and the paper is self-supervised). A diagnostic only (docs/decisions.md, "What limits DepthNet"):
+            how much of DepthNet's gain the self-supervised signal leaves on the table; no profile uses it.
+        gt_max_depth: the supervised term uses ground-truth pixels in (0, gt_max_depth] metres only (80: the
+            worlds' LiDAR range; the vkitti-like ground truth reaches hundreds of metres, which a squared error
+            would let dominate).
         alpha: SSIM weight of L_ph (paper: 0.85).
         num_scales: photometric pyramid levels (1 = full resolution only).
         exclude_sparse: drop LiDAR pixels from the photometric mask (Ma et al.; default off).
@@ -392,7 +411,7 @@ def loss_f(
         require_unit_range(D, "loss_f")
     P = out["depth"]
     _check_4d(P, "loss_f: out['depth']", 1)
-    sd = loss_sd(P, D["sparse"], reduction=reduction)
+    sd = loss_sd(P, sd_target(D), reduction=reduction)
     ph = photometric_term(
         P, D, out["T_t_to_s"], alpha=alpha, num_scales=num_scales, exclude_sparse=exclude_sparse,
         padding_mode=padding_mode, min_depth=min_depth, auto_mask=auto_mask, min_reprojection=min_reprojection,
@@ -400,7 +419,14 @@ def loss_f(
     )
     sm = loss_sm(P, reduction=reduction)
     total = w_sd * sd + w_ph * ph + w_sm * sm
-    return _finish(total, {"sd": sd, "ph": ph, "sm": sm}, return_terms)
+    terms = {"sd": sd, "ph": ph, "sm": sm}
+    if w_gt:
+        if D.get("gt") is None:
+            raise ValueError("loss_f(w_gt > 0) needs the dense ground truth D['gt'] (a training pair with gt)")
+        gt = D["gt"]
+        terms["gt"] = loss_sd(P, torch.where(gt <= gt_max_depth, gt, torch.zeros_like(gt)), reduction=reduction)
+        total = total + w_gt * terms["gt"]
+    return _finish(total, terms, return_terms)
 
 
 def loss_c(
@@ -438,7 +464,7 @@ def loss_c(
     if check_image_range:
         require_unit_range(D, "loss_c")
     _check_4d(C, "loss_c: out['coarse']", 1)
-    csd = loss_sd(C, D["sparse"], reduction=reduction)
+    csd = loss_sd(C, sd_target(D), reduction=reduction)
     cph = photometric_term(
         C, D, out["T_t_to_s"], alpha=alpha, num_scales=num_scales, exclude_sparse=exclude_sparse,
         padding_mode=padding_mode, min_depth=min_depth, auto_mask=auto_mask, min_reprojection=min_reprojection,
@@ -456,6 +482,8 @@ def loss_fc(
     w_sd: float = defaults.W_SD,
     w_ph: float = defaults.W_PH,
     w_sm: float = defaults.W_SM,
+    w_gt: float = 0.0,
+    gt_max_depth: float = 80.0,
     w_csd: float = defaults.W_CSD,
     w_cph: float = defaults.W_CPH,
     alpha: float = defaults.SSIM_ALPHA,
@@ -487,8 +515,10 @@ def loss_fc(
     if check_image_range:
         _check_pair(out, D, "loss_fc")
         require_unit_range(D, "loss_fc")
-    lf, tf = loss_f(out, D, w_sd=w_sd, w_ph=w_ph, w_sm=w_sm, check_image_range=False, **common)
+    lf, tf = loss_f(out, D, w_sd=w_sd, w_ph=w_ph, w_sm=w_sm, w_gt=w_gt, gt_max_depth=gt_max_depth, check_image_range=False, **common)
     lc, tc = loss_c(out, D, w_csd=w_csd, w_cph=w_cph, check_image_range=False, **common)
     total = lf + lam * lc
     terms = {"sd": tf["sd"], "ph": tf["ph"], "sm": tf["sm"], "csd": tc["csd"], "cph": tc["cph"], "f": lf, "c": lc}
+    if "gt" in tf:
+        terms["gt"] = tf["gt"]
     return _finish(total, terms, return_terms)

@@ -70,17 +70,25 @@ def pair_t(batch: dict[str, Any]) -> dict[str, Any]:
     """``D_t = {I_{t-1}, I_t, S_t}`` (+ ``G_t``, ``K``) of a triplet item or batch.
 
     Returns:
-        ``{"image_prev", "image", "sparse", "gt", "K"}`` (the tensors of ``batch``, not copies).
+        ``{"image_prev", "image", "sparse", "gt", "K"}`` (the tensors of ``batch``, not copies), plus
+        ``sparse_target`` when the batch holds one (held-out sparse points, :mod:`metacomp_lite.method.augment`).
     """
-    return {"image_prev": batch["image_prev"], "image": batch["image"], "sparse": batch["sparse"],
-            "gt": batch["gt"], "K": batch["K"]}
+    D = {"image_prev": batch["image_prev"], "image": batch["image"], "sparse": batch["sparse"],
+         "gt": batch["gt"], "K": batch["K"]}
+    if "sparse_target" in batch:
+        D["sparse_target"] = batch["sparse_target"]
+    return D
 
 
 def pair_t1(batch: dict[str, Any]) -> dict[str, Any]:
     """``D_{t+1} = {I_t, I_{t+1}, S_{t+1}}`` (+ ``G_{t+1}``, ``K``) of a triplet item or batch.
 
     Returns:
-        ``{"image_prev": image, "image": image_next, "sparse": sparse_next, "gt": gt_next, "K": K}``.
+        ``{"image_prev": image, "image": image_next, "sparse": sparse_next, "gt": gt_next, "K": K}``, plus
+        ``sparse_target`` = ``sparse_next_target`` when the batch holds one.
     """
-    return {"image_prev": batch["image"], "image": batch["image_next"], "sparse": batch["sparse_next"],
-            "gt": batch["gt_next"], "K": batch["K"]}
+    D = {"image_prev": batch["image"], "image": batch["image_next"], "sparse": batch["sparse_next"],
+         "gt": batch["gt_next"], "K": batch["K"]}
+    if "sparse_next_target" in batch:
+        D["sparse_target"] = batch["sparse_next_target"]
+    return D
