@@ -230,6 +230,34 @@ def score(weights: Path, config: dict[str, Any], seqs: list[Any], max_frames: in
             "mae_coarse": coarse["mae"]}
 
 
+SOURCE_SCENES, SOURCE_CONDITIONS = ("Scene02", "Scene06"), ("clone", "fog", "sunset")
+
+
+def _score_source_frames(ctx: specs.Context, out: Path, names: list[str]) -> None:
+    """In-sample: each named run (a scan-source factor) scored on some of its own vkitti-like training videos, with
+    the scanned input it was trained on, under the vkitti2 preset (to 80 m) and the kitti one (to 100 m).
+    Writes ``OUT/source_frames.csv`` (rewritten: one row per run and preset)."""
+    seqs = load_sequences("vkitti2", ctx.roots["vkitti2"], scenes=list(SOURCE_SCENES),
+                          conditions=list(SOURCE_CONDITIONS), sparse_density=specs.TRAIN_DENSITY,
+                          sparse_pattern="scan")
+    rows = []
+    for name in names:
+        run = Path(run_arguments(ctx, name, out)["out_dir"])
+        if FACTORS[name][2].get("data", {}).get("sparse_pattern") != "scan" or not (run / "final.json").exists():
+            log.info("source frames: %s skipped (not a finished scan-source run)", name)
+            continue
+        cfg = json.loads((run / "config.json").read_text())["model_config"]
+        for preset in ("vkitti2", "kitti"):
+            res = score(run / "model.safetensors", cfg, seqs, None, preset=preset)
+            rows.append({"name": name, "preset": preset, "videos": len(seqs), **{k: round(v, 1) for k, v in res.items()},
+                         "gain_vs_coarse_pct": round(100 * (1 - res["rmse_final"] / res["rmse_coarse"]), 2)})
+            log.info("source frames %s: %s", name, rows[-1])
+    with open(out / "source_frames.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("out", help="results folder: its data/ (notebook 01 or `metacomp prepare`) and the runs")
@@ -237,6 +265,9 @@ def main() -> None:
     ap.add_argument("--max-frames", type=int, default=24, help="first frames of each kitti-like train video")
     ap.add_argument("--curve", action="store_true", help="also score every kept checkpoint of the width runs")
     ap.add_argument("--list", action="store_true", help="print the factor runs and exit")
+    ap.add_argument("--source-frames", action="store_true",
+                    help="also score the --only runs (vkitti-like source) in-sample on 6 of their own source videos "
+                         "(Scene02 and Scene06 under clone, fog, sunset; the scanned input), into source_frames.csv")
     args = ap.parse_args()
     if args.list:
         for name, (factor, value, ov) in FACTORS.items():
@@ -290,6 +321,8 @@ def main() -> None:
                 w = csv.DictWriter(f, fieldnames=COLUMNS)
                 w.writeheader()
                 w.writerows(done.values())
+    if args.source_frames:
+        _score_source_frames(ctx, out, args.only or [])
     if args.curve:
         rows = []
         for name in WIDTH_RUNS:
