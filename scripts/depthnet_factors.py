@@ -142,6 +142,18 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     # the same on the kitti-like train split itself, scored on its own frames: an in-sample ceiling
     "kitti+gt": ("training signal (diagnostic)", "kitti-like source (in-sample) + supervised term", {
         "source": "kitti", "loss": {"w_gt": 1.0}}),
+    # PoseNet's translation: monodepth2 scales its 6-vector by 0.01, and the quick models' steps come out at 2-3 % of the
+    # true ones (docs/decisions.md, "PoseNet check"); with a near-zero translation the warp hardly depends on depth, so
+    # the photometric loss cannot supervise DepthNet. A larger output scale lets 300 steps reach metre-sized steps.
+    "scan+pose0.1": ("PoseNet output scale", "scan + pose_scale 0.1 (0.01)", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 0.1}}),
+    "scan+pose1": ("PoseNet output scale", "scan + pose_scale 1 (0.01)", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 1.0}}),
+    # with a PoseNet that moves, the photometric term carries depth; L_sd is ~8x its weight at the end of the run
+    "scan+pose1+wsd0.1": ("PoseNet output scale", "scan + pose_scale 1 + w_sd 0.1", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 1.0}, "loss": {"w_sd": 0.1}}),
+    "scan+pose1+width0.25": ("PoseNet output scale", "scan + pose_scale 1 + width 1/4", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 1.0, "model.width": 0.25}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 
@@ -258,6 +270,33 @@ def _score_source_frames(ctx: specs.Context, out: Path, names: list[str]) -> Non
         w.writerows(rows)
 
 
+def _score_oa(ctx: specs.Context, out: Path, names: list[str], seqs: list[Any], preset: str,
+              max_frames: int | None) -> None:
+    """Each named finished run scored without and with L_f's online adaptation (mode ``lf``, the profile's
+    ``online.lr``) on the factor script's train videos. Writes ``OUT/oa.csv`` (rewritten)."""
+    lr = float(ctx.profile["online"]["lr"])
+    rows = []
+    for name in names:
+        run = Path(run_arguments(ctx, name, out)["out_dir"])
+        if not (run / "final.json").exists():
+            continue
+        cfg = json.loads((run / "config.json").read_text())["model_config"]
+        model = build_model(**cfg)
+        model.load_state_dict(load_weights(run / "model.safetensors"), strict=True)
+        model.eval()
+        kw = dict(preset=preset, max_frames=max_frames, device="cpu")
+        r0 = evaluate(model, seqs, mode="none", **kw)["overall"]
+        r1 = evaluate(model, seqs, mode="lf", lr=lr, **kw)["overall"]
+        rows.append({"name": name, "online_lr": lr, "rmse_lf": round(r0["rmse"], 1), "mae_lf": round(r0["mae"], 1),
+                     "rmse_lf_oa": round(r1["rmse"], 1), "mae_lf_oa": round(r1["mae"], 1),
+                     "oa_change_pct": round(100 * (r1["rmse"] / r0["rmse"] - 1), 2)})
+        log.info("OA %s: %s", name, rows[-1])
+    with open(out / "oa.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("out", help="results folder: its data/ (notebook 01 or `metacomp prepare`) and the runs")
@@ -265,6 +304,9 @@ def main() -> None:
     ap.add_argument("--max-frames", type=int, default=24, help="first frames of each kitti-like train video")
     ap.add_argument("--curve", action="store_true", help="also score every kept checkpoint of the width runs")
     ap.add_argument("--list", action="store_true", help="print the factor runs and exit")
+    ap.add_argument("--oa", action="store_true",
+                    help="also score the --only runs with L_f's online adaptation (the profile's rate) on the same "
+                         "train videos, into oa.csv (L_f and L_f+OA RMSE / MAE)")
     ap.add_argument("--source-frames", action="store_true",
                     help="also score the --only runs (vkitti-like source) in-sample on 6 of their own source videos "
                          "(Scene02 and Scene06 under clone, fog, sunset; the scanned input), into source_frames.csv")
@@ -323,6 +365,8 @@ def main() -> None:
                 w.writerows(done.values())
     if args.source_frames:
         _score_source_frames(ctx, out, args.only or [])
+    if args.oa:
+        _score_oa(ctx, out, args.only or [], seqs, preset, args.max_frames)
     if args.curve:
         rows = []
         for name in WIDTH_RUNS:
