@@ -154,6 +154,12 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 1.0}, "loss": {"w_sd": 0.1}}),
     "scan+pose1+width0.25": ("PoseNet output scale", "scan + pose_scale 1 + width 1/4", {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 1.0, "model.width": 0.25}}),
+    # the photometric factors measured before under a PoseNet that hardly moved, again with one that measures the motion
+    "scan+pose1+automask+minreproj": ("PoseNet output scale", "scan + pose_scale 1 + auto-mask + min reprojection", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 1.0},
+        "loss": {"auto_mask": True, "min_reprojection": True}}),
+    "scan+pose1+scales3": ("PoseNet output scale", "scan + pose_scale 1 + 3 scales", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 1.0}, "loss": {"num_scales": 3}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 
