@@ -4,8 +4,12 @@ scores its first 39), with the real target's protocol (the LiDAR thinned at rand
 the LiDAR as read (every second ring, ~30 % of the 64x224 pixels). Final depth and CoarseNet only, no adaptation.
 
     OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors
+    OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors --oa RUN [RUN ...]
 
-Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output.
+Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output. ``--oa``: instead,
+score the given run folders on the same 80 frames (the protocol's 5 %) without and with L_f's online adaptation (the
+profile's ``online.lr``), overall and per frame in the clip's first 40 frames and after (docs/decisions.md, "PoseNet's
+translation and the photometric term's headroom").
 """
 import json
 import os
@@ -22,19 +26,47 @@ from metacomp_lite.method.data import load_sequences  # noqa: E402
 from metacomp_lite.study.reference_fills import evaluate_reference  # noqa: E402
 
 
+def _unreported_frames(spec: dict, dens: float | None) -> list:
+    """Drive 0013's frames 40-119 (quick scores its first 39) at input density ``dens`` (None: the LiDAR as read)."""
+    o = {**spec["options"], "resample_density": dens}
+    o.pop("max_frames", None)
+    o["sequences"] = [s for s in o["sequences"] if "0013" in s]
+    seqs = load_sequences(spec["kind"], spec["root"], **o)
+    for s in seqs:
+        s.records = s.records[40:]
+    return seqs
+
+
+def online_check(ctx: specs.Context, spec: dict, preset: str, runs: list[str]) -> None:
+    """L_f and L_f+OA of each run on the unreported frames at the protocol's 5 %; per-frame split at clip frame 40."""
+    from metacomp_lite.method.online import adapt_online  # noqa: PLC0415
+    from metacomp_lite.method.runs import load_trained  # noqa: PLC0415
+
+    seqs = _unreported_frames(spec, 0.05)
+    lr = float(ctx.profile["online"]["lr"])
+    for run in runs:
+        net = load_trained(Path(run), device="cpu").eval()
+        per = {}
+        for mode in ("none", "lf"):
+            rows = [r for s in seqs for r in adapt_online(net, s, mode, lr=lr, preset=preset, device="cpu")[0]]
+            per[mode] = torch.tensor([r["rmse"] for r in rows], dtype=torch.float64)
+        rel = per["lf"] / per["none"] - 1
+        print(f"{Path(run).name}: RMSE per frame mean, L_f {per['none'].mean():.1f}, L_f+OA {per['lf'].mean():.1f} mm "
+              f"({100 * (per['lf'].mean() / per['none'].mean() - 1):+.2f} %); per-frame change frames 0-39 "
+              f"{100 * rel[:40].mean():+.2f} %, 40-{len(rel) - 1} {100 * rel[40:].mean():+.2f} %", flush=True)
+
+
 def main() -> None:
     torch.set_num_threads(1)
     factors = Path(sys.argv[1] if len(sys.argv) > 1 else "results/factors")
     ctx = specs.context("quick", factors, device="cpu", progress=False)
     spec, preset = specs.target_spec(ctx, "kitti_real")
+    if "--oa" in sys.argv:
+        online_check(ctx, spec, preset, sys.argv[sys.argv.index("--oa") + 1:])
+        return
     runs = {p.name.split("-")[0]: p for p in (factors / "runs").iterdir() if (p / "final.json").exists()}
     for dens in (0.05, None):
-        o = {**spec["options"], "resample_density": dens}
-        o.pop("max_frames", None)
-        o["sequences"] = [s for s in o["sequences"] if "0013" in s]
-        seqs = load_sequences(spec["kind"], spec["root"], **o)
-        for s in seqs:
-            s.records = s.records[40:]
+        seqs = _unreported_frames(spec, dens)
         near = evaluate_reference(seqs, "nearest", preset)["overall"]
         n = sum(len(s.records) for s in seqs)
         print(f"density {dens}: {n} frames, nearest {near['rmse']:.1f} / {near['mae']:.1f}")
