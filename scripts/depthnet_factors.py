@@ -126,8 +126,9 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "source": "kitti", "data": {"sparse_pattern": "mix", "sparse_density": 0.05}}),
     "scan+width0.25+rgain0.03": ("combination", "scan + width 1/4 + residual gain 0.03", {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.width": 0.25, "model.residual_gain": 0.03}}),
-    # held-out sparse points (docs/decisions.md, "Held-out sparse points"): the model sees a random share of each
-    # training frame's points and L_sd scores all of them, so it is told what the coarse map gets wrong between points
+    # held-out sparse points (docs/decisions.md, "The training signal or the transfer"): the model sees a random
+    # share of each training frame's points and L_sd scores all of them, so it is told what the coarse map gets
+    # wrong between the points
     "scan+keep0.8": ("held-out sparse points", "scan + 80 % of the points shown", {
         "data": {"sparse_pattern": "scan"}, "train": {"augment": {"jitter": 0.1, "flip": 0.5, "sparse_keep": 0.8}}}),
     "scan+keep0.5": ("held-out sparse points", "scan + 50 % of the points shown", {
@@ -142,9 +143,10 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     # the same on the kitti-like train split itself, scored on its own frames: an in-sample ceiling
     "kitti+gt": ("training signal (diagnostic)", "kitti-like source (in-sample) + supervised term", {
         "source": "kitti", "loss": {"w_gt": 1.0}}),
-    # PoseNet's translation: monodepth2 scales its 6-vector by 0.01, and the quick models' steps come out at 2-3 % of the
-    # true ones (docs/decisions.md, "PoseNet check"); with a near-zero translation the warp hardly depends on depth, so
-    # the photometric loss cannot supervise DepthNet. A larger output scale lets 300 steps reach metre-sized steps.
+    # PoseNet's translation: monodepth2 scales its 6-vector by 0.01, and the quick models' steps come out at 2-3 % of
+    # the true ones (docs/decisions.md, "PoseNet check"); with a near-zero translation the warp hardly depends on
+    # depth, so the photometric loss cannot supervise DepthNet. A larger output scale lets 300 steps reach metre-sized
+    # steps.
     "scan+pose0.1": ("PoseNet output scale", "scan + pose_scale 0.1 (0.01)", {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 0.1}}),
     "scan+pose1": ("PoseNet output scale", "scan + pose_scale 1 (0.01)", {
@@ -267,7 +269,8 @@ def _score_source_frames(ctx: specs.Context, out: Path, names: list[str]) -> Non
         cfg = json.loads((run / "config.json").read_text())["model_config"]
         for preset in ("vkitti2", "kitti"):
             res = score(run / "model.safetensors", cfg, seqs, None, preset=preset)
-            rows.append({"name": name, "preset": preset, "videos": len(seqs), **{k: round(v, 1) for k, v in res.items()},
+            rows.append({"name": name, "preset": preset, "videos": len(seqs),
+                         **{k: round(v, 1) for k, v in res.items()},
                          "gain_vs_coarse_pct": round(100 * (1 - res["rmse_final"] / res["rmse_coarse"]), 2)})
             log.info("source frames %s: %s", name, rows[-1])
     with open(out / "source_frames.csv", "w", newline="") as f:

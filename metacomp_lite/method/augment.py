@@ -8,10 +8,10 @@ applies both to a collated batch of triplets (:class:`metacomp_lite.method.data.
   compares views of one scene under one exposure (the model and the loss see the same augmented images);
 - a flip mirrors every ``(..., H, W)`` map (images, sparse depth, ground truth) and the principal point
   (``cx -> W - 1 - cx`` under the pixel-centre convention of docs/architecture.md); depth values are unchanged;
-- optionally (``sparse_keep < 1``, not Ma's: docs/decisions.md, "Held-out sparse points") the model is shown only a
-  random share ``sparse_keep`` of each frame's sparse points, and the full map becomes the sparse-depth loss's
-  target (``sparse_target``, ``sparse_next_target``): L_sd then also scores the prediction at points the model did
-  not see, a direct signal for correcting the coarse map *between* the points.
+- optionally (``sparse_keep < 1``, not Ma's: docs/decisions.md, "The training signal or the transfer") the model
+  is shown only a random share ``sparse_keep`` of each frame's sparse points, and the full map becomes the
+  sparse-depth loss's target (``sparse_target``, ``sparse_next_target``): L_sd then also scores the prediction at
+  points the model did not see, a direct signal for correcting the coarse map *between* the points.
 
 Every draw comes from a generator seeded by ``(seed, step)`` alone, so a resumed run draws the same augmentation
 as an uninterrupted one (bit-identical resume, docs/decisions.md).

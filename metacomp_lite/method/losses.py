@@ -22,8 +22,8 @@ import torch.nn.functional as F
 from metacomp_lite.method import defaults
 from metacomp_lite.method.geometry import resize_intrinsics, warp
 
-__all__ = ["ssim", "photometric_error", "sd_target", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc", "photometric_term",
-           "split_loss_kwargs", "require_unit_range", "F_WEIGHTS", "C_WEIGHTS", "SHARED_OPTIONS"]
+__all__ = ["ssim", "photometric_error", "sd_target", "loss_sd", "loss_ph", "loss_sm", "loss_f", "loss_c", "loss_fc",
+           "photometric_term", "split_loss_kwargs", "require_unit_range", "F_WEIGHTS", "C_WEIGHTS", "SHARED_OPTIONS"]
 
 #: The weights of :func:`loss_f` (Eq. 4) and of :func:`loss_c` (Eq. 5), and the options both take.
 #: (``w_gt`` and its range ``gt_max_depth``: L_f's supervised diagnostic, off by default.)
@@ -387,11 +387,12 @@ def loss_f(
             (``(B,1,H,W)`` metres) and ``"K"`` (``(B,3,3)``).
         w_sd, w_ph, w_sm: weights (paper: 1, 2, 0.1).
         w_gt: weight of a *supervised* term, L_sd taken on the dense ground truth ``D["gt"]`` (m^2; 0, the default:
-            off, and the paper is self-supervised). A diagnostic only (docs/decisions.md, "What limits DepthNet"):
-            how much of DepthNet's gain the self-supervised signal leaves on the table; no profile uses it.
+            off, and the paper is self-supervised). A diagnostic only (docs/decisions.md, "The training signal or
+            the transfer"): how much of DepthNet's gain the self-supervised signal leaves on the table; no profile
+            uses it.
         gt_max_depth: the supervised term uses ground-truth pixels in (0, gt_max_depth] metres only (80: the
-            worlds' LiDAR range; the vkitti-like ground truth reaches hundreds of metres, which a squared error
-            would let dominate).
+            kitti-like ground truth's range and the vkitti2 preset's; the vkitti-like ground truth reaches hundreds
+            of metres, which a squared error would let dominate).
         alpha: SSIM weight of L_ph (paper: 0.85).
         num_scales: photometric pyramid levels (1 = full resolution only).
         exclude_sparse: drop LiDAR pixels from the photometric mask (Ma et al.; default off).
@@ -515,7 +516,8 @@ def loss_fc(
     if check_image_range:
         _check_pair(out, D, "loss_fc")
         require_unit_range(D, "loss_fc")
-    lf, tf = loss_f(out, D, w_sd=w_sd, w_ph=w_ph, w_sm=w_sm, w_gt=w_gt, gt_max_depth=gt_max_depth, check_image_range=False, **common)
+    lf, tf = loss_f(out, D, w_sd=w_sd, w_ph=w_ph, w_sm=w_sm, w_gt=w_gt, gt_max_depth=gt_max_depth,
+                    check_image_range=False, **common)
     lc, tc = loss_c(out, D, w_csd=w_csd, w_cph=w_cph, check_image_range=False, **common)
     total = lf + lam * lc
     terms = {"sd": tf["sd"], "ph": tf["ph"], "sm": tf["sm"], "csd": tc["csd"], "cph": tc["cph"], "f": lf, "c": lc}
