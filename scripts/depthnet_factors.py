@@ -236,13 +236,34 @@ def _cpu_from_log(done: dict[str, dict[str, Any]], log_path: Path) -> None:
             row["s_per_step"] = round(cpu / float(row["steps"]), 3)
 
 
+def _write_csv(path: Path, rows: list[dict[str, Any]], fieldnames: list[str] | None = None) -> None:
+    """Write ``rows`` to ``path`` (rewritten; columns: ``fieldnames`` or the first row's keys)."""
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fieldnames or list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _finished_run(ctx: specs.Context, out: Path, name: str) -> tuple[Path, dict[str, Any]] | None:
+    """(folder, model config) of factor run ``name`` if it has finished, else None."""
+    run = Path(run_arguments(ctx, name, out)["out_dir"])
+    if not (run / "final.json").exists():
+        return None
+    return run, json.loads((run / "config.json").read_text())["model_config"]
+
+
+def _eval_model(weights: Path, config: dict[str, Any]) -> torch.nn.Module:
+    """The model of ``config`` with the saved ``weights``, in eval mode."""
+    model = build_model(**config)
+    model.load_state_dict(load_weights(weights), strict=True)
+    return model.eval()
+
+
 def score(weights: Path, config: dict[str, Any], seqs: list[Any], max_frames: int | None,
           preset: str = "kitti") -> dict[str, float]:
     """RMSE / MAE (mm) of a saved model's final depth and of its CoarseNet map alone, no adaptation, on the first
     ``max_frames`` frames of each sequence (None: all); also used by ``diagnose_real_pattern.py``."""
-    model = build_model(**config)
-    model.load_state_dict(load_weights(weights), strict=True)
-    model.eval()
+    model = _eval_model(weights, config)
     kw = dict(mode="none", preset=preset, max_frames=max_frames, device="cpu")
     fin = evaluate(model, seqs, **kw)["overall"]
     coarse = evaluate(model, seqs, output="coarse", **kw)["overall"]
@@ -262,21 +283,18 @@ def _score_source_frames(ctx: specs.Context, out: Path, names: list[str]) -> Non
                           sparse_pattern="scan")
     rows = []
     for name in names:
-        run = Path(run_arguments(ctx, name, out)["out_dir"])
-        if FACTORS[name][2].get("data", {}).get("sparse_pattern") != "scan" or not (run / "final.json").exists():
+        found = _finished_run(ctx, out, name)
+        if FACTORS[name][2].get("data", {}).get("sparse_pattern") != "scan" or found is None:
             log.info("source frames: %s skipped (not a finished scan-source run)", name)
             continue
-        cfg = json.loads((run / "config.json").read_text())["model_config"]
+        run, cfg = found
         for preset in ("vkitti2", "kitti"):
             res = score(run / "model.safetensors", cfg, seqs, None, preset=preset)
             rows.append({"name": name, "preset": preset, "videos": len(seqs),
                          **{k: round(v, 1) for k, v in res.items()},
                          "gain_vs_coarse_pct": round(100 * (1 - res["rmse_final"] / res["rmse_coarse"]), 2)})
             log.info("source frames %s: %s", name, rows[-1])
-    with open(out / "source_frames.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    _write_csv(out / "source_frames.csv", rows)
 
 
 def _score_oa(ctx: specs.Context, out: Path, names: list[str], seqs: list[Any], preset: str,
@@ -286,13 +304,11 @@ def _score_oa(ctx: specs.Context, out: Path, names: list[str], seqs: list[Any], 
     lr = float(ctx.profile["online"]["lr"])
     rows = []
     for name in names:
-        run = Path(run_arguments(ctx, name, out)["out_dir"])
-        if not (run / "final.json").exists():
+        found = _finished_run(ctx, out, name)
+        if found is None:
             continue
-        cfg = json.loads((run / "config.json").read_text())["model_config"]
-        model = build_model(**cfg)
-        model.load_state_dict(load_weights(run / "model.safetensors"), strict=True)
-        model.eval()
+        run, cfg = found
+        model = _eval_model(run / "model.safetensors", cfg)
         kw = dict(preset=preset, max_frames=max_frames, device="cpu")
         r0 = evaluate(model, seqs, mode="none", **kw)["overall"]
         r1 = evaluate(model, seqs, mode="lf", lr=lr, **kw)["overall"]
@@ -300,10 +316,7 @@ def _score_oa(ctx: specs.Context, out: Path, names: list[str], seqs: list[Any], 
                      "rmse_lf_oa": round(r1["rmse"], 1), "mae_lf_oa": round(r1["mae"], 1),
                      "oa_change_pct": round(100 * (r1["rmse"] / r0["rmse"] - 1), 2)})
         log.info("OA %s: %s", name, rows[-1])
-    with open(out / "oa.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    _write_csv(out / "oa.csv", rows)
 
 
 def main() -> None:
@@ -368,10 +381,7 @@ def main() -> None:
                           "gain_vs_coarse_pct": round(100 * (1 - res["rmse_final"] / res["rmse_coarse"]), 2),
                           "overrides": json.dumps(ov, sort_keys=True)}
             log.info("  %s", {k: done[name][k] for k in COLUMNS[3:13]})
-            with open(table_path, "w", newline="") as f:  # rewritten after every run: resumable
-                w = csv.DictWriter(f, fieldnames=COLUMNS)
-                w.writeheader()
-                w.writerows(done.values())
+            _write_csv(table_path, list(done.values()), COLUMNS)  # rewritten after every run: resumable
     if args.source_frames:
         _score_source_frames(ctx, out, args.only or [])
     if args.oa:
@@ -393,10 +403,7 @@ def main() -> None:
                              "train_cpu_s": round(ratio * _wall_seconds(run, step), 1), **{k: round(v, 1) for k, v in res.items()},
                              "rmse_nearest": round(near["rmse"], 1)})
                 log.info("curve %s step %d: %s", name, step, rows[-1])
-        with open(out / "curves.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        _write_csv(out / "curves.csv", rows)
 
 
 if __name__ == "__main__":
