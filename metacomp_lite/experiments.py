@@ -202,6 +202,16 @@ def cells_meta_budget(ctx: Context, *, seeds: list[int] | None = None,
             + [dict(method=m, seed=s, variant=v, **where) for s in seeds for v in variants for m in ("bml", "dml")])
 
 
+def cells_main_job(ctx: Context) -> list[dict[str, Any]]:
+    """Every cell that notebooks 02-08 evaluate, with their own arguments (the profile's seeds): Table I and the
+    supplementary tables S1 and S2 (notebook 05), Table II (06), Tables III and IV (07), Table V (08). The models of
+    notebooks 02-04 are Table I's. :func:`metacomp_lite.reproduce.reproduce` evaluates them in one pool before
+    notebook 02 (``prefetch``), so that no notebook waits for the slowest job of its own batch while a worker
+    idles; the notebooks then read them back from the store."""
+    return (cells_table_1(ctx) + cells_supplementary(ctx) + cells_rules(ctx) + cells_table_2(ctx)
+            + cells_table_3(ctx) + cells_table_4(ctx) + cells_table_5(ctx))
+
+
 def run_supplementary(ctx: Context, **kw: Any) -> pd.DataFrame:
     """Evaluate every cell of the supplementary table; see :func:`cells_supplementary`."""
     return evaluate_cells(ctx, cells_supplementary(ctx, **kw))

@@ -133,7 +133,8 @@ def run_notebook(name: str, *, out_dir: str | os.PathLike, parameters: dict[str,
 def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = None,
               figures_dir: str | os.PathLike = "paper_figures", device: str = "auto", seed: int | None = None,
               notebooks: list[str] | None = None, roots: dict[str, str | None] | None = None,
-              export_dir: str | os.PathLike | None = None, export: bool = True) -> dict[str, Any]:
+              export_dir: str | os.PathLike | None = None, export: bool = True,
+              prefetch: bool | None = None) -> dict[str, Any]:
     """All notebooks in order at ``profile``; a progress line per notebook; timings in ``OUT/reproduce.json``.
 
     Args:
@@ -150,6 +151,12 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
             written, a ``warning:`` line on stderr names it and ``OUT/reproduce.json`` records it under
             ``export_errors``.
         export: write those copies at all.
+        prefetch: before the first of notebooks 02-08, train and evaluate every cell they need
+            (:func:`metacomp_lite.experiments.cells_main_job`) in one pool of the profile's workers, longest jobs
+            first, instead of notebook by notebook (each notebook's batch ends with a worker waiting for its slowest
+            job); the notebooks then read the results back from the store. The results are the same either way (every
+            job is deterministic on its own); only the time differs, recorded as ``prefetch`` in ``reproduce.json``.
+            None: when all of 02-08 are run and the profile has more than one worker.
     """
     out = Path(out_dir if out_dir is not None else Path("results") / profile).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -164,8 +171,26 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
     exports: dict[str, Any] = {"dir": None, "notebooks": [], "bytes": 0, "errors": {}}
     if export:
         exports["dir"] = str(Path(export_dir if export_dir is not None else out / EXPORT_SUBDIR).resolve())
+    grid_notebooks = NOTEBOOKS[1:8]
+    extra: dict[str, str] = {}
+    if prefetch is None:
+        from .study.profiles import get_profile  # noqa: PLC0415
+
+        prefetch = set(grid_notebooks) <= set(names) and int(get_profile(profile).get("workers", 1)) > 1
     t_all = time.perf_counter()
     for i, name in enumerate(names, 1):
+        if prefetch and name in grid_notebooks:
+            prefetch = False
+            t0 = time.perf_counter()
+            print("[prefetch] every cell of notebooks 02-08 in one pool ...", flush=True)
+            try:
+                _prefetch(profile=profile, out=out, device=device, seed=seed, roots=roots)
+            except Exception as err:  # an optimisation only: the notebooks then run (and report) their own cells
+                extra["prefetch_error"] = f"{type(err).__name__}: {err}"
+                print(f"warning: the prefetch failed ({type(err).__name__}: {err}); every notebook runs its own "
+                      "cells and reports any error itself", file=sys.stderr, flush=True)
+            timings["prefetch"] = round(time.perf_counter() - t0, 1)
+            print(f"[prefetch] done in {timings['prefetch']:.0f} s", flush=True)
         t0 = time.perf_counter()
         print(f"[{i}/{len(names)}] {name} ...", flush=True)
         try:
@@ -177,7 +202,7 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
                         "results folder (`make reproduce` runs all notebooks in order)")
             print(f"[{i}/{len(names)}] {name} FAILED after {time.perf_counter() - t0:.0f} s\n{err}{hint}",
                   file=sys.stderr, flush=True)
-            atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "failed": name,
+            atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "failed": name, **extra,
                                                        "cell": err.cell, "executed": err.executed,
                                                        "error": str(err)})
             raise
@@ -187,13 +212,27 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
         # written after every notebook, so that notebook 09 (and a killed run) sees the timings so far
         atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "running": True,
                                                    "total_seconds": round(time.perf_counter() - t_all, 1),
-                                                   "exported_notebooks": exports})
+                                                   "exported_notebooks": exports, **extra})
         print(f"[{i}/{len(names)}] {name} done in {timings[name]:.0f} s "
               f"(total {time.perf_counter() - t_all:.0f} s)", flush=True)
     summary = {"profile": profile, "seconds": timings, "total_seconds": round(time.perf_counter() - t_all, 1),
-               "exported_notebooks": exports}
+               "exported_notebooks": exports, **extra}
     atomic.write_json(out / "reproduce.json", summary)
     return summary
+
+
+def _prefetch(*, profile: str, out: Path, device: str, seed: int | None,
+              roots: dict[str, str | None] | None) -> None:
+    """Train and evaluate :func:`metacomp_lite.experiments.cells_main_job` with the notebooks' own context."""
+    from . import experiments as X  # noqa: PLC0415
+
+    from .study import scheduler  # noqa: PLC0415
+
+    ctx = X.context(profile, out, device=device, seed=seed, roots=roots, progress=False)
+    try:
+        X.evaluate_cells(ctx, X.cells_main_job(ctx))
+    finally:
+        scheduler.close_pools()  # the notebooks' kernels start their own; these workers would only hold memory
 
 
 def _export(executed: Path, exports: dict[str, Any]) -> None:

@@ -151,3 +151,62 @@ def test_viz_inner_step_diagnostic_on_a_continued_run(smoke_worlds, tmp_path, me
     assert diag["targets"]["adam"]["displacement_within_3x"] is True
     diff = diag["frame"].groupby("rule")["meta-grad BML vs DML"].first()
     assert diff["adam"] > 100 * diff["paper"]  # tiny model, 2 L_f steps: 6e-4 vs ~1e-6 (quick sizes: 6.5e-2, 4e-6)
+
+
+def test_the_pool_starts_gating_runs_first_and_never_more_jobs_than_workers(tmp_path, monkeypatch):
+    """The pool path keeps one job per worker in flight and starts them in :func:`S.dispatch_order`: the L_f runs that
+    meta-runs continue, then the other runs, then adapting evaluations, then scoring-only ones (each once its run is
+    done)."""
+    log: list[tuple[str, str]] = []
+    lock = threading.Lock()
+    live = {"now": 0, "max": 0}
+
+    def job(name):
+        with lock:
+            log.append(("start", name))
+            live["now"] += 1
+            live["max"] = max(live["max"], live["now"])
+        time.sleep(0.03)
+        with lock:
+            live["now"] -= 1
+            log.append(("end", name))
+
+    monkeypatch.setattr(S, "_train_job", lambda kwargs, threads: job(kwargs["out_dir"]))
+    monkeypatch.setattr(S, "_eval_job", lambda cell, out, device, threads: job(cell["key"]) or {"key": cell["key"]})
+    ctx = _ctx(tmp_path, "quick", workers=2)
+    pool = ThreadPoolExecutor(max_workers=4)  # more threads than workers: the limit must come from the scheduler
+    monkeypatch.setattr(S, "_pool", lambda n: pool)
+    specs = [X.run_spec(ctx, method="bml", seed=0), X.run_spec(ctx, method="lf", use_coarse=False, seed=0)]
+    train = S._train_jobs(specs)
+    lf = specs[0]["init"]["out_dir"]
+    evals = {"score": ({"key": "score", "mode": "none"}, lf), "adapt": ({"key": "adapt", "mode": "lf"}, lf),
+             "fill": ({"key": "fill", "reference": "nearest"}, None)}
+    order = S.dispatch_order(train, evals)
+    assert order == [("train", lf), ("train", specs[0]["out_dir"]), ("train", specs[1]["out_dir"]),
+                     ("eval", "adapt"), ("eval", "score"), ("eval", "fill")]
+    rows = S._schedule(ctx, train, evals)
+    assert set(rows) == {"score", "adapt", "fill"}
+    assert live["max"] == 2
+    starts = [name for kind, name in log if kind == "start"]
+    # the gate first; the fill (no dependency) waits behind every training run and the adapting cell
+    assert starts[0] == lf and starts.index("fill") > starts.index("adapt") > starts.index(specs[1]["out_dir"])
+    t = {(kind, name): i for i, (kind, name) in enumerate(log)}
+    assert t[("start", specs[0]["out_dir"])] > t[("end", lf)] and t[("start", "score")] > t[("end", lf)]
+
+
+def test_the_prefetch_covers_every_cell_the_grid_notebooks_evaluate(tmp_path):
+    """reproduce's prefetch (:func:`X.cells_main_job`) holds every cell that notebooks 05-08 ask for with their own
+    arguments (read off their source), so that none of them trains or evaluates after it."""
+    import re  # noqa: PLC0415
+
+    ctx = X.context("quick", tmp_path / "out", progress=False)  # the real KITTI sample included
+    main = {X.cell_spec(ctx, **c)["key"] for c in X.cells_main_job(ctx)}
+    calls = set()
+    for nb in sorted(X.REPO_ROOT.glob("notebooks/0[5-8]_*.py")):
+        calls |= set(re.findall(r"X\.(cells_\w+|run_\w+)\(ctx", nb.read_text(encoding="utf-8")))
+    assert {"cells_table_1", "cells_supplementary", "run_rules", "run_table_2", "cells_table_3", "cells_table_4",
+            "run_table_5"} <= calls
+    for name in calls:
+        cells = getattr(X, name.replace("run_", "cells_", 1) if name.startswith("run_") else name)(ctx)
+        keys = {X.cell_spec(ctx, **c)["key"] for c in cells}
+        assert keys and keys <= main, name

@@ -95,6 +95,13 @@ def _pool(workers: int) -> Any:
     return _POOLS[workers]
 
 
+def close_pools() -> None:
+    """Shut down the worker pools of this process (a later :func:`_pool` starts a new one)."""
+    while _POOLS:
+        _, pool = _POOLS.popitem()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def _schedule(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | None]],
               eval_jobs: dict[str, tuple[dict[str, Any], str]]) -> dict[str, dict[str, Any]]:
     """Run training jobs {out_dir: (kwargs, dependency)} and evaluation jobs {key: (cell, run out_dir)}.
@@ -136,21 +143,29 @@ def _run_jobs(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | No
         from concurrent.futures import FIRST_COMPLETED, wait  # noqa: PLC0415
 
         pool = _pool(workers)
-        waiting_train, waiting_eval = dict(train_jobs), dict(eval_jobs)
+        waiting = dispatch_order(train_jobs, eval_jobs)
         running: dict[Any, tuple[str, str]] = {}
 
         def pending(run: str | None) -> bool:
-            return run is not None and (run in waiting_train or ("train", run) in running.values())
+            return run is not None and (("train", run) in waiting or ("train", run) in running.values())
 
         def submit_ready() -> None:
-            for out_dir, (kwargs, dep) in list(waiting_train.items()):
-                if not pending(dep):
-                    running[pool.submit(_train_job, kwargs, threads)] = ("train", out_dir)
-                    del waiting_train[out_dir]
-            for key, (cell, run) in list(waiting_eval.items()):
-                if not pending(run):
-                    running[pool.submit(_eval_job, cell, str(ctx.out), ctx.device, threads)] = ("eval", key)
-                    del waiting_eval[key]
+            # at most one job per worker in flight, so that the next one is chosen when a worker frees (the
+            # executor's own queue would run them first-in first-out)
+            for job in list(waiting):
+                if len(running) >= workers:
+                    return
+                kind, name = job
+                if kind == "train":
+                    kwargs, dep = train_jobs[name]
+                    if not pending(dep):
+                        running[pool.submit(_train_job, kwargs, threads)] = job
+                        waiting.remove(job)
+                else:
+                    cell, run = eval_jobs[name]
+                    if not pending(run):
+                        running[pool.submit(_eval_job, cell, str(ctx.out), ctx.device, threads)] = job
+                        waiting.remove(job)
 
         submit_ready()
         while running:
@@ -165,6 +180,28 @@ def _run_jobs(ctx: Context, train_jobs: dict[str, tuple[dict[str, Any], str | No
         return rows
     finally:
         bar.close()
+
+
+def dispatch_order(train_jobs: dict[str, tuple[dict[str, Any], str | None]],
+                   eval_jobs: dict[str, tuple[dict[str, Any], str | None]]) -> list[tuple[str, str]]:
+    """The order in which a pool of workers starts the jobs of :func:`_schedule` (each once its dependency is done).
+
+    Longest first, as far as the kind of job tells (docs/decisions.md, "The quick profile's time"): the training
+    runs that other runs continue (they gate the long meta-runs), then the other training runs, then the
+    evaluations that adapt (one forward and backward a frame), then those that only score. Ties keep the order
+    given. Returns ``[("train", out_dir) | ("eval", key), ...]``; the order changes when a job runs, never what
+    it computes (every job is deterministic on its own)."""
+    gates = {dep for _, dep in train_jobs.values() if dep is not None}
+
+    def rank(job: tuple[str, str]) -> int:
+        kind, name = job
+        if kind == "train":
+            return 0 if name in gates else 1
+        cell = eval_jobs[name][0]
+        return 2 if cell.get("mode", "none") != "none" else 3
+
+    jobs = [("train", name) for name in train_jobs] + [("eval", key) for key in eval_jobs]
+    return sorted(jobs, key=rank)  # stable: ties keep their order
 
 
 def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) -> dict[str, Any]:
