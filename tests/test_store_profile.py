@@ -125,3 +125,21 @@ def test_a_missing_generated_world_says_how_to_make_it(tmp_path, monkeypatch):
     with pytest.raises(FileNotFoundError, match="01_data_preparation"):
         X.curve_sets(ctx)
     assert not (tmp_path / "results" / "smoke" / "store" / "results.csv").exists()  # no row was stored
+
+
+def test_the_store_file_does_not_depend_on_the_order_the_cells_finished(tmp_path):
+    """A pool finishes cells in an order that timing decides; the written store (and so every mean over its rows, a
+    float sum) is the same for any order, and rows of one key keep their order (the last one is the one read)."""
+    ctx = X.context("smoke", tmp_path / "out", progress=False)
+    rows = [{**_store_row("smoke", seed), "rmse": r, "per_video": "", "fps": 1.0}
+            for seed, r in enumerate((0.1, 0.2, 0.3, 1e16, -1e16))]
+    assert sum(r["rmse"] for r in rows) != sum(r["rmse"] for r in reversed(rows))  # order matters to a float sum
+    texts = []
+    for order in (rows, list(reversed(rows)), rows[2:] + rows[:2]):
+        ST.write_store(ctx, pd.DataFrame(order))
+        texts.append(ctx.store_path.read_text())
+    assert texts[0] == texts[1] == texts[2]
+    twice = [{**rows[0], "rmse": 1.0}, {**rows[0], "rmse": 2.0}] + rows[1:]
+    ST.write_store(ctx, pd.DataFrame(list(reversed(twice))))
+    store = X.read_store(ctx)
+    assert list(store[store["key"] == rows[0]["key"]]["rmse"]) == [2.0, 1.0]

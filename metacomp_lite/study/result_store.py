@@ -92,10 +92,15 @@ def check_store_profile(ctx: Any, df: pd.DataFrame) -> None:
 
 def write_store(ctx: Any, df: pd.DataFrame) -> None:
     """Write the store of ``ctx`` (its ``store_path``) atomically, in :data:`STORE_COLUMNS` order, refusing rows of
-    another profile (:func:`check_store_profile`)."""
+    another profile (:func:`check_store_profile`).
+
+    Rows are sorted by ``key`` (a stable sort: rows of one key keep their order), so that the file, and every mean the
+    tables take over its rows, does not depend on the order in which a pool of workers finished the cells (a sum of
+    floats depends on its order in the last digit)."""
     check_store_profile(ctx, df)
     if "fps" not in df.columns:  # rows of a store read before the column existed
         df = df.assign(fps=float("nan"))
+    df = df.sort_values("key", kind="mergesort")
     ctx.store_path.parent.mkdir(parents=True, exist_ok=True)
     atomic.write_text(ctx.store_path, df[STORE_COLUMNS].to_csv(index=False))
 
