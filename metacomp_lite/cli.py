@@ -285,7 +285,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     roots = {"vkitti2": args.vkitti2_root, "kitti": args.kitti_root, "void": args.void_root}
     try:
         reproduce(profile=args.profile, out_dir=args.out or f"results/{args.profile}", figures_dir=args.figures,
-                  device=args.device, notebooks=args.notebooks, roots=roots)
+                  device=args.device, notebooks=args.notebooks, roots=roots,
+                  prefetch=False if args.no_prefetch else None)
     except NotebookFailed:
         return 1
     return 0
@@ -398,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--figures", default="paper_figures")
     rp.add_argument("--device", default="auto")
     rp.add_argument("--notebooks", nargs="*", help="a subset, e.g. 01_data_preparation 02_baseline_training")
+    rp.add_argument("--no-prefetch", action="store_true",
+                    help="let each notebook train and evaluate its own cells (default: all of 02-08's cells first, "
+                         "in one pool, when all of them run and the profile has several workers; same results)")
     rp.add_argument("--vkitti2-root", help="real VKITTI2 root (replaces the vkitti-like world)")
     rp.add_argument("--kitti-root", help="real KITTI root (replaces the kitti-like world)")
     rp.add_argument("--void-root", help="real VOID root (replaces the void-like world)")
