@@ -210,3 +210,21 @@ def test_the_prefetch_covers_every_cell_the_grid_notebooks_evaluate(tmp_path):
         cells = getattr(X, name.replace("run_", "cells_", 1) if name.startswith("run_") else name)(ctx)
         keys = {X.cell_spec(ctx, **c)["key"] for c in cells}
         assert keys and keys <= main, name
+
+
+def test_the_schedule_model_on_jobs_whose_makespans_are_known():
+    """scripts/schedule_model.py's simulation, on a hand-computed case: two workers, a 10 s gate run with a 10 s
+    meta-run after it, and four 5 s cells. First in, first out (the cells were ready first) lets the gate wait behind
+    them; the prefetch's order starts it at once and packs the cells beside it."""
+    import importlib.util  # noqa: PLC0415
+
+    spec = importlib.util.spec_from_file_location("schedule_model", X.REPO_ROOT / "scripts" / "schedule_model.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    seconds = {("train", "lf"): 10.0, ("train", "bml"): 10.0, **{("eval", f"c{i}"): 5.0 for i in range(4)}}
+    deps = {("train", "lf"): None, ("train", "bml"): "lf", **{("eval", f"c{i}"): None for i in range(4)}}
+    cells_first = [("eval", f"c{i}") for i in range(4)] + [("train", "lf"), ("train", "bml")]
+    # FIFO: c0, c1 (0-5), c2, c3 (5-10), lf (10-20), bml (20-30)
+    assert mod.simulate(cells_first, deps, seconds, 2, fifo=True) == 30.0
+    # priority: lf (0-10) beside c0, c1 (0-10); bml (10-20) beside c2, c3 (10-20)
+    assert mod.simulate([("train", "lf"), ("train", "bml")] + cells_first[:4], deps, seconds, 2, fifo=False) == 20.0
