@@ -225,10 +225,10 @@ def _prefetch(*, profile: str, out: Path, device: str, seed: int | None,
               roots: dict[str, str | None] | None) -> None:
     """Train and evaluate :func:`metacomp_lite.experiments.cells_main_job` with the notebooks' own context."""
     from . import experiments as X  # noqa: PLC0415
-
     from .study import scheduler  # noqa: PLC0415
 
-    ctx = X.context(profile, out, device=device, seed=seed, roots=roots, progress=False)
+    # the notebooks' context: their parameter SEED defaults to 0 (the first seed) when reproduce passes none
+    ctx = X.context(profile, out, device=device, seed=0 if seed is None else seed, roots=roots, progress=False)
     try:
         X.evaluate_cells(ctx, X.cells_main_job(ctx))
     finally:

@@ -228,3 +228,32 @@ def test_the_schedule_model_on_jobs_whose_makespans_are_known():
     assert mod.simulate(cells_first, deps, seconds, 2, fifo=True) == 30.0
     # priority: lf (0-10) beside c0, c1 (0-10); bml (10-20) beside c2, c3 (10-20)
     assert mod.simulate([("train", "lf"), ("train", "bml")] + cells_first[:4], deps, seconds, 2, fifo=False) == 20.0
+
+
+def test_reproduce_prefetches_once_before_notebook_02_and_goes_on_when_it_fails(tmp_path, monkeypatch):
+    """With every notebook and a profile of several workers, reproduce runs the prefetch once, after notebook 01 and
+    before 02; with one worker or a subset of 02-08 it does not; a failed prefetch is recorded and the notebooks run."""
+    import json  # noqa: PLC0415
+
+    from metacomp_lite import reproduce as RP  # noqa: PLC0415
+
+    calls: list[str] = []
+    monkeypatch.setattr(RP, "run_notebook", lambda name, **kw: calls.append(name) or tmp_path / f"{name}.ipynb")
+    monkeypatch.setattr(RP, "_prefetch", lambda **kw: calls.append(f"prefetch:{kw['seed']}"))
+    RP.reproduce(profile="quick", out_dir=tmp_path / "q", export=False)
+    assert calls == [RP.NOTEBOOKS[0], "prefetch:None", *RP.NOTEBOOKS[1:]]
+    assert "prefetch" in json.loads((tmp_path / "q" / "reproduce.json").read_text())["seconds"]
+    for kwargs in (dict(profile="smoke"), dict(profile="quick", notebooks=RP.NOTEBOOKS[:3]),
+                   dict(profile="quick", prefetch=False)):
+        calls.clear()
+        RP.reproduce(out_dir=tmp_path / "s", export=False, **kwargs)
+        assert not [c for c in calls if c.startswith("prefetch")], kwargs
+
+    def fail(**kw):
+        raise RuntimeError("no world")
+
+    monkeypatch.setattr(RP, "_prefetch", fail)
+    calls.clear()
+    RP.reproduce(profile="quick", out_dir=tmp_path / "f", export=False)
+    assert calls == RP.NOTEBOOKS
+    assert "no world" in json.loads((tmp_path / "f" / "reproduce.json").read_text())["prefetch_error"]
