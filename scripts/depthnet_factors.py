@@ -162,6 +162,13 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "loss": {"auto_mask": True, "min_reprojection": True}}),
     "scan+pose1+scales3": ("PoseNet output scale", "scan + pose_scale 1 + 3 scales", {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 1.0}, "loss": {"num_scales": 3}}),
+    # the best output scale of the three (8.1 %) with the width that gained most (2026-12-21)
+    "scan+pose0.1+width0.25": ("PoseNet output scale", "scan + pose_scale 0.1 + width 1/4", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 0.1, "model.width": 0.25}}),
+    "scan+pose0.3+width0.25": ("PoseNet output scale", "scan + pose_scale 0.3 + width 1/4", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 0.3, "model.width": 0.25}}),
+    "scan+pose0.1+width0.5": ("PoseNet output scale", "scan + pose_scale 0.1 + width 1/2", {
+        "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 0.1, "model.width": 0.5}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 
