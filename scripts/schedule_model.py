@@ -43,16 +43,6 @@ def _batches(ctx: X.Context) -> list[list[dict[str, Any]]]:
             X.cells_table_2(ctx), X.cells_table_3(ctx) + X.cells_table_4(ctx), X.cells_table_5(ctx)]
 
 
-def _train_jobs(runs: list[dict[str, Any]]) -> dict[str, tuple[dict[str, Any], str | None]]:
-    """:func:`metacomp_lite.study.scheduler._train_jobs` as if nothing were trained yet: {out_dir: (kwargs, dependency)}."""
-    jobs: dict[str, tuple[dict[str, Any], str | None]] = {}
-    for spec in runs:
-        if spec["init"] is not None:
-            jobs[spec["init"]["out_dir"]] = (spec["init"]["kwargs"], None)
-        jobs[spec["out_dir"]] = (spec["kwargs"], spec["init"]["out_dir"] if spec["init"] is not None else None)
-    return jobs
-
-
 def simulate(order: list[tuple[str, str]], deps: dict[tuple[str, str], str | None], seconds: dict[tuple[str, str], float],
              workers: int, *, fifo: bool) -> float:
     """Makespan of ``order`` on ``workers`` workers; ``fifo``: jobs queue in the order they become ready (the
@@ -113,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     all_eval: dict[str, tuple[dict[str, Any], str | None]] = {}
     for i, cells in enumerate(_batches(ctx)):
         specs = [X.cell_spec(ctx, **c) for c in cells]
-        train = _train_jobs([s["run"] for s in specs if s["run"] is not None])
+        train = S._train_jobs([s["run"] for s in specs if s["run"] is not None], skip_done=False)
         train = {k: v for k, v in train.items() if k not in done}
         train = {k: (kw, dep if dep in train else None) for k, (kw, dep) in train.items()}
         evals = {} if i < 3 else {s["key"]: (s, s["run"]["out_dir"] if s["run"] else None) for s in specs
@@ -131,8 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     # the prefetch: one batch, every dependency kept
     deps_all = {("train", k): dep for k, (_, dep) in all_train.items()}
     deps_all.update({("eval", k): (run if run in all_train else None) for k, (_, run) in all_eval.items()})
-    for k, (_, dep) in _train_jobs([s["run"] for s in map(lambda c: X.cell_spec(ctx, **c), X.cells_main_job(ctx))
-                                       if s["run"] is not None]).items():
+    main_runs = [s["run"] for s in map(lambda c: X.cell_spec(ctx, **c), X.cells_main_job(ctx)) if s["run"] is not None]
+    for k, (_, dep) in S._train_jobs(main_runs, skip_done=False).items():
         deps_all[("train", k)] = dep  # a meta-run waits for its L_f run also when an earlier batch trained it
     order = S.dispatch_order({k: (kw, deps_all[("train", k)]) for k, (kw, _) in all_train.items()}, all_eval)
     prefetch = simulate(order, deps_all, seconds, workers, fifo=False)

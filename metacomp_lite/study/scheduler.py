@@ -41,14 +41,18 @@ def _train_job(kwargs: dict[str, Any], threads: int | None) -> str:
     return str(train(progress=False, **kwargs))
 
 
-def _train_jobs(specs: list[dict[str, Any]]) -> dict[str, tuple[dict[str, Any], str | None]]:
-    """Unfinished runs of ``specs`` (and the unfinished L_f runs they start from): {out_dir: (kwargs, dependency)}."""
+def _train_jobs(specs: list[dict[str, Any]], *, skip_done: bool = True) -> dict[str, tuple[dict[str, Any], str | None]]:
+    """Unfinished runs of ``specs`` (and the unfinished L_f runs they start from): {out_dir: (kwargs, dependency)}.
+    ``skip_done=False``: every run, finished or not (scripts/schedule_model.py replays a finished grid)."""
+    def todo(out_dir: str) -> bool:
+        return not (skip_done and _is_done(out_dir))
+
     jobs: dict[str, tuple[dict[str, Any], str | None]] = {}
     for spec in specs:
         init = spec["init"]
-        if init is not None and not _is_done(init["out_dir"]):
+        if init is not None and todo(init["out_dir"]):
             jobs[init["out_dir"]] = (init["kwargs"], None)
-        if not _is_done(spec["out_dir"]):
+        if todo(spec["out_dir"]):
             dep = init["out_dir"] if init is not None and init["out_dir"] in jobs else None
             jobs[spec["out_dir"]] = (spec["kwargs"], dep)
     return jobs
