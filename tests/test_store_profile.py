@@ -143,3 +143,26 @@ def test_the_store_file_does_not_depend_on_the_order_the_cells_finished(tmp_path
     ST.write_store(ctx, pd.DataFrame(list(reversed(twice))))
     store = X.read_store(ctx)
     assert list(store[store["key"] == rows[0]["key"]]["rmse"]) == [2.0, 1.0]
+
+
+def test_one_cell_asked_for_by_two_tables_keeps_the_frames_either_asks_for(tmp_path, monkeypatch):
+    """The prefetch hands notebook 05's Table I cells (Fig. 4 keeps their predicted frames) and S2's copies of the
+    same cells (no frames kept) to one call: the cell is evaluated once and keeps the union of the frames, in either
+    order, so that notebook 05 finds it finished instead of evaluating it again."""
+    from metacomp_lite.study import scheduler as S
+
+    calls = []
+    real_job = S._eval_job
+    monkeypatch.setattr(S, "_eval_job", lambda cell, *a, **k: calls.append(cell["keep_frames"]) or real_job(cell, *a, **k))
+    plain = dict(method="nearest", oa=False, target="kitti")
+    for order in ([{**plain, "keep_frames": (1,)}, plain], [plain, {**plain, "keep_frames": (1, 3)}, plain]):
+        root = tmp_path / str(len(calls))
+        ctx = _kitti_ctx(root)
+        calls.clear()
+        X.evaluate_cells(ctx, order)
+        want = tuple(sorted({f for c in order for f in c.get("keep_frames", ())}))
+        assert calls == [want]  # one evaluation, with every frame either copy keeps
+        key = X.cell_spec(ctx, **plain)["key"]
+        assert sorted(int(k.split("/")[1]) for k in ST.load_predictions(ctx, key)) == list(want)
+        X.evaluate_cells(ctx, [{**plain, "keep_frames": want}])  # the asking table finds it finished
+        assert calls == [want]

@@ -263,7 +263,12 @@ def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
     specs = [cell_spec(ctx, **c) for c in cells]
     store = read_store(ctx)
     check_store_profile(ctx, store)  # before any training: a store of another profile is refused at once
-    todo = {s["key"]: s for s in specs if _cached(ctx, store, s) is None}
+    todo: dict[str, dict[str, Any]] = {}
+    for s in specs:  # one job per key; two tables asking for one cell keep the union of their kept frames
+        if _cached(ctx, store, s) is None:
+            prev = todo.get(s["key"])
+            keep = tuple(sorted(set(prev["keep_frames"]) | set(s["keep_frames"]))) if prev else s["keep_frames"]
+            todo[s["key"]] = {**s, "keep_frames": keep}
     rows = _schedule(ctx, _train_jobs([s["run"] for s in specs if s["run"] is not None]),
                      {key: (s, s["run"]["out_dir"] if s["run"] else None) for key, s in todo.items()})
     if rows:
