@@ -286,7 +286,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         reproduce(profile=args.profile, out_dir=args.out or f"results/{args.profile}", figures_dir=args.figures,
                   device=args.device, notebooks=args.notebooks, roots=roots,
-                  prefetch=False if args.no_prefetch else None)
+                  prefetch=False if args.no_prefetch else None, parallel=False if args.serial_notebooks else None)
     except NotebookFailed:
         return 1
     return 0
@@ -402,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--no-prefetch", action="store_true",
                     help="let each notebook train and evaluate its own cells (default: all of 02-08's cells first, "
                          "in one pool, when all of them run and the profile has several workers; same results)")
+    rp.add_argument("--serial-notebooks", action="store_true",
+                    help="after the prefetch, run notebooks 02-08 one after another (default: as many at once as the "
+                         "profile has workers; they then only read the store; same results)")
     rp.add_argument("--vkitti2-root", help="real VKITTI2 root (replaces the vkitti-like world)")
     rp.add_argument("--kitti-root", help="real KITTI root (replaces the kitti-like world)")
     rp.add_argument("--void-root", help="real VOID root (replaces the void-like world)")

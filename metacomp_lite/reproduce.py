@@ -134,7 +134,7 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
               figures_dir: str | os.PathLike = "paper_figures", device: str = "auto", seed: int | None = None,
               notebooks: list[str] | None = None, roots: dict[str, str | None] | None = None,
               export_dir: str | os.PathLike | None = None, export: bool = True,
-              prefetch: bool | None = None) -> dict[str, Any]:
+              prefetch: bool | None = None, parallel: bool | None = None) -> dict[str, Any]:
     """All notebooks in order at ``profile``; a progress line per notebook; timings in ``OUT/reproduce.json``.
 
     Args:
@@ -157,6 +157,11 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
             job); the notebooks then read the results back from the store. The results are the same either way (every
             job is deterministic on its own); only the time differs, recorded as ``prefetch`` in ``reproduce.json``.
             None: when all of 02-08 are run and the profile has more than one worker.
+        parallel: after a prefetch that succeeded, run notebooks 02-08 side by side, as many at once as the profile has
+            workers (each notebook then only reads the store, draws and writes its own outputs; 09 runs after all of
+            them). None: whenever the prefetch ran and succeeded; False: one after another. Without a prefetch (or
+            after a failed one) they always run one after another, because each then trains and evaluates its own
+            cells.
     """
     out = Path(out_dir if out_dir is not None else Path("results") / profile).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -173,52 +178,107 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
         exports["dir"] = str(Path(export_dir if export_dir is not None else out / EXPORT_SUBDIR).resolve())
     grid_notebooks = NOTEBOOKS[1:8]
     extra: dict[str, str] = {}
-    if prefetch is None:
-        from .study.profiles import get_profile  # noqa: PLC0415
+    from .study.profiles import get_profile  # noqa: PLC0415
 
+    if prefetch is None:
         prefetch = set(grid_notebooks) <= set(names) and int(get_profile(profile).get("workers", 1)) > 1
+    lanes = int(get_profile(profile).get("workers", 1)) if parallel is not False else 1
     t_all = time.perf_counter()
-    for i, name in enumerate(names, 1):
+    n = len(names)
+    index = {name: i for i, name in enumerate(names, 1)}
+
+    failure: dict[str, Any] = {}  # the first failed notebook: kept in every later record of a side-by-side batch
+
+    def progress_json() -> None:
+        # written after every notebook, so that notebook 09 (and a killed run) sees the timings so far
+        atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "running": True,
+                                                   "total_seconds": round(time.perf_counter() - t_all, 1),
+                                                   "exported_notebooks": exports, **extra, **failure})
+
+    def failed(name: str, err: NotebookFailed, t0: float) -> None:
+        hint = ""
+        if name != NOTEBOOKS[0] and not (out / "data" / "manifest.json").exists():
+            hint = (f"\n  hint: {out / 'data' / 'manifest.json'} is missing: run {NOTEBOOKS[0]} first for this "
+                    "results folder (`make reproduce` runs all notebooks in order)")
+        print(f"[{index[name]}/{n}] {name} FAILED after {time.perf_counter() - t0:.0f} s\n{err}{hint}",
+              file=sys.stderr, flush=True)
+        if not failure:
+            failure.update({"failed": name, "cell": err.cell, "executed": err.executed, "error": str(err)})
+        atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, **extra, **failure})
+
+    def finished(name: str, executed: Path, t0: float) -> None:
+        timings[name] = round(time.perf_counter() - t0, 1)
+        if exports["dir"]:
+            _export(executed, exports)
+        progress_json()
+        print(f"[{index[name]}/{n}] {name} done in {timings[name]:.0f} s "
+              f"(total {time.perf_counter() - t_all:.0f} s)", flush=True)
+
+    queue = list(names)
+    while queue:
+        name = queue.pop(0)
+        side_by_side = False
         if prefetch and name in grid_notebooks:
             prefetch = False
             t0 = time.perf_counter()
             print("[prefetch] every cell of notebooks 02-08 in one pool ...", flush=True)
             try:
                 _prefetch(profile=profile, out=out, device=device, seed=seed, roots=roots)
+                side_by_side = parallel is not False and lanes > 1
             except Exception as err:  # an optimisation only: the notebooks then run (and report) their own cells
                 extra["prefetch_error"] = f"{type(err).__name__}: {err}"
                 print(f"warning: the prefetch failed ({type(err).__name__}: {err}); every notebook runs its own "
                       "cells and reports any error itself", file=sys.stderr, flush=True)
             timings["prefetch"] = round(time.perf_counter() - t0, 1)
             print(f"[prefetch] done in {timings['prefetch']:.0f} s", flush=True)
+        if side_by_side:
+            batch = [name] + [m for m in queue if m in grid_notebooks]
+            queue = [m for m in queue if m not in grid_notebooks]
+            _run_side_by_side(batch, lanes, out=out, params=params, index=index, n=n, finished=finished,
+                              failed=failed)
+            continue
         t0 = time.perf_counter()
-        print(f"[{i}/{len(names)}] {name} ...", flush=True)
+        print(f"[{index[name]}/{n}] {name} ...", flush=True)
         try:
             executed = run_notebook(name, out_dir=out, parameters=params)
         except NotebookFailed as err:
-            hint = ""
-            if name != NOTEBOOKS[0] and not (out / "data" / "manifest.json").exists():
-                hint = (f"\n  hint: {out / 'data' / 'manifest.json'} is missing: run {NOTEBOOKS[0]} first for this "
-                        "results folder (`make reproduce` runs all notebooks in order)")
-            print(f"[{i}/{len(names)}] {name} FAILED after {time.perf_counter() - t0:.0f} s\n{err}{hint}",
-                  file=sys.stderr, flush=True)
-            atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "failed": name, **extra,
-                                                       "cell": err.cell, "executed": err.executed,
-                                                       "error": str(err)})
+            failed(name, err, t0)
             raise
-        timings[name] = round(time.perf_counter() - t0, 1)
-        if exports["dir"]:
-            _export(executed, exports)
-        # written after every notebook, so that notebook 09 (and a killed run) sees the timings so far
-        atomic.write_json(out / "reproduce.json", {"profile": profile, "seconds": timings, "running": True,
-                                                   "total_seconds": round(time.perf_counter() - t_all, 1),
-                                                   "exported_notebooks": exports, **extra})
-        print(f"[{i}/{len(names)}] {name} done in {timings[name]:.0f} s "
-              f"(total {time.perf_counter() - t_all:.0f} s)", flush=True)
+        finished(name, executed, t0)
     summary = {"profile": profile, "seconds": timings, "total_seconds": round(time.perf_counter() - t_all, 1),
                "exported_notebooks": exports, **extra}
     atomic.write_json(out / "reproduce.json", summary)
     return summary
+
+
+def _run_side_by_side(batch: list[str], lanes: int, *, out: Path, params: dict[str, Any], index: dict[str, int],
+                      n: int, finished: Any, failed: Any) -> None:
+    """Notebooks of ``batch`` (in this order) on ``lanes`` kernels at once; ``finished(name, executed, t0)`` and
+    ``failed(name, err, t0)`` report each in the order they end. After a failure no further notebook starts, the running
+    ones finish, and the first failure is raised."""
+    from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait  # noqa: PLC0415
+
+    pending, running, first_error = list(batch), {}, None
+    with ThreadPoolExecutor(max_workers=lanes) as pool:
+        while pending or running:
+            while pending and len(running) < lanes and first_error is None:
+                name = pending.pop(0)
+                print(f"[{index[name]}/{n}] {name} ...", flush=True)
+                running[pool.submit(run_notebook, name, out_dir=out, parameters=params)] = (name, time.perf_counter())
+            if not running:
+                break
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in done:
+                name, t0 = running.pop(fut)
+                try:
+                    executed = fut.result()
+                except NotebookFailed as err:
+                    failed(name, err, t0)
+                    first_error = first_error or err
+                    continue
+                finished(name, executed, t0)
+    if first_error is not None:
+        raise first_error
 
 
 def _prefetch(*, profile: str, out: Path, device: str, seed: int | None,

@@ -240,7 +240,7 @@ def test_reproduce_prefetches_once_before_notebook_02_and_goes_on_when_it_fails(
     calls: list[str] = []
     monkeypatch.setattr(RP, "run_notebook", lambda name, **kw: calls.append(name) or tmp_path / f"{name}.ipynb")
     monkeypatch.setattr(RP, "_prefetch", lambda **kw: calls.append(f"prefetch:{kw['seed']}"))
-    RP.reproduce(profile="quick", out_dir=tmp_path / "q", export=False)
+    RP.reproduce(profile="quick", out_dir=tmp_path / "q", export=False, parallel=False)
     assert calls == [RP.NOTEBOOKS[0], "prefetch:None", *RP.NOTEBOOKS[1:]]
     assert "prefetch" in json.loads((tmp_path / "q" / "reproduce.json").read_text())["seconds"]
     for kwargs in (dict(profile="smoke"), dict(profile="quick", notebooks=RP.NOTEBOOKS[:3]),
@@ -257,3 +257,65 @@ def test_reproduce_prefetches_once_before_notebook_02_and_goes_on_when_it_fails(
     RP.reproduce(profile="quick", out_dir=tmp_path / "f", export=False)
     assert calls == RP.NOTEBOOKS
     assert "no world" in json.loads((tmp_path / "f" / "reproduce.json").read_text())["prefetch_error"]
+
+
+def test_after_the_prefetch_the_grid_notebooks_run_side_by_side(tmp_path, monkeypatch):
+    """After a prefetch that succeeded, notebooks 02-08 run as many at once as the profile has workers (never more),
+    01 before and 09 after all of them; after a failed prefetch, or with ``parallel=False``, one after another. When one
+    of them fails, no further notebook starts, the running one finishes, and the failure is raised and recorded."""
+    import json  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+
+    from metacomp_lite import reproduce as RP  # noqa: PLC0415
+
+    events: list[tuple[str, str]] = []
+    lock = threading.Lock()
+    both_in = threading.Barrier(2, timeout=10)  # 02 and 03 must be inside at the same time, or this times out
+
+    def run(name, **kw):
+        with lock:
+            events.append(("start", name))
+        if name in RP.NOTEBOOKS[1:3] and parallel_expected:
+            both_in.wait()
+        if name == fail_in:
+            raise RP.NotebookFailed(f"{name} broke", notebook=name, cell=3, executed=tmp_path / "x.ipynb",
+                                    error="ValueError: broke")
+        with lock:
+            events.append(("end", name))
+        return tmp_path / f"{name}.ipynb"
+
+    def max_in_flight() -> int:
+        now = best = 0
+        for kind, _ in events:
+            now += 1 if kind == "start" else -1
+            best = max(best, now)
+        return best
+
+    monkeypatch.setattr(RP, "run_notebook", run)
+    monkeypatch.setattr(RP, "_prefetch", lambda **kw: None)
+    parallel_expected, fail_in = True, None
+    RP.reproduce(profile="quick", out_dir=tmp_path / "q", export=False)
+    grid = RP.NOTEBOOKS[1:8]
+    assert events[:2] == [("start", RP.NOTEBOOKS[0]), ("end", RP.NOTEBOOKS[0])]
+    assert events[-2:] == [("start", RP.NOTEBOOKS[8]), ("end", RP.NOTEBOOKS[8])]
+    assert sorted(name for kind, name in events[2:-2] if kind == "end") == sorted(grid)
+    assert max_in_flight() == 2  # the quick profile's two workers
+    assert set(json.loads((tmp_path / "q" / "reproduce.json").read_text())["seconds"]) == {"prefetch", *RP.NOTEBOOKS}
+
+    parallel_expected = False
+    for kwargs in (dict(parallel=False), dict()):
+        if not kwargs:  # a failed prefetch: the notebooks evaluate their own cells, so one at a time
+            monkeypatch.setattr(RP, "_prefetch", lambda **kw: (_ for _ in ()).throw(RuntimeError("no world")))
+        events.clear()
+        RP.reproduce(profile="quick", out_dir=tmp_path / "s", export=False, **kwargs)
+        assert max_in_flight() == 1 and [n for k, n in events if k == "start"] == RP.NOTEBOOKS, kwargs
+
+    monkeypatch.setattr(RP, "_prefetch", lambda **kw: None)
+    parallel_expected, fail_in = True, RP.NOTEBOOKS[2]
+    events.clear()
+    with pytest.raises(RP.NotebookFailed, match="broke"):
+        RP.reproduce(profile="quick", out_dir=tmp_path / "f", export=False)
+    started = [n for k, n in events if k == "start"]
+    assert started == RP.NOTEBOOKS[:3] and ("end", RP.NOTEBOOKS[1]) in events  # 02 finished; nothing after 03
+    rec = json.loads((tmp_path / "f" / "reproduce.json").read_text())
+    assert rec["failed"] == RP.NOTEBOOKS[2] and rec["cell"] == 3

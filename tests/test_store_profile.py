@@ -9,6 +9,7 @@ which notebook or command makes it.
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -166,3 +167,37 @@ def test_one_cell_asked_for_by_two_tables_keeps_the_frames_either_asks_for(tmp_p
         assert sorted(int(k.split("/")[1]) for k in ST.load_predictions(ctx, key)) == list(want)
         X.evaluate_cells(ctx, [{**plain, "keep_frames": want}])  # the asking table finds it finished
         assert calls == [want]
+
+
+def test_the_store_lock_keeps_a_second_process_out_until_the_first_is_done(tmp_path):
+    """evaluate_cells reads, merges and writes the store under ``store_lock``: a process that asks for the lock while
+    another holds it gets it only after the holder released it (two notebooks side by side cannot drop each other's
+    rows). Ordering only, no timing: the holder writes 'out' before releasing; the waiter looks for it once it holds."""
+    import subprocess  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+    import textwrap  # noqa: PLC0415
+
+    ctx = X.context("smoke", tmp_path / "out", progress=False)
+    flag_in, flag_out = tmp_path / "in", tmp_path / "out.flag"
+    holder = textwrap.dedent(f"""
+        import time
+        from pathlib import Path
+        from types import SimpleNamespace
+        from metacomp_lite.study.result_store import store_lock
+        with store_lock(SimpleNamespace(store_path=Path({str(ctx.store_path)!r}))):
+            Path({str(flag_in)!r}).write_text("in")
+            time.sleep(1.0)
+            Path({str(flag_out)!r}).write_text("out")
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", holder])
+    try:
+        for _ in range(600):  # until the holder is inside (its import takes a while)
+            if flag_in.exists() or proc.poll() is not None:
+                break
+            time.sleep(0.1)
+        assert flag_in.exists(), "the holder never took the lock"
+        with ST.store_lock(ctx):
+            assert flag_out.exists()  # the holder had finished its critical section
+    finally:
+        proc.wait(timeout=120)
+    assert proc.returncode == 0

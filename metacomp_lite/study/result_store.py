@@ -11,7 +11,9 @@ selections (the table builders).
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +23,7 @@ import pandas as pd
 from ..method import atomic
 
 __all__ = ["STORE_COLUMNS", "FILL_REFERENCES", "REFERENCE_SOURCE", "ANY", "profile_name", "read_store",
-           "check_store_profile", "write_store", "frames_of", "load_predictions", "save_predictions", "nan_if_none",
+           "check_store_profile", "write_store", "store_lock", "frames_of", "load_predictions", "save_predictions", "nan_if_none",
            "normalise_store", "StoreIndex", "index_store", "select"]
 
 STORE_COLUMNS = ["key", "profile", "label", "method", "use_coarse", "oa", "source", "train_density", "target",
@@ -103,6 +105,26 @@ def write_store(ctx: Any, df: pd.DataFrame) -> None:
     df = df.sort_values("key", kind="mergesort")
     ctx.store_path.parent.mkdir(parents=True, exist_ok=True)
     atomic.write_text(ctx.store_path, df[STORE_COLUMNS].to_csv(index=False))
+
+
+@contextlib.contextmanager
+def store_lock(ctx: Any) -> Iterator[None]:
+    """Hold an exclusive lock on the store of ``ctx`` (``results.csv.lock`` beside it, ``fcntl.flock``) while a read,
+    merge and write of the store runs, so that two processes adding rows at once (two notebooks side by side, two
+    Jupyter kernels on one results folder) cannot drop each other's rows. Where ``fcntl`` is missing (Windows) it
+    does not lock."""
+    try:
+        import fcntl  # noqa: PLC0415
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    ctx.store_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(ctx.store_path.with_name(ctx.store_path.name + ".lock"), "a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
 
 
 def nan_if_none(x: float | None) -> float:

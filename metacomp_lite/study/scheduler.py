@@ -24,7 +24,8 @@ from ..method.evaluation_io import frames_per_second
 from ..method.online import evaluate
 from ..method.runs import load_trained
 from .run_specs import Context, cell_spec, require_data, run_spec
-from .result_store import check_store_profile, nan_if_none, profile_name, read_store, save_predictions, write_store
+from .result_store import (check_store_profile, nan_if_none, profile_name, read_store, save_predictions, store_lock,
+                           write_store)
 from ..method.train import train
 
 
@@ -273,9 +274,11 @@ def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
                      {key: (s, s["run"]["out_dir"] if s["run"] else None) for key, s in todo.items()})
     if rows:
         rows = {key: {**row, "profile": profile_name(ctx)} for key, row in rows.items()}
-        store = read_store(ctx)
-        store = pd.concat([store[~store["key"].isin(rows)], pd.DataFrame(list(rows.values()))], ignore_index=True)
-        write_store(ctx, store)
+        with store_lock(ctx):  # read, merge and write as one step: another process may be adding its rows
+            store = read_store(ctx)
+            store = pd.concat([store[~store["key"].isin(rows)], pd.DataFrame(list(rows.values()))],
+                              ignore_index=True)
+            write_store(ctx, store)
     return pd.DataFrame([_cached(ctx, store, s) for s in specs])
 
 
