@@ -15,7 +15,10 @@
 # # 08 — Adaptability to image content (Table V)
 #
 # Models pre-trained on the kitti-like training videos and adapted online on one vkitti-like scene (Scene01)
-# rendered under its six conditions: identical geometry and sparse input, different appearance. The mean and
+# rendered under its six conditions: identical geometry and sparse input, different appearance. At the CPU profiles
+# each training frame shows the kitti-like LiDAR or, by a seeded coin, a binomial 5 % of its ground truth, the pattern
+# of this table's input (`data.kitti_source_pattern = "mix"`; the paper's KITTI training reads the LiDAR alone;
+# `docs/decisions.md`, "Why the kitti-pretrained DepthNet is worse than its own input"). The mean and
 # the standard deviation over the six conditions measure accuracy and stability. Below the paper's rows, the
 # reference rows (docs/decisions.md, "Reference rows") per condition on the same frames: `nearest`, `classical` and
 # `CoarseNet only (X)` of the kitti-pretrained models; none of them sees the image, so they do not change with the

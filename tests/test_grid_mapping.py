@@ -141,3 +141,31 @@ def test_the_source_pattern_of_the_profile_reaches_the_training_data_and_the_run
     assert "sparse_pattern" not in runs["binomial"]["kwargs"]["data"]["options"]
     assert runs["scan"]["kwargs"]["data"]["options"]["sparse_pattern"] == "scan"
     assert runs["binomial"]["out_dir"] == old["out_dir"] != runs["scan"]["out_dir"]
+
+
+def test_table_5_source_pattern_reaches_its_runs_and_no_other_table(tmp_path):
+    """``data.kitti_source_pattern``: "mix" reaches the kitti-like source's reader options (the seeded coin between
+    its LiDAR and a binomial draw at ``kitti_source_density``, default the 5 % of Table V's target), so Table V's runs
+    get new keys; every other run of the main job (Tables I-IV, S1, S2), and every run without the key, keeps its
+    key."""
+    threads = torch.get_num_threads()
+    try:
+        runs = {}
+        for pattern in ("binomial", "mix", None):
+            prof = resolve("quick", **({"data.kitti_source_pattern": pattern} if pattern else {}))
+            if pattern is None:
+                del prof["data"]["kitti_source_pattern"]  # a profile written before the key
+            c = X.context(prof, tmp_path / "out", progress=False)
+            specs = [X.cell_spec(c, **cell) for cell in X.cells_main_job(c)]
+            runs[pattern] = {(s["row"]["label"], s["row"]["source"], s["row"]["seed"], s["row"]["train_density"]):
+                             s["run"] for s in specs if s["run"] is not None}
+    finally:
+        torch.set_num_threads(threads)
+    mix = {k: r for k, r in runs["mix"].items() if k[1] == "kitti"}
+    assert mix and all(r["kwargs"]["data"]["options"]["sparse_pattern"] == "mix"
+                       and r["kwargs"]["data"]["options"]["sparse_density"] == 0.05 for r in mix.values())
+    for k, r in runs["mix"].items():
+        same = r["out_dir"] == runs["binomial"][k]["out_dir"]
+        assert same == (k[1] != "kitti"), k  # only Table V's kitti-like source moves
+        assert runs["binomial"][k]["out_dir"] == runs[None][k]["out_dir"]
+        assert "sparse_pattern" not in runs["binomial"][k]["kwargs"]["data"]["options"] or k[1] == "vkitti2"

@@ -138,6 +138,7 @@ PROFILES: dict[str, dict[str, Any]] = {
             "void": {"height": 48, "width": 64, "sequences": {"train": [6], "test": [5]}},
             "kitti_real_downscale": 2,  # the committed 64x224 real sample read at 32x112
             "vkitti2_source_pattern": "scan",  # as quick, so that the smoke runs take its path
+            "kitti_source_pattern": "mix",  # as quick
         },
         "train": _train(2, 2, 2, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=2, warm_start=2, curve_every=2,
                         augment=_AUGMENT, budget={"share13": 3, "share100": None}),
@@ -174,6 +175,11 @@ PROFILES: dict[str, dict[str, Any]] = {
             # the paper's binomial 5 % (DepthNet's gain over its CoarseNet map on the kitti-like *train* videos: 3.2 %
             # binomial, 7.3 % scan; docs/decisions.md, "The source's sensor pattern")
             "vkitti2_source_pattern": "scan",
+            # Table V's kitti-like source: each frame its LiDAR or a binomial 5 % of its ground truth (a seeded coin),
+            # so that the kitti-pretrained DepthNet has seen the pattern Table V's vkitti-like target has (chosen on the
+            # unreported Scene02 and the kitti-like train videos: docs/decisions.md, "Why the kitti-pretrained
+            # DepthNet is worse than its own input")
+            "kitti_source_pattern": "mix",
         },
         # alpha = gamma = 1e-3: the "adam" inner rule takes the online step (docs/decisions.md, "Inner update rule");
         # lr = beta = 1e-3 (the paper's ratio beta = baseline lr, at the rate that trains in 300 steps).
@@ -215,6 +221,7 @@ PROFILES: dict[str, dict[str, Any]] = {
             "void": {"height": 96, "width": 128, "sequences": {"train": [100] * 4, "test": [60, 60]}},
             "kitti_real_downscale": 1,
             "vkitti2_source_pattern": "scan",  # as quick (docs/decisions.md, "The source's sensor pattern")
+            "kitti_source_pattern": "mix",  # as quick
         },
         "train": _train(2100, 1400, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=2100,
                         curve_every=500, augment=_AUGMENT, budget={"share13": 3045, "share100": None}),

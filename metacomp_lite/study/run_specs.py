@@ -135,6 +135,13 @@ def source_spec(ctx: Context, source: str, train_density: float | None) -> dict[
         opts = {"split": "train"}
     elif source == "kitti":
         opts = {"split": "train"}
+        # Table V's kitti-like source (docs/decisions.md, "Why the kitti-pretrained DepthNet is worse than its own
+        # input"): its LiDAR files as read unless the profile asks for "mix", each frame its LiDAR or a binomial draw
+        # of its ground truth at the vkitti-like target's density, by a seeded coin; named only then (keys kept)
+        pattern = ctx.profile["data"].get("kitti_source_pattern", "binomial")
+        if pattern != "binomial":
+            opts.update(sparse_pattern=pattern, sparse_density=float(ctx.profile["data"].get(
+                "kitti_source_density", TEST_DENSITY)))
     else:
         raise ValueError(f"unknown source {source!r}; expected vkitti2, void or kitti")
     if source != "vkitti2" and train_density is not None:
