@@ -44,7 +44,11 @@ def _adapt_plan(*argv: str) -> dict:
 # ============================================================================= 1. train reads the train split
 def test_train_on_kitti_defaults_to_the_train_split_and_help_says_so(capsys, tmp_path):
     (run,) = _plan("--method", "lf", "--data", f"kitti:{tmp_path}", "--out", str(tmp_path / "r"))
-    assert run["data"] == {"kind": "kitti", "root": str(tmp_path), "options": {"split": "train"}}
+    # the default profile (quick) trains Table V's kitti-like source as the grid does: its LiDAR or a binomial 5 %
+    assert run["data"] == {"kind": "kitti", "root": str(tmp_path),
+                           "options": {"split": "train", "sparse_pattern": "mix", "sparse_density": 0.05}}
+    (run,) = _plan("--method", "lf", "--data", f"kitti:{tmp_path}", "--out", str(tmp_path / "r"), "--profile", "paper")
+    assert run["data"]["options"] == {"split": "train", "crop": [352, 1216]}  # the paper's: the LiDAR alone
     (run,) = _plan("--method", "lf", "--data", f"void:{tmp_path}", "--out", str(tmp_path / "r"))
     assert run["data"]["options"] == {"split": "train"}
     (run,) = _plan("--method", "lf", "--data", f"kitti:{tmp_path}", "--out", str(tmp_path / "r"),
