@@ -154,11 +154,12 @@ def test_one_cell_asked_for_by_two_tables_keeps_the_frames_either_asks_for(tmp_p
 
     calls = []
     real_job = S._eval_job
-    monkeypatch.setattr(S, "_eval_job", lambda cell, *a, **k: calls.append(cell["keep_frames"]) or real_job(cell, *a, **k))
+    monkeypatch.setattr(S, "_eval_job",
+                        lambda cell, *a, **k: calls.append(cell["keep_frames"]) or real_job(cell, *a, **k))
     plain = dict(method="nearest", oa=False, target="kitti")
-    for order in ([{**plain, "keep_frames": (1,)}, plain], [plain, {**plain, "keep_frames": (1, 3)}, plain]):
-        root = tmp_path / str(len(calls))
-        ctx = _kitti_ctx(root)
+    orders = ([{**plain, "keep_frames": (1,)}, plain], [plain, {**plain, "keep_frames": (1, 3)}, plain])
+    for i, order in enumerate(orders):
+        ctx = _kitti_ctx(tmp_path / str(i))
         calls.clear()
         X.evaluate_cells(ctx, order)
         want = tuple(sorted({f for c in order for f in c.get("keep_frames", ())}))
