@@ -180,9 +180,10 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
     extra: dict[str, str] = {}
     from .study.profiles import get_profile  # noqa: PLC0415
 
+    workers = int(get_profile(profile).get("workers", 1))
     if prefetch is None:
-        prefetch = set(grid_notebooks) <= set(names) and int(get_profile(profile).get("workers", 1)) > 1
-    lanes = int(get_profile(profile).get("workers", 1)) if parallel is not False else 1
+        prefetch = set(grid_notebooks) <= set(names) and workers > 1
+    lanes = workers if parallel is not False else 1
     t_all = time.perf_counter()
     n = len(names)
     index = {name: i for i, name in enumerate(names, 1)}
