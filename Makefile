@@ -12,11 +12,12 @@ OUT     ?= results/$(PROFILE)
 # Tests run single-threaded-deterministic; keep BLAS from oversubscribing the 2 cores.
 export PYTHONHASHSEED := 0
 
-.PHONY: setup test test-fast reproduce meta-budget rerun-check notebooks bench lock clean help
+.PHONY: setup test test-fast reproduce meta-budget many-seeds rerun-check notebooks bench lock clean help
 
 help:
 	@echo "make reproduce   - set up .venv, run notebooks 01-09 at PROFILE=$(PROFILE), regenerate paper_figures/"
 	@echo "make meta-budget - after make reproduce: notebook 10 (meta-training's share), then 09 again"
+	@echo "make many-seeds  - after make reproduce: notebook 11 (Table I at N_SEEDS=$(N_SEEDS) seeds), then 09 again"
 	@echo "make rerun-check - PROFILE twice, the default CPU kernels against RERUN_ENV's; which verdicts change"
 	@echo "make test        - set up .venv, run the unit tests and the papermill smoke runs"
 	@echo "make test-fast   - unit tests only (no notebooks)"
@@ -46,6 +47,12 @@ reproduce: setup
 meta-budget: setup
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(OUT) --figures paper_figures \
 		--notebooks 10_meta_budget 09_paper_tables_and_figures
+
+# Table I's question at N_SEEDS trained models (notebook 11): after make reproduce, only the further seeds train
+N_SEEDS ?= 15
+many-seeds: setup
+	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(OUT) --figures paper_figures \
+		--notebooks 11_many_seeds 09_paper_tables_and_figures --parameter N_SEEDS=$(N_SEEDS)
 
 # Another machine's round-off on this one: torch's kernels below the CPU's best. ATen's scalar kernels (oneDNN's
 # convolutions unchanged) cost 1.3x a training step on an AVX2 CPU; adding ONEDNN_MAX_CPU_ISA=SSE41 costs 2.6x (on an

@@ -279,6 +279,22 @@ def cmd_adapt(args: argparse.Namespace) -> int:
 
 # ------------------------------------------------------------------------------------------------ reproduce
 
+def _parameters(items: list[str] | None) -> dict[str, Any]:
+    """``NAME=VALUE`` strings -> {NAME: value}; VALUE a Python literal (``15``, ``"x"``, ``[0, 1]``) or else the string."""
+    import ast  # noqa: PLC0415
+
+    out: dict[str, Any] = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip().isidentifier():
+            raise SystemExit(f"metacomp reproduce: --parameter expects NAME=VALUE, got {item!r}")
+        try:
+            out[name.strip()] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            out[name.strip()] = value
+    return out
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import NotebookFailed, reproduce
 
@@ -286,7 +302,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     try:
         reproduce(profile=args.profile, out_dir=args.out or f"results/{args.profile}", figures_dir=args.figures,
                   device=args.device, notebooks=args.notebooks, roots=roots,
-                  prefetch=False if args.no_prefetch else None, parallel=False if args.serial_notebooks else None)
+                  prefetch=False if args.no_prefetch else None, parallel=False if args.serial_notebooks else None,
+                  parameters=_parameters(args.parameter))
     except NotebookFailed:
         return 1
     return 0
@@ -405,6 +422,8 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--serial-notebooks", action="store_true",
                     help="after the prefetch, run notebooks 02-08 one after another (default: as many at once as the "
                          "profile has workers; they then only read the store; same results)")
+    rp.add_argument("--parameter", action="append", metavar="NAME=VALUE",
+                    help="a value for the notebooks' parameters cell, e.g. N_SEEDS=15 (notebook 11); repeatable")
     rp.add_argument("--vkitti2-root", help="real VKITTI2 root (replaces the vkitti-like world)")
     rp.add_argument("--kitti-root", help="real KITTI root (replaces the kitti-like world)")
     rp.add_argument("--void-root", help="real VOID root (replaces the void-like world)")

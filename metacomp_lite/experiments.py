@@ -13,7 +13,8 @@ What the notebooks show and write is reached from here too, one namespace per ki
 import: ``X.views`` (:mod:`metacomp_lite.reporting.notebook_views`: samples, losses, predictions, saving a notebook's
 outputs), ``X.report`` (:mod:`metacomp_lite.reporting.report_writer`: the paper's tables and claims, their files),
 ``X.curves`` (:mod:`metacomp_lite.study.learning_curves`), ``X.pose`` (:mod:`metacomp_lite.study.pose_check`),
-``X.budget`` (:mod:`metacomp_lite.reporting.meta_budget`) and ``X.figures``
+``X.budget`` (:mod:`metacomp_lite.reporting.meta_budget`), ``X.seeds`` (:mod:`metacomp_lite.reporting.many_seeds`) and
+``X.figures``
 (:mod:`metacomp_lite.reporting.paper_figures`).
 """
 
@@ -24,7 +25,8 @@ from typing import Any
 import pandas as pd
 
 from .method.data import load_sequences
-from .reporting import meta_budget as budget  # noqa: F401 - the notebooks' namespaces (module docstring)
+from .reporting import many_seeds as seeds  # noqa: F401 - the notebooks' namespaces (module docstring)
+from .reporting import meta_budget as budget  # noqa: F401
 from .reporting import notebook_views as views  # noqa: F401
 from .reporting import report_writer as report  # noqa: F401
 from .study import learning_curves as curves  # noqa: F401
@@ -38,7 +40,7 @@ from .study.run_specs import (REAL_KITTI_DRIVES, REAL_KITTI_SAMPLE, REPO_ROOT, V
                               rule_label, run_spec, source_spec, target_spec, train_arguments, variant_methods,
                               variant_overrides, warm_start_step)
 from .study.result_store import (FILL_REFERENCES, REFERENCE_SOURCE, STORE_COLUMNS, frames_of,  # noqa: F401
-                                 load_predictions, profile_name, read_store)
+                                 load_predictions, main_job_store, profile_name, read_store)
 
 
 def curve_sets(ctx: Context, *, max_frames: int | None = None) -> dict[str, tuple[list[Any], str]]:
@@ -200,6 +202,18 @@ def cells_meta_budget(ctx: Context, *, seeds: list[int] | None = None,
     seeds = _seeds(ctx, seeds)
     return ([dict(method="lf", seed=s, **where) for s in seeds]
             + [dict(method=m, seed=s, variant=v, **where) for s in seeds for v in variants for m in ("bml", "dml")])
+
+
+def cells_many_seeds(ctx: Context, *, seeds: list[int]) -> list[dict[str, Any]]:
+    """The many-seeds study (notebook 11): Table I's question at more trained models than the main job has.
+
+    Per seed, the six method rows of Table I with CoarseNet (L_f, BML, DML, each with and without OA) and the
+    noise-floor control (``null``, with and without OA) on the kitti-like val videos, at Table I's setting (source
+    vkitti2 at 5 %). The profile's own seeds are the same cells as Table I's and the supplementary table's (the
+    same keys), so a finished main job's store already holds them."""
+    where = dict(source="vkitti2", train_density=TRAIN_DENSITY, target="kitti")
+    return ([dict(method=m, use_coarse=c, oa=oa, seed=s, **where) for s in seeds for m, c, oa in METHOD_ROWS]
+            + cells_supplementary(ctx, seeds=seeds, variants=["null"]))
 
 
 def cells_main_job(ctx: Context) -> list[dict[str, Any]]:

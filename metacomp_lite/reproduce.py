@@ -37,8 +37,8 @@ NOTEBOOKS = [
     "09_paper_tables_and_figures",
 ]
 #: notebooks outside ``make reproduce`` (their cost is in the README): ``make meta-budget`` runs 10 after the main job,
-#: then 09 again so that the README shows its figure
-EXTRA_NOTEBOOKS = ["10_meta_budget"]
+#: ``make many-seeds`` runs 11, each then 09 again so that the README shows its figure
+EXTRA_NOTEBOOKS = ["10_meta_budget", "11_many_seeds"]
 ALL_NOTEBOOKS = NOTEBOOKS + EXTRA_NOTEBOOKS
 
 
@@ -134,7 +134,8 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
               figures_dir: str | os.PathLike = "paper_figures", device: str = "auto", seed: int | None = None,
               notebooks: list[str] | None = None, roots: dict[str, str | None] | None = None,
               export_dir: str | os.PathLike | None = None, export: bool = True,
-              prefetch: bool | None = None, parallel: bool | None = None) -> dict[str, Any]:
+              prefetch: bool | None = None, parallel: bool | None = None,
+              parameters: dict[str, Any] | None = None) -> dict[str, Any]:
     """All notebooks in order at ``profile``; a progress line per notebook; timings in ``OUT/reproduce.json``.
 
     Args:
@@ -162,6 +163,8 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
             them). None: whenever the prefetch ran and succeeded; False: one after another. Without a prefetch (or
             after a failed one) they always run one after another, because each then trains and evaluates its own
             cells.
+        parameters: further values for the notebooks' ``parameters`` cells (e.g. ``{"N_SEEDS": 15}`` for notebook 11),
+            given to every notebook run (papermill injects a name a notebook does not declare, unused).
     """
     out = Path(out_dir if out_dir is not None else Path("results") / profile).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -169,6 +172,7 @@ def reproduce(*, profile: str = "quick", out_dir: str | os.PathLike | None = Non
     params: dict[str, Any] = {"PROFILE": profile, "DEVICE": device, "FIGURES_DIR": str(Path(figures_dir).resolve())}
     if seed is not None:
         params["SEED"] = seed
+    params.update(parameters or {})
     for key, value in (roots or {}).items():
         if value is not None:
             params[f"{key.upper()}_ROOT"] = str(value)

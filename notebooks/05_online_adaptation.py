@@ -60,11 +60,11 @@ references = cells[cells["label"].isin(X.report.REFERENCE_ROWS)]
 references[["label", "target", "seed", "rmse", "mae", "irmse", "imae"]]
 
 # %%
-t1 = X.report.table_1(X.read_store(ctx), target="kitti")
+t1 = X.report.table_1(X.main_job_store(ctx), target="kitti")
 t1.display
 
 # %%
-t1_real = X.report.table_1(X.read_store(ctx), target="kitti_real")
+t1_real = X.report.table_1(X.main_job_store(ctx), target="kitti_real")
 t1_real.display
 
 # %% [markdown]
@@ -76,7 +76,7 @@ t1_real.display
 # beside the noise-floor control L_f-NULL (L_f continued with a 1e-7 weight jitter: training noise alone).
 
 # %%
-supplementary = X.report.table_supplementary(X.read_store(ctx))
+supplementary = X.report.table_supplementary(X.main_job_store(ctx))
 print(supplementary.summary)
 supplementary.display
 
@@ -115,12 +115,12 @@ t0 = time.perf_counter()
 rule_cells = X.run_rules(ctx)
 s2_seconds = time.perf_counter() - t0
 print(f"S2: {len(rule_cells)} cells in {s2_seconds:.0f} s (evaluations {rule_cells['seconds'].sum():.0f} s)")
-s2 = X.report.table_rules(X.read_store(ctx), "kitti")
+s2 = X.report.table_rules(X.main_job_store(ctx), "kitti")
 print(s2.summary)
 s2.display
 
 # %%
-s2_real = X.report.table_rules(X.read_store(ctx), "kitti_real")
+s2_real = X.report.table_rules(X.main_job_store(ctx), "kitti_real")
 print(s2_real.summary)
 s2_real.display
 

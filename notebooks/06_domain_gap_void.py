@@ -47,7 +47,7 @@ cells = X.run_table_2(ctx, seeds=SEEDS)  # the paper's rows and the reference ro
 cells[["label", "seed", "rmse", "mae", "irmse", "imae", "skipped"]]
 
 # %%
-t2 = X.report.table_2(X.read_store(ctx))
+t2 = X.report.table_2(X.main_job_store(ctx))
 t2.display
 
 # %% [markdown]
@@ -59,7 +59,7 @@ t2.display
 # fills only.
 
 # %%
-t2_linear = (X.report.table_2(X.read_store(ctx), variant="linear") if "linear" in ctx.profile.get("table_2_variants", [])
+t2_linear = (X.report.table_2(X.main_job_store(ctx), variant="linear") if "linear" in ctx.profile.get("table_2_variants", [])
              else None)
 t2_linear.display if t2_linear is not None else "this profile has no linear-output block"
 

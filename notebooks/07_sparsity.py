@@ -46,11 +46,11 @@ cells = X.evaluate_cells(ctx, X.cells_table_3(ctx, seeds=SEEDS) + X.cells_table_
 len(cells)
 
 # %%
-t3 = X.report.table_3(X.read_store(ctx))
+t3 = X.report.table_3(X.main_job_store(ctx))
 t3.display
 
 # %%
-t4 = X.report.table_4(X.read_store(ctx))
+t4 = X.report.table_4(X.main_job_store(ctx))
 t4.display
 
 # %% [markdown]

@@ -51,7 +51,7 @@ cells = X.run_table_5(ctx, seeds=SEEDS)  # the paper's rows and the reference ro
 cells[["label", "condition", "seed", "rmse", "skipped"]]
 
 # %%
-t5 = X.report.table_5(X.read_store(ctx))
+t5 = X.report.table_5(X.main_job_store(ctx))
 t5.display
 
 # %% [markdown]

@@ -45,7 +45,7 @@ SEEDS = ctx.seeds
 print(f"profile {PROFILE}: seeds {SEEDS}, results in {ctx.out}")
 
 # %%
-store = X.read_store(ctx)
+store = X.main_job_store(ctx)
 print(f"{len(store)} evaluations in the store")
 
 # %% [markdown]

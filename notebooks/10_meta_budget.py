@@ -60,7 +60,7 @@ rows[["label", "seed", "rmse", "mae"]].sort_values(["label", "seed"])
 # ## The curve (below 0: lower RMSE than the control; the grey band: the noise floor)
 
 # %%
-frame = X.budget.meta_budget_frame(X.read_store(ctx), SHARES)
+frame = X.budget.meta_budget_frame(X.main_job_store(ctx), SHARES)
 written = X.budget.write_meta_budget(frame, FIGURES_DIR)
 frame[["method", "share", "diff", "lo", "hi", "floor", "verdict"]]
 

@@ -278,3 +278,19 @@ def test_adapt_summary_records_checkpoint_data_mode_rate_commit_and_versions(tin
     section = (REPO / "README.md").read_text().split("## The command line", 1)[1].split("\n## ", 1)[0]
     for column in pd.read_csv(out / "frames.csv").columns:
         assert f"`{column}`" in section, column
+
+
+def test_reproduce_passes_parameters_to_the_notebooks_as_literals(monkeypatch):
+    seen = {}
+
+    def fake_reproduce(**kw):
+        seen.update(kw)
+        return {}
+    monkeypatch.setattr("metacomp_lite.reproduce.reproduce", fake_reproduce)
+    rc = cli.main(["reproduce", "--profile", "smoke", "--notebooks", "11_many_seeds",
+                   "--parameter", "N_SEEDS=4", "--parameter", "FIGURES_NOTE=draft"])
+    assert rc == 0
+    assert seen["parameters"] == {"N_SEEDS": 4, "FIGURES_NOTE": "draft"}  # 4 an int, a non-literal a string
+    assert seen["notebooks"] == ["11_many_seeds"]
+    with pytest.raises(SystemExit, match="NAME=VALUE"):
+        cli.main(["reproduce", "--profile", "smoke", "--parameter", "N_SEEDS"])

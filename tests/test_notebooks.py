@@ -17,6 +17,8 @@ from metacomp_lite.study.run_specs import NOTEBOOK_DIR
 from metacomp_lite.study.profiles import get_profile
 
 PARAMETERS = {"PROFILE": "smoke", "DEVICE": "cpu", "SEED": 0}
+#: further parameters of single notebooks at the smoke run (notebook 11: two seeds, the profile's one and one more)
+EXTRA_PARAMETERS = {"11_many_seeds": {"N_SEEDS": 2}}
 MISSING = "—"  # what the tables print for a cell that is not in the store
 METRICS = ("mae", "rmse", "imae", "irmse")
 
@@ -57,8 +59,8 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
         pytest.skip(f"an earlier notebook failed: {smoke_run['failed']}")
     out: Path = smoke_run["out"]
     try:
-        run_notebook(name, out_dir=out, parameters={**PARAMETERS, "FIGURES_DIR": str(out / "paper_figures")},
-                     timeout=600)
+        run_notebook(name, out_dir=out, parameters={**PARAMETERS, "FIGURES_DIR": str(out / "paper_figures"),
+                                                    **EXTRA_PARAMETERS.get(name, {})}, timeout=600)
     except NotebookFailed:
         smoke_run["failed"] = name
         raise
@@ -99,6 +101,18 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
         assert sorted(curve["share"].unique()) == [0.25, 0.5, 1.0]
         assert set(curve["method"]) == {"BML", "DML"} and _finite(curve["diff"])
         assert (figs / "figure_meta_budget.png").stat().st_size > 0
+    elif name == "11_many_seeds":
+        figs = out / "paper_figures"
+        table = pd.read_csv(figs / "table_many_seeds.csv")
+        # every comparison at both seeds, scored, with the paper's effect beside it; the null row last
+        assert (table["seeds"] == 2).all() and _finite(table["diff"]) and _finite(table["lo"])
+        assert table["comparison"].iloc[-1] == "L_f-NULL+OA - L_f+OA"
+        assert _finite(table["paper_rel"].iloc[:-1])
+        running = pd.read_csv(figs / "figure_many_seeds.csv")
+        assert sorted(running["k"].unique()) == [2]
+        assert (figs / "figure_many_seeds.png").stat().st_size > 0
+        # the study's extra seed is in the store (tests/test_many_seeds.py: the main job's tables leave it out)
+        assert sorted(pd.read_csv(out / "store" / "results.csv")["seed"].unique()) == [0, 1]
     else:
         assert (out / "outputs" / name).is_dir()
 

@@ -24,7 +24,7 @@ from ..method.data import load_sequences
 from .paper_claims import claims_frame  # noqa: F401 - the notebooks' viz.claims_frame
 from .paper_numbers import FIG4_LABELS
 from ..study.run_specs import Context, row_label, target_spec
-from ..study.result_store import ANY, frames_of, load_predictions, read_store, select
+from ..study.result_store import ANY, frames_of, load_predictions, main_job_store, read_store, select
 
 DEPTH_CMAP = "turbo"
 #: The resolution of the figures shown in a notebook (dots per inch; the saved PNGs have 120).
@@ -422,7 +422,7 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
     made["figure_5"] = figure_5_from(curves, video="short", references=refs)
     made["figure_6"] = figure_6_from(curves, video="long", references=refs)
     from . import depthnet_figures as capacity  # noqa: PLC0415 - what DepthNet adds over its CoarseNet map, per target (no OA)
-    gain = capacity.depthnet_gain(read_store(ctx))
+    gain = capacity.depthnet_gain(main_job_store(ctx))
     if gain[["final", "coarse"]].notna().any(axis=None):
         atomic.write_text(out / "figure_depthnet_gain.csv", gain.to_csv(index=False))
         made["figure_depthnet_gain"] = capacity.figure_depthnet_gain(gain)
@@ -433,9 +433,10 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
             paths[name] = str(out / name)
             if show:
                 show_figure(fig)
+    from .many_seeds import FIGURE_NAME as MANY_SEEDS  # noqa: PLC0415
     from .meta_budget import FIGURE_NAME  # noqa: PLC0415
-    # written by notebooks 06-08 and 10 / scripts/depthnet_factors.py, kept if there
-    for kept in ("figure_table_2", "figure_table_3", "figure_table_5", FIGURE_NAME, "figure_capacity"):
+    # written by notebooks 06-08, 10 and 11 / scripts/depthnet_factors.py, kept if there
+    for kept in ("figure_table_2", "figure_table_3", "figure_table_5", FIGURE_NAME, MANY_SEEDS, "figure_capacity"):
         if (out / f"{kept}.png").exists():
             paths[kept] = str(out / kept)
     return paths

@@ -227,7 +227,7 @@ def combine(verdicts: Iterable[str]) -> str:
 
 def compare(a: pd.Series, b: pd.Series, *, name_a: str, name_b: str, unit: str = "video",
             n_boot: int = N_BOOT, interval: str = INTERVAL, floor: float | None = None,
-            floor_rule: str = FLOOR_RULE, floor_text: str = "") -> dict[str, Any]:
+            floor_rule: str = FLOOR_RULE, floor_text: str = "", level: float | None = None) -> dict[str, Any]:
     """Paired comparison "a lower than b": the mean of a - b over the shared units, its interval and verdict.
 
     ``interval``: :func:`paired_interval` (default: over the seeds, the trained models). ``floor``: the noise floor
@@ -235,7 +235,8 @@ def compare(a: pd.Series, b: pd.Series, *, name_a: str, name_b: str, unit: str =
     ``-floor`` / ``+floor``; ``"effect"``: when the interval excludes 0 **and** |a - b| exceeds the floor.
     ``floor_text``: what the floor is made of, for the text (e.g. "null 12.3, rerun 21.0"). Returns ``{"a", "b",
     "diff", "lo", "hi", "rel", "n", "seeds", "how", "floor", "detectable", "rule", "verdict", "text"}``; ``rel`` =
-    diff / mean(b) (a fraction); ``rule`` = which rule decided (``"interval"``, or ``"noise floor"`` when the interval
+    diff / mean(b) (a fraction), or diff / ``level`` when given (e.g. a difference of two drops relative to the
+    control's RMSE); ``rule`` = which rule decided (``"interval"``, or ``"noise floor"`` when the interval
     excluded 0 and the floor made it a tie).
     """
     if floor_rule not in FLOOR_RULES:
@@ -245,6 +246,8 @@ def compare(a: pd.Series, b: pd.Series, *, name_a: str, name_b: str, unit: str =
     iv = paired_interval(d, interval=interval, n_boot=n_boot)
     est, lo, hi = iv["est"], iv["lo"], iv["hi"]
     base = float(b.loc[shared].mean()) if len(shared) else math.nan
+    if level is not None:
+        base = float(level)
     rel = est / base if base and np.isfinite(base) else math.nan
     verdict = verdict_of(lo, hi) if len(d) >= 2 else NA
     rule = "interval"

@@ -23,7 +23,7 @@ import pandas as pd
 from ..method import atomic
 
 __all__ = ["STORE_COLUMNS", "FILL_REFERENCES", "REFERENCE_SOURCE", "ANY", "profile_name", "read_store",
-           "check_store_profile", "write_store", "store_lock", "frames_of", "load_predictions", "save_predictions",
+           "main_job_store", "check_store_profile", "write_store", "store_lock", "frames_of", "load_predictions", "save_predictions",
            "nan_if_none", "normalise_store", "StoreIndex", "index_store", "select"]
 
 STORE_COLUMNS = ["key", "profile", "label", "method", "use_coarse", "oa", "source", "train_density", "target",
@@ -78,6 +78,19 @@ def read_store(ctx_or_path: Any) -> pd.DataFrame:
         prof = df["profile"].astype(object)
         df["profile"] = prof.where(prof.notna() & (prof.astype(str).str.strip() != ""), fill).astype(str)
     return df
+
+
+def main_job_store(ctx: Any, store: pd.DataFrame | None = None) -> pd.DataFrame:
+    """The rows of the main job's tables: ``store`` (default: :func:`read_store` of ``ctx``) without the rows of seeds
+    that the profile does not list (``ctx.seeds``, Table I and the supplementary tables, and ``ctx.grid_seeds``, Tables
+    II-V). Studies outside ``make reproduce`` (notebook 11, many seeds) add Table I's cells at further seeds to the same
+    store; the paper's tables, claims and the meta-budget curve stay those of the profile's seeds."""
+    df = read_store(ctx) if store is None else store
+    if not len(df):
+        return df
+    keep = {int(s) for s in list(ctx.seeds) + list(ctx.grid_seeds)}
+    seeds = pd.to_numeric(df["seed"], errors="coerce")
+    return df[seeds.isin(keep) | seeds.isna()]
 
 
 def check_store_profile(ctx: Any, df: pd.DataFrame) -> None:

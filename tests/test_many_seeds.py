@@ -1,0 +1,128 @@
+"""Notebook 11's study (Table I's question at many seeds) and the main job's store without its extra seeds."""
+
+from __future__ import annotations
+
+import json
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from metacomp_lite.reporting import many_seeds as M
+from metacomp_lite.reporting import paper_numbers as P
+from metacomp_lite.reporting import paper_tables as T
+from metacomp_lite.reporting import statistics as C
+from metacomp_lite.study.result_store import main_job_store
+
+LABELS = {"L_f": ("lf", False, ""), "L_f+OA": ("lf", True, ""), "BML": ("bml", False, ""), "BML+OA": ("bml", True, ""),
+          "DML": ("dml", False, ""), "DML+OA": ("dml", True, ""), "L_f-NULL": ("lf", False, "null"),
+          "L_f-NULL+OA": ("lf", True, "null")}
+VIDEOS = ("v0", "v1", "v2", "v3")
+
+
+def _row(label: str, seed: int, per_video: dict[str, float]) -> dict:
+    method, oa, _ = LABELS[label]
+    rmse = float(np.mean(list(per_video.values())))
+    return {"key": f"{label}-{seed}", "profile": "quick", "label": label, "method": method, "use_coarse": True,
+            "oa": oa, "source": "vkitti2", "train_density": 0.05, "target": "kitti", "test_density": math.nan,
+            "condition": "", "seed": seed, "mae": rmse / 3, "rmse": rmse, "imae": rmse / 600, "irmse": rmse / 300,
+            "n_videos": len(per_video), "n_frames": 80, "skipped": 0,
+            "per_video": json.dumps({v: {"rmse": x, "mae": x / 3, "imae": x / 600, "irmse": x / 300}
+                                     for v, x in per_video.items()}),
+            "frames_csv": "store/frames/x.csv", "run_dir": "runs/x", "seconds": 1.0, "fps": math.nan}
+
+
+def _store(effects: dict[str, float], *, seeds: int, sd_seed: float = 20.0, sd_video: float = 5.0,
+           level: float = 2800.0, seed: int = 0) -> pd.DataFrame:
+    """Every label at ``seeds`` seeds: level + a per-seed model offset (shared by a model's X and X+OA) + the label's
+    effect (mm) + video noise; the null row is L_f's model plus noise far below the seed's."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for s in range(seeds):
+        model = {m: rng.normal(0, sd_seed) for m in ("lf", "bml", "dml")}
+        model["null"] = model["lf"] + rng.normal(0, 0.5)
+        for label, (method, _, variant) in LABELS.items():
+            off = model["null" if variant else method]
+            rows.append(_row(label, s, {v: level + off + effects.get(label, 0.0) + rng.normal(0, sd_video)
+                                        for v in VIDEOS}))
+    return pd.DataFrame(rows)
+
+
+def test_the_difference_and_its_interval_are_the_t_interval_of_the_per_seed_paired_means():
+    store = _store({"DML+OA": -30.0, "L_f+OA": -10.0}, seeds=6)
+    frame = M.many_seeds_frame(store, list(range(6))).set_index("comparison")
+    per_video = {lab: {(r.seed, v): x["rmse"] for r in store[store.label == lab].itertuples()
+                       for v, x in json.loads(r.per_video).items()} for lab in ("DML+OA", "L_f+OA")}
+    d = pd.Series({k: per_video["DML+OA"][k] - per_video["L_f+OA"][k] for k in per_video["DML+OA"]})
+    seed_means = d.groupby(level=0).mean()
+    se = seed_means.std(ddof=1) / math.sqrt(6)
+    half = stats.t.ppf(0.975, 5) * se
+    got = frame.loc["DML+OA - L_f+OA"]
+    assert got["diff"] == pytest.approx(seed_means.mean())
+    assert (got["lo"], got["hi"]) == (pytest.approx(seed_means.mean() - half), pytest.approx(seed_means.mean() + half))
+    assert got["seeds"] == 6
+    # the null row's interval makes the floor of a comparison of two models (no rerun measurement given)
+    null = frame.loc["L_f-NULL+OA - L_f+OA"]
+    assert got["floor"] == pytest.approx(max(abs(null["lo"]), abs(null["hi"])))
+    # within one model (L_f against L_f+OA) the null floor does not apply, and no rerun floor was given
+    assert math.isnan(frame.loc["L_f+OA - L_f", "floor"])
+
+
+def test_the_drops_compare_what_oa_removes_from_each_model():
+    store = _store({"L_f+OA": -10.0, "BML+OA": -40.0}, seeds=5, sd_video=0.1)
+    frame = M.many_seeds_frame(store, list(range(5))).set_index("comparison")
+    # drop L_f - drop BML = 10 - 40 = -30 mm: BML gains more from OA, as claim 2 asks
+    assert frame.loc["drop L_f - drop BML", "diff"] == pytest.approx(-30.0, abs=0.5)
+    assert frame.loc["drop L_f - drop BML", "verdict"] == C.HOLDS
+    paper = P.TABLE_1
+    expect = ((paper["L_f"]["rmse"] - paper["L_f+OA"]["rmse"]) - (paper["BML"]["rmse"] - paper["BML+OA"]["rmse"])) \
+        / paper["L_f+OA"]["rmse"]
+    assert frame.loc["drop L_f - drop BML", "paper_rel"] == pytest.approx(expect)
+
+
+def test_the_paper_effect_is_excluded_only_when_the_widened_interval_misses_it():
+    paper_rel = (P.TABLE_1["DML+OA"]["rmse"] - P.TABLE_1["L_f+OA"]["rmse"]) / P.TABLE_1["L_f+OA"]["rmse"]
+    none = M.many_seeds_frame(_store({}, seeds=12, sd_seed=5.0), list(range(12))).set_index("comparison")
+    assert none.loc["DML+OA - L_f+OA", "paper_rel"] == pytest.approx(paper_rel)
+    assert none.loc["DML+OA - L_f+OA", "paper_excluded"] is True  # no effect, a tight interval: -3.9 % is ruled out
+    same = M.many_seeds_frame(_store({"DML+OA": paper_rel * 2800.0}, seeds=12, sd_seed=5.0),
+                              list(range(12))).set_index("comparison")
+    assert same.loc["DML+OA - L_f+OA", "paper_excluded"] is False  # the paper's effect itself
+    assert same.loc["DML+OA - L_f+OA", "verdict"] == C.HOLDS
+
+
+def test_the_running_frame_repeats_each_comparison_on_the_first_k_seeds():
+    store = _store({"BML+OA": -5.0}, seeds=8)
+    running = M.running_frame(store, list(range(8)))
+    assert sorted(running["k"].unique()) == list(range(2, 9))
+    at5 = running[(running["k"] == 5)].set_index("comparison")
+    direct = M.many_seeds_frame(store, list(range(5))).set_index("comparison")
+    pd.testing.assert_series_equal(at5["diff"], direct["diff"])
+    assert (running.groupby("k")["seeds"].max() == running.groupby("k")["k"].first()).all()
+
+
+def test_seeds_needed_is_the_first_design_whose_detectable_effect_reaches_the_target():
+    store = _store({}, seeds=10, sd_seed=30.0, sd_video=10.0)
+    units = M.unit_rows(store, list(range(10)))
+    out = M.seeds_needed(units, "DML+OA", "L_f+OA", target_rel=0.01, floor=4.0, seeds_now=10)
+    n = out["seeds"]
+    assert n is not None and n > 2
+
+    def detectable(k):
+        return C.detectable_effect(out["var_seed"], out["var_video"], n_seeds=k, n_videos=4) + 4.0 * math.sqrt(10 / k)
+    assert detectable(n) <= out["target"] < detectable(n - 1)
+
+
+def test_the_main_job_store_drops_the_studys_extra_seeds_and_table_one_ignores_them():
+    store = _store({"DML+OA": -30.0}, seeds=6)
+    ctx = SimpleNamespace(seeds=[0, 1, 2], grid_seeds=[0])
+    main = main_job_store(ctx, store)
+    assert sorted(main["seed"].unique()) == [0, 1, 2]
+    only = store[store["seed"] < 3]
+    a = T.table_supplementary(main).numeric
+    b = T.table_supplementary(only).numeric
+    pd.testing.assert_frame_equal(a.reset_index(drop=True), b.reset_index(drop=True))
+    assert not T.table_supplementary(store).numeric.reset_index(drop=True).equals(b.reset_index(drop=True))
