@@ -69,7 +69,8 @@ rows[["label", "seed", "rmse", "mae"]].sort_values(["label", "seed"])
 
 # %%
 frame = X.seeds.many_seeds_frame(X.read_store(ctx), SEEDS, rerun_noise=rerun_noise)
-frame[["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "detectable", "paper_rel", "paper_excluded"]]
+frame[["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable", "paper_rel",
+       "paper_excluded"]]
 
 # %% [markdown]
 # ## How the intervals narrow as trained models are added, and how many the 1 % question needs

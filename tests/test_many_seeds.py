@@ -126,3 +126,16 @@ def test_the_main_job_store_drops_the_studys_extra_seeds_and_table_one_ignores_t
     b = T.table_supplementary(only).numeric
     pd.testing.assert_frame_equal(a.reset_index(drop=True), b.reset_index(drop=True))
     assert not T.table_supplementary(store).numeric.reset_index(drop=True).equals(b.reset_index(drop=True))
+
+
+def test_the_rerun_floor_widens_the_band_and_the_null_floor_verdict_is_kept_beside_it():
+    store = _store({"DML+OA": -12.0}, seeds=10, sd_seed=3.0, sd_video=1.0)
+    seeds = list(range(10))
+    plain = M.many_seeds_frame(store, seeds).set_index("comparison").loc["DML+OA - L_f+OA"]
+    assert plain["verdict"] == C.HOLDS and plain["verdict_null_floor"] == C.HOLDS
+    # a rerun measurement in which two models move by 2 % of their RMSE per seed: floor 1.96 x 2 % x 2800 / sqrt(10)
+    noise = {"table_s1": {"RMSE": {"pair_between:model": 0.02, "pair_same:model": 0.01, "model": 0.015}}}
+    wide = M.many_seeds_frame(store, seeds, rerun_noise=noise).set_index("comparison").loc["DML+OA - L_f+OA"]
+    level = (store[store.label == "DML+OA"]["rmse"].mean() + store[store.label == "L_f+OA"]["rmse"].mean()) / 2
+    assert wide["floor"] == pytest.approx(1.959964 * 0.02 * level / math.sqrt(10), rel=1e-4)
+    assert wide["verdict"] == C.TIE and wide["verdict_null_floor"] == C.HOLDS

@@ -102,7 +102,8 @@ def _rows_of(name: str) -> list[str]:
 def compare_at(units: Mapping[str, pd.Series], *, rerun_noise: Mapping[str, Any] | None = None) -> pd.DataFrame:
     """Every comparison of :data:`COMPARISONS` on ``units`` (:func:`unit_rows`), one row each: ``comparison``, ``a``,
     ``b``, ``diff``, ``lo``, ``hi`` (mm), ``rel`` (a fraction of b's mean; of L_f+OA's for the drops), ``floor`` (mm,
-    NaN: none), ``floor_text``, ``seeds``, ``verdict``, ``detectable`` (mm: the smallest |diff| the design detects,
+    NaN: none), ``floor_text``, ``seeds``, ``verdict``, ``verdict_null_floor`` (the same comparison with the null
+    row's floor alone, as the claims report it beside the rerun floor's), ``detectable`` (mm: the smallest |diff| the design detects,
     the floor included), ``paper_rel`` (the paper's effect, a fraction), ``paper_excluded`` (True when the paper's
     effect, at our level, lies outside [lo - floor, hi + floor]) and ``text``. The null comparison
     (``L_f-NULL+OA - L_f+OA``) comes last, without a floor: it makes the floor."""
@@ -112,6 +113,7 @@ def compare_at(units: Mapping[str, pd.Series], *, rerun_noise: Mapping[str, Any]
     level = float(control.mean()) if len(control) else math.nan
     rel_floor = {"RMSE": nf / level if np.isfinite(nf) and level else math.nan}
     floor = floor_fn(rel_floor, rerun_noise, RERUN_TABLE)
+    null_floor = floor_fn(rel_floor, None, RERUN_TABLE)
     recs = []
     for name, a, b in COMPARISONS:
         ua, ub = units.get(a, pd.Series(dtype=float)), units.get(b, pd.Series(dtype=float))
@@ -122,17 +124,20 @@ def compare_at(units: Mapping[str, pd.Series], *, rerun_noise: Mapping[str, Any]
         cmp = C.compare(ua, ub, name_a=a, name_b=b, floor=fl, floor_text=ftext,
                         level=base if a.startswith("drop ") else None)
         rel = cmp["rel"]
+        fl0 = null_floor(rows[0], rows[-1], "RMSE", {r: units.get(r, pd.Series(dtype=float)) for r in rows}, lv)[0]
+        verdict_null = C.compare(ua, ub, name_a=a, name_b=b, floor=fl0)["verdict"]
         paper = _paper_effect(a, b)
         width = cmp["floor"] or 0.0
         excluded = (bool(paper * base < cmp["lo"] - width or paper * base > cmp["hi"] + width)
                     if np.isfinite(cmp["lo"]) and np.isfinite(base) else None)
         recs.append({"comparison": name, "a": a, "b": b, "diff": cmp["diff"], "lo": cmp["lo"], "hi": cmp["hi"],
                      "rel": rel, "floor": math.nan if cmp["floor"] is None else cmp["floor"], "floor_text": ftext,
-                     "seeds": cmp["seeds"], "verdict": cmp["verdict"], "detectable": cmp["detectable"],
-                     "paper_rel": paper, "paper_excluded": excluded, "text": cmp["text"]})
+                     "seeds": cmp["seeds"], "verdict": cmp["verdict"], "verdict_null_floor": verdict_null,
+                     "detectable": cmp["detectable"], "paper_rel": paper, "paper_excluded": excluded, "text": cmp["text"]})
     recs.append({"comparison": f"{NULL_ROW} - {CONTROL_ROW}", "a": NULL_ROW, "b": CONTROL_ROW, "diff": null["diff"],
                  "lo": null["lo"], "hi": null["hi"], "rel": null["rel"], "floor": math.nan, "floor_text": "",
-                 "seeds": null["seeds"], "verdict": null["verdict"], "detectable": null["detectable"],
+                 "seeds": null["seeds"], "verdict": null["verdict"], "verdict_null_floor": null["verdict"],
+                 "detectable": null["detectable"],
                  "paper_rel": math.nan, "paper_excluded": None,
                  "text": null["text"] + (f" -> null floor {nf:.1f} mm" if np.isfinite(nf) else "")})
     return pd.DataFrame(recs)
@@ -213,7 +218,8 @@ def plot_many_seeds(running: pd.DataFrame) -> Figure:
 
 
 def _markdown(frame: pd.DataFrame, head: str) -> str:
-    cols = ["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "detectable", "paper_rel", "paper_excluded"]
+    cols = ["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable", "paper_rel",
+            "paper_excluded"]
     lines = [head, "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in frame[cols].to_dict("records"):
         cells = []
