@@ -15,7 +15,8 @@ Only the grid is modelled: not the notebooks' own work (imports, learning curves
 both. A model, not a measurement: job times of a run under load are longer than at idle, and the same times feed both
 schedules. Writes ``--out`` (JSON) and prints the two makespans and their ratio.
 
-Run: ``python scripts/schedule_model.py RESULTS/quick --out /tmp/schedule_model.json``.
+Run: ``python scripts/schedule_model.py RESULTS/quick --out /tmp/schedule_model.json``; ``--seeds 0 1`` models the same
+grid with Table I's and S1's seeds 0 and 1 only (the finished run's own jobs, fewer of them).
 """
 
 from __future__ import annotations
@@ -86,8 +87,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--profile", default="quick")
     p.add_argument("--workers", type=int, default=None, help="default: the profile's")
     p.add_argument("--out", default=None, help="JSON file to write")
+    p.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="model the grid with these seeds of Table I and S1 instead of the profile's (e.g. 0 1: what "
+                        "two seeds would cost; every job must be in the finished run)")
     args = p.parse_args(argv)
     ctx = X.context(args.profile, args.results, progress=False)
+    if args.seeds:
+        ctx.seeds = list(args.seeds)
     workers = args.workers or int(ctx.profile.get("workers", 1))
     store = pd.read_csv(ctx.store_path).drop_duplicates("key", keep="last").set_index("key")
 
@@ -127,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     order = S.dispatch_order({k: (kw, deps_all[("train", k)]) for k, (kw, _) in all_train.items()}, all_eval)
     prefetch = simulate(order, deps_all, seconds, workers, fifo=False)
     work = sum(seconds.values())
-    res = {"results": str(Path(args.results).resolve()), "workers": workers, "jobs": len(seconds),
+    res = {"results": str(Path(args.results).resolve()), "workers": workers, "seeds": list(ctx.seeds),
+           "jobs": len(seconds),
            "job_seconds": round(work, 1), "ideal_seconds": round(work / workers, 1),
            "per_notebook_seconds": round(per_notebook, 1), "prefetch_seconds": round(prefetch, 1),
            "ratio_per_notebook_over_prefetch": round(per_notebook / prefetch, 3),
