@@ -97,7 +97,8 @@ def test_the_paper_effect_is_excluded_only_when_the_widened_interval_misses_it()
 def test_the_running_frame_repeats_each_comparison_on_the_first_k_seeds():
     store = _store({"BML+OA": -5.0}, seeds=8)
     running = M.running_frame(store, list(range(8)))
-    assert sorted(running["k"].unique()) == list(range(2, 9))
+    assert sorted(running["k"].unique()) == list(range(3, 9))  # from the main job's 3 seeds on
+    assert sorted(M.running_frame(store, [0, 1])["k"].unique()) == [2]  # never fewer than 2, never more than given
     at5 = running[(running["k"] == 5)].set_index("comparison")
     direct = M.many_seeds_frame(store, list(range(5))).set_index("comparison")
     pd.testing.assert_series_equal(at5["diff"], direct["diff"])

@@ -150,12 +150,13 @@ def many_seeds_frame(store: pd.DataFrame, seeds: list[int], *,
 
 
 def running_frame(store: pd.DataFrame, seeds: list[int], *, rerun_noise: Mapping[str, Any] | None = None,
-                  start: int = 2) -> pd.DataFrame:
-    """:func:`many_seeds_frame` on the first k of ``seeds`` for k = ``start`` ... len(seeds), stacked with a column
-    ``k``: how each comparison's interval and floor narrow as trained models are added."""
+                  start: int = 3) -> pd.DataFrame:
+    """:func:`many_seeds_frame` on the first k of ``seeds`` for k = ``start`` (default 3, the main job's seeds; at least
+    2, at most len(seeds)) ... len(seeds), stacked with a column ``k``: how each comparison's interval and floor narrow
+    as trained models are added."""
     all_units = unit_rows(store, seeds)
     parts = []
-    for k in range(max(2, start), len(seeds) + 1):
+    for k in range(max(2, min(start, len(seeds))), len(seeds) + 1):
         pick = {int(s) for s in seeds[:k]}
         units = {n: (u[u.index.get_level_values("seed").isin(pick)] if len(u) else u) for n, u in all_units.items()}
         parts.append(compare_at(units, rerun_noise=rerun_noise).assign(k=k))
