@@ -65,12 +65,14 @@ rows = X.evaluate_cells(ctx, X.cells_many_seeds(ctx, seeds=SEEDS))
 rows[["label", "seed", "rmse", "mae"]].sort_values(["label", "seed"])
 
 # %% [markdown]
-# ## The comparisons at all seeds (RMSE, mm; `rel` and `paper_rel` in fractions of the control)
+# ## The comparisons at all seeds (RMSE, mm; `rel`, `bound_rel` and `paper_rel` in fractions of the control)
+#
+# `bound_rel`: the largest effect the interval, widened by the floor, admits; larger effects are ruled out.
 
 # %%
 frame = X.seeds.many_seeds_frame(X.read_store(ctx), SEEDS, rerun_noise=rerun_noise)
-frame[["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable", "paper_rel",
-       "paper_excluded"]]
+frame[["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable", "bound_rel",
+       "paper_rel", "paper_excluded"]]
 
 # %% [markdown]
 # ## How the intervals narrow as trained models are added, and how many the 1 % question needs

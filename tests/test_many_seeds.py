@@ -88,6 +88,11 @@ def test_the_paper_effect_is_excluded_only_when_the_widened_interval_misses_it()
     none = M.many_seeds_frame(_store({}, seeds=12, sd_seed=5.0), list(range(12))).set_index("comparison")
     assert none.loc["DML+OA - L_f+OA", "paper_rel"] == pytest.approx(paper_rel)
     assert none.loc["DML+OA - L_f+OA", "paper_excluded"] is True  # no effect, a tight interval: -3.9 % is ruled out
+    row = none.loc["DML+OA - L_f+OA"]
+    fl = row["floor"]
+    level = row["diff"] / row["rel"]
+    assert row["bound_rel"] == pytest.approx(max(abs(row["lo"] - fl), abs(row["hi"] + fl)) / level)
+    assert row["bound_rel"] < abs(paper_rel)  # what is ruled out includes the paper's effect
     same = M.many_seeds_frame(_store({"DML+OA": paper_rel * 2800.0}, seeds=12, sd_seed=5.0),
                               list(range(12))).set_index("comparison")
     assert same.loc["DML+OA - L_f+OA", "paper_excluded"] is False  # the paper's effect itself

@@ -105,7 +105,8 @@ def compare_at(units: Mapping[str, pd.Series], *, rerun_noise: Mapping[str, Any]
     NaN: none), ``floor_text``, ``seeds``, ``verdict``, ``verdict_null_floor`` (the same comparison with the null
     row's floor alone, as the claims report it beside the rerun floor's), ``detectable`` (mm: the smallest |diff| the design detects,
     the floor included), ``paper_rel`` (the paper's effect, a fraction), ``paper_excluded`` (True when the paper's
-    effect, at our level, lies outside [lo - floor, hi + floor]) and ``text``. The null comparison
+    effect, at our level, lies outside [lo - floor, hi + floor]), ``bound_rel`` (the largest |effect| that interval
+    admits, max(|lo - floor|, |hi + floor|), a fraction of the level: effects beyond it are ruled out) and ``text``. The null comparison
     (``L_f-NULL+OA - L_f+OA``) comes last, without a floor: it makes the floor."""
     control = units.get(CONTROL_ROW, pd.Series(dtype=float))
     null = C.compare(units.get(NULL_ROW, pd.Series(dtype=float)), control, name_a=NULL_ROW, name_b=CONTROL_ROW)
@@ -130,15 +131,18 @@ def compare_at(units: Mapping[str, pd.Series], *, rerun_noise: Mapping[str, Any]
         width = cmp["floor"] or 0.0
         excluded = (bool(paper * base < cmp["lo"] - width or paper * base > cmp["hi"] + width)
                     if np.isfinite(cmp["lo"]) and np.isfinite(base) else None)
+        bound = (max(abs(cmp["lo"] - width), abs(cmp["hi"] + width)) / base
+                 if np.isfinite(cmp["lo"]) and base and np.isfinite(base) else math.nan)
         recs.append({"comparison": name, "a": a, "b": b, "diff": cmp["diff"], "lo": cmp["lo"], "hi": cmp["hi"],
                      "rel": rel, "floor": math.nan if cmp["floor"] is None else cmp["floor"], "floor_text": ftext,
                      "seeds": cmp["seeds"], "verdict": cmp["verdict"], "verdict_null_floor": verdict_null,
-                     "detectable": cmp["detectable"], "paper_rel": paper, "paper_excluded": excluded, "text": cmp["text"]})
+                     "detectable": cmp["detectable"], "paper_rel": paper, "paper_excluded": excluded, "bound_rel": bound,
+                     "text": cmp["text"]})
     recs.append({"comparison": f"{NULL_ROW} - {CONTROL_ROW}", "a": NULL_ROW, "b": CONTROL_ROW, "diff": null["diff"],
                  "lo": null["lo"], "hi": null["hi"], "rel": null["rel"], "floor": math.nan, "floor_text": "",
                  "seeds": null["seeds"], "verdict": null["verdict"], "verdict_null_floor": null["verdict"],
                  "detectable": null["detectable"],
-                 "paper_rel": math.nan, "paper_excluded": None,
+                 "paper_rel": math.nan, "paper_excluded": None, "bound_rel": math.nan,
                  "text": null["text"] + (f" -> null floor {nf:.1f} mm" if np.isfinite(nf) else "")})
     return pd.DataFrame(recs)
 
@@ -219,14 +223,14 @@ def plot_many_seeds(running: pd.DataFrame) -> Figure:
 
 
 def _markdown(frame: pd.DataFrame, head: str) -> str:
-    cols = ["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable", "paper_rel",
-            "paper_excluded"]
+    cols = ["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable", "bound_rel",
+            "paper_rel", "paper_excluded"]
     lines = [head, "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in frame[cols].to_dict("records"):
         cells = []
         for c in cols:
             v = r[c]
-            if c in ("rel", "paper_rel"):
+            if c in ("rel", "paper_rel", "bound_rel"):
                 cells.append("" if not np.isfinite(v) else f"{v * 100:+.2f} %")
             elif isinstance(v, float):
                 cells.append("" if not np.isfinite(v) else f"{v:+.1f}" if c in ("diff", "lo", "hi") else f"{v:.1f}")
