@@ -72,7 +72,7 @@ rerun-check: setup
 	env $(RERUN_ENV) $(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-b \
 		--figures results/$(PROFILE)-kernels-b/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
 	env $(RERUN_ENV) $(PY) -m pytest -q -m "not notebooks"
-	$(PY) scripts/rerun_check.py results/$(PROFILE)-kernels-a results/$(PROFILE)-kernels-b --out $(RERUN_OUT) \
+	$(PY) scripts/rerun_check.py results/$(PROFILE)-kernels-a results/$(PROFILE)-kernels-b --profile $(PROFILE) --out $(RERUN_OUT) \
 		--env-b "$(RERUN_ENV)" $(if $(RERUN_HOLDOUT),--holdout $(RERUN_HOLDOUT))
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a --figures paper_figures \
 		--notebooks 09_paper_tables_and_figures

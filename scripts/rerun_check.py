@@ -22,11 +22,19 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 from metacomp_lite.method import atomic
 from metacomp_lite.reporting.rerun_verdicts import (RERUN_NOISE_FILE, compare_runs, read_rerun_noise,
                                                      write_rerun_noise)
-from metacomp_lite.study.result_store import read_store
+from metacomp_lite.study.profiles import get_profile
+from metacomp_lite.study.result_store import main_job_store, read_store
+
+
+def _seeds_of(profile: str) -> SimpleNamespace:
+    """The profile's seeds (Table I / S1, and Tables II-V) in the form :func:`main_job_store` reads."""
+    prof = get_profile(profile)
+    return SimpleNamespace(seeds=list(prof["seeds"]), grid_seeds=list(prof.get("grid", {}).get("seeds", prof["seeds"])))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -34,6 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("a", help="results folder of the first run")
     ap.add_argument("b", help="results folder of the second run")
     ap.add_argument("--out", help="folder for verdicts.csv, cells.csv, summary.json, rerun_noise.json")
+    ap.add_argument("--profile", default="quick",
+                    help="the runs' profile: only its seeds are compared (a store may also hold notebook 11's seeds)")
     ap.add_argument("--env-b", default="", help="the second run's kernel setting, recorded in rerun_noise.json")
     ap.add_argument("--holdout", help="a rerun_noise.json measured by another pair of runs: decide the verdicts a "
                                       "third time with that floor (does a floor carry over to runs it did not see?)")
@@ -50,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         if not path.exists():
             print(f"error: {path}: no result store (expected a results folder of `make reproduce`)", file=sys.stderr)
             return 2
-        stores.append(read_store(path))
+        stores.append(main_job_store(_seeds_of(args.profile), read_store(path)))
     res = compare_runs(*stores, holdout_noise=holdout)
     s = res["summary"]
     print(f"null floor alone: {s['changed']} of {s['compared']} verdicts compared changed"
