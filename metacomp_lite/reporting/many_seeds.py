@@ -230,8 +230,10 @@ def _markdown(frame: pd.DataFrame, head: str) -> str:
         cells = []
         for c in cols:
             v = r[c]
-            if c in ("rel", "paper_rel", "bound_rel"):
+            if c in ("rel", "paper_rel"):
                 cells.append("" if not np.isfinite(v) else f"{v * 100:+.2f} %")
+            elif c == "bound_rel":  # a magnitude: effects beyond it, either way, are ruled out
+                cells.append("" if not np.isfinite(v) else f"{v * 100:.2f} %")
             elif isinstance(v, float):
                 cells.append("" if not np.isfinite(v) else f"{v:+.1f}" if c in ("diff", "lo", "hi") else f"{v:.1f}")
             else:
