@@ -280,7 +280,8 @@ def cmd_adapt(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------------------------ reproduce
 
 def _parameters(items: list[str] | None) -> dict[str, Any]:
-    """``NAME=VALUE`` strings -> {NAME: value}; VALUE a Python literal (``15``, ``"x"``, ``[0, 1]``) or else the string."""
+    """``NAME=VALUE`` strings -> {NAME: value}; VALUE a Python literal (``15``, ``"x"``, ``[0, 1]``), else the
+    string itself."""
     import ast  # noqa: PLC0415
 
     out: dict[str, Any] = {}

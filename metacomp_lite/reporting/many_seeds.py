@@ -16,8 +16,8 @@ online adaptation on the kitti-like val videos) at seeds 0 ... n-1 and compares 
 
 Beside each comparison stands **the paper's effect** (its Table I, relative to its control row) and whether our
 interval, widened by the floor, **excludes** it: a meta-learning gain of the paper's size that our models do not show
-is a finding, whatever the verdict on 0. The running frame repeats every comparison on the first k seeds (k = 2 ...
-n): how the interval narrows as models are added. Files: ``table_many_seeds.{csv,md}`` and
+is a finding, whatever the verdict on 0. The running frame repeats every comparison on the first k seeds (k = 3, the
+main job's, ... n): how the interval narrows as models are added. Files: ``table_many_seeds.{csv,md}`` and
 ``figure_many_seeds.{csv,png,pdf}``.
 """
 
@@ -100,14 +100,18 @@ def _rows_of(name: str) -> list[str]:
 
 
 def compare_at(units: Mapping[str, pd.Series], *, rerun_noise: Mapping[str, Any] | None = None) -> pd.DataFrame:
-    """Every comparison of :data:`COMPARISONS` on ``units`` (:func:`unit_rows`), one row each: ``comparison``, ``a``,
-    ``b``, ``diff``, ``lo``, ``hi`` (mm), ``rel`` (a fraction of b's mean; of L_f+OA's for the drops), ``floor`` (mm,
-    NaN: none), ``floor_text``, ``seeds``, ``verdict``, ``verdict_null_floor`` (the same comparison with the null
-    row's floor alone, as the claims report it beside the rerun floor's), ``detectable`` (mm: the smallest |diff| the design detects,
-    the floor included), ``paper_rel`` (the paper's effect, a fraction), ``paper_excluded`` (True when the paper's
-    effect, at our level, lies outside [lo - floor, hi + floor]), ``bound_rel`` (the largest |effect| that interval
-    admits, max(|lo - floor|, |hi + floor|), a fraction of the level: effects beyond it are ruled out) and ``text``. The null comparison
-    (``L_f-NULL+OA - L_f+OA``) comes last, without a floor: it makes the floor."""
+    """Every comparison of :data:`COMPARISONS` on ``units`` (:func:`unit_rows`), one row each:
+
+    - ``comparison``, ``a``, ``b``; ``diff``, ``lo``, ``hi`` (mm); ``rel`` (a fraction of b's mean; of L_f+OA's for
+      the drops); ``seeds``;
+    - ``floor`` (mm, NaN: none) and ``floor_text``; ``verdict`` (band rule with that floor) and ``verdict_null_floor``
+      (the null row's floor alone, as the claims report it beside the rerun floor's); ``detectable`` (mm: the
+      smallest |diff| the design detects, the floor included);
+    - ``paper_rel`` (the paper's effect, a fraction); ``paper_excluded`` (True when the paper's effect, at our level,
+      lies outside [lo - floor, hi + floor]); ``bound_rel`` (the largest |effect| that widened interval admits, a
+      fraction of the level: effects beyond it are ruled out); ``text``.
+
+    The null comparison (``L_f-NULL+OA - L_f+OA``) comes last, without a floor: it makes the floor."""
     control = units.get(CONTROL_ROW, pd.Series(dtype=float))
     null = C.compare(units.get(NULL_ROW, pd.Series(dtype=float)), control, name_a=NULL_ROW, name_b=CONTROL_ROW)
     nf = max(abs(null["lo"]), abs(null["hi"])) if np.isfinite(null["lo"]) and np.isfinite(null["hi"]) else math.nan
@@ -120,12 +124,13 @@ def compare_at(units: Mapping[str, pd.Series], *, rerun_noise: Mapping[str, Any]
         ua, ub = units.get(a, pd.Series(dtype=float)), units.get(b, pd.Series(dtype=float))
         rows = _rows_of(a) + _rows_of(b)  # the rerun floor's pairs: (a's rows), (b's rows), or (a, b)
         lv = control if a.startswith("drop ") else ub
-        fl, ftext = floor(rows[0], rows[-1], "RMSE", {r: units.get(r, pd.Series(dtype=float)) for r in rows}, lv)
+        ru = {r: units.get(r, pd.Series(dtype=float)) for r in rows}
+        fl, ftext = floor(rows[0], rows[-1], "RMSE", ru, lv)
         base = float(lv.mean()) if len(lv) else math.nan
         cmp = C.compare(ua, ub, name_a=a, name_b=b, floor=fl, floor_text=ftext,
                         level=base if a.startswith("drop ") else None)
         rel = cmp["rel"]
-        fl0 = null_floor(rows[0], rows[-1], "RMSE", {r: units.get(r, pd.Series(dtype=float)) for r in rows}, lv)[0]
+        fl0 = null_floor(rows[0], rows[-1], "RMSE", ru, lv)[0]
         verdict_null = C.compare(ua, ub, name_a=a, name_b=b, floor=fl0)["verdict"]
         paper = _paper_effect(a, b)
         width = cmp["floor"] or 0.0
@@ -136,13 +141,12 @@ def compare_at(units: Mapping[str, pd.Series], *, rerun_noise: Mapping[str, Any]
         recs.append({"comparison": name, "a": a, "b": b, "diff": cmp["diff"], "lo": cmp["lo"], "hi": cmp["hi"],
                      "rel": rel, "floor": math.nan if cmp["floor"] is None else cmp["floor"], "floor_text": ftext,
                      "seeds": cmp["seeds"], "verdict": cmp["verdict"], "verdict_null_floor": verdict_null,
-                     "detectable": cmp["detectable"], "paper_rel": paper, "paper_excluded": excluded, "bound_rel": bound,
-                     "text": cmp["text"]})
+                     "detectable": cmp["detectable"], "paper_rel": paper, "paper_excluded": excluded,
+                     "bound_rel": bound, "text": cmp["text"]})
     recs.append({"comparison": f"{NULL_ROW} - {CONTROL_ROW}", "a": NULL_ROW, "b": CONTROL_ROW, "diff": null["diff"],
                  "lo": null["lo"], "hi": null["hi"], "rel": null["rel"], "floor": math.nan, "floor_text": "",
                  "seeds": null["seeds"], "verdict": null["verdict"], "verdict_null_floor": null["verdict"],
-                 "detectable": null["detectable"],
-                 "paper_rel": math.nan, "paper_excluded": None, "bound_rel": math.nan,
+                 "detectable": null["detectable"], "paper_rel": math.nan, "paper_excluded": None, "bound_rel": math.nan,
                  "text": null["text"] + (f" -> null floor {nf:.1f} mm" if np.isfinite(nf) else "")})
     return pd.DataFrame(recs)
 
@@ -223,8 +227,8 @@ def plot_many_seeds(running: pd.DataFrame) -> Figure:
 
 
 def _markdown(frame: pd.DataFrame, head: str) -> str:
-    cols = ["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable", "bound_rel",
-            "paper_rel", "paper_excluded"]
+    cols = ["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable",
+            "bound_rel", "paper_rel", "paper_excluded"]
     lines = [head, "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in frame[cols].to_dict("records"):
         cells = []

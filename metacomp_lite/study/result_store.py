@@ -23,8 +23,8 @@ import pandas as pd
 from ..method import atomic
 
 __all__ = ["STORE_COLUMNS", "FILL_REFERENCES", "REFERENCE_SOURCE", "ANY", "profile_name", "read_store",
-           "main_job_store", "check_store_profile", "write_store", "store_lock", "frames_of", "load_predictions", "save_predictions",
-           "nan_if_none", "normalise_store", "StoreIndex", "index_store", "select"]
+           "main_job_store", "check_store_profile", "write_store", "store_lock", "frames_of", "load_predictions",
+           "save_predictions", "nan_if_none", "normalise_store", "StoreIndex", "index_store", "select"]
 
 STORE_COLUMNS = ["key", "profile", "label", "method", "use_coarse", "oa", "source", "train_density", "target",
                  "test_density", "condition", "seed", "mae", "rmse", "imae", "irmse", "n_videos", "n_frames",
