@@ -192,7 +192,8 @@ def run_arguments(ctx: specs.Context, name: str, out: Path) -> dict[str, Any]:
         data["root"] = str(out / ov["root"])
         if ov["root"] == "data_big/vkitti2":
             _big_world(out)
-    kw = specs.train_arguments(prof, method="lf", data=data, out_dir=out / "runs" / f"{name}-{_key(ov)}",
+    suffix = f"-s{SEED}" if SEED else ""  # seed 0: the folders of the runs measured before the option existed
+    kw = specs.train_arguments(prof, method="lf", data=data, out_dir=out / "runs" / f"{name}-{_key(ov)}{suffix}",
                                seed=SEED, device="cpu")
     kw["keep_steps"] = tuple(range(50, kw["steps"] + 1, 50))
     if ov.get("loss"):
@@ -339,7 +340,12 @@ def main() -> None:
     ap.add_argument("--source-frames", action="store_true",
                     help="also score the --only runs (vkitti-like source) in-sample on 6 of their own source videos "
                          "(Scene02 and Scene06 under clone, fog, sunset; the scanned input), into source_frames.csv")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="the runs' seed (initialisation, data order, augmentation); rows are named NAME@sSEED when "
+                         "it is not 0 (a seed's spread of a factor's gain)")
     args = ap.parse_args()
+    global SEED
+    SEED = args.seed
     if args.list:
         for name, (factor, value, ov) in FACTORS.items():
             print(f"{name:22s} {factor:20s} {value:30s} {json.dumps(ov)}")
@@ -368,7 +374,8 @@ def main() -> None:
         factor, value, ov = FACTORS[name]
         kw = run_arguments(ctx, name, out)
         run = Path(kw["out_dir"])
-        if name not in done or not (run / "final.json").exists():
+        row = f"{name}@s{SEED}" if SEED else name
+        if row not in done or not (run / "final.json").exists():
             log.info("train %s (%s = %s): %s", name, factor, value, json.dumps(ov))
             resumed = (run / "losses.csv").exists()
             t0 = time.process_time()
@@ -380,14 +387,14 @@ def main() -> None:
             log.info("  trained in %.1f CPU s, %.1f s wall", cpu, wall)
             cfg = json.loads((run / "config.json").read_text())["model_config"]
             res = score(run / "model.safetensors", cfg, seqs, args.max_frames)
-            done[name] = {"name": name, "factor": factor, "value": value, "steps": kw["steps"],
-                          "train_cpu_s": round(cpu, 1), "train_wall_s": round(wall, 1),
-                          "s_per_step": round(cpu / kw["steps"], 3),
-                          **{k: round(v, 1) for k, v in res.items()},
-                          "rmse_nearest": round(near["rmse"], 1), "mae_nearest": round(near["mae"], 1),
-                          "gain_vs_coarse_pct": round(100 * (1 - res["rmse_final"] / res["rmse_coarse"]), 2),
-                          "overrides": json.dumps(ov, sort_keys=True)}
-            log.info("  %s", {k: done[name][k] for k in COLUMNS[3:13]})
+            done[row] = {"name": row, "factor": factor, "value": value, "steps": kw["steps"],
+                         "train_cpu_s": round(cpu, 1), "train_wall_s": round(wall, 1),
+                         "s_per_step": round(cpu / kw["steps"], 3),
+                         **{k: round(v, 1) for k, v in res.items()},
+                         "rmse_nearest": round(near["rmse"], 1), "mae_nearest": round(near["mae"], 1),
+                         "gain_vs_coarse_pct": round(100 * (1 - res["rmse_final"] / res["rmse_coarse"]), 2),
+                         "overrides": json.dumps(ov, sort_keys=True)}
+            log.info("  %s", {k: done[row][k] for k in COLUMNS[3:13]})
             _write_csv(table_path, list(done.values()), COLUMNS)  # rewritten after every run: resumable
     if args.source_frames:
         _score_source_frames(ctx, out, args.only or [])

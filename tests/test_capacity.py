@@ -66,3 +66,21 @@ def test_capacity_figure_writes_png_pdf_and_the_curve_with_its_provenance(tmp_pa
     assert text.startswith("# ") and "depthnet_factors.py" in text.splitlines()[0]
     back = pd.read_csv(tmp_path / "figs" / "figure_capacity.csv", comment="#")
     pd.testing.assert_frame_equal(back, curves)
+
+
+def test_the_factor_scripts_seed_option_keeps_seed_zeros_folders_and_names_the_others(tmp_path, monkeypatch):
+    import importlib.util
+
+    from metacomp_lite import experiments as X
+
+    spec = importlib.util.spec_from_file_location("depthnet_factors", X.REPO_ROOT / "scripts" / "depthnet_factors.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ctx = X.context("quick", tmp_path, device="cpu", progress=False)
+    base = mod.run_arguments(ctx, "scan", tmp_path)
+    assert base["seed"] == 0 and not str(base["out_dir"]).endswith("-s0")  # the folders measured before the option
+    monkeypatch.setattr(mod, "SEED", 2)
+    other = mod.run_arguments(ctx, "scan", tmp_path)
+    assert other["seed"] == 2 and str(other["out_dir"]) == str(base["out_dir"]) + "-s2"
+    assert {k: v for k, v in other.items() if k not in ("seed", "out_dir")} == \
+        {k: v for k, v in base.items() if k not in ("seed", "out_dir")}  # nothing else changes with the seed
