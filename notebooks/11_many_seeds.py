@@ -70,7 +70,8 @@ rows[["label", "seed", "rmse", "mae"]].sort_values(["label", "seed"])
 # `bound_rel`: the largest effect the interval, widened by the floor, admits; larger effects are ruled out.
 
 # %%
-frame = X.seeds.many_seeds_frame(X.read_store(ctx), SEEDS, rerun_noise=rerun_noise)
+store = X.read_store(ctx)
+frame = X.seeds.many_seeds_frame(store, SEEDS, rerun_noise=rerun_noise)
 frame[["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_null_floor", "detectable", "bound_rel",
        "paper_rel", "paper_excluded"]]
 
@@ -78,18 +79,12 @@ frame[["comparison", "diff", "lo", "hi", "rel", "floor", "verdict", "verdict_nul
 # ## How the intervals narrow as trained models are added, and how many the 1 % question needs
 
 # %%
-running = X.seeds.running_frame(X.read_store(ctx), SEEDS, rerun_noise=rerun_noise)
-units = X.seeds.unit_rows(X.read_store(ctx), SEEDS)
-needed = {name: X.seeds.seeds_needed(units, a, b, floor=float(frame.set_index("comparison").loc[name, "floor"]),
-                                     seeds_now=len(SEEDS))
-          for name, a, b in X.seeds.COMPARISONS[:2]}
+running = X.seeds.running_frame(store, SEEDS, rerun_noise=rerun_noise)
+needed = X.seeds.design_needs(store, SEEDS, frame)
 needed
 
 # %%
-head = (f"Table I's question at {len(SEEDS)} seeds (profile {PROFILE}, RMSE in mm on the kitti-like val videos; "
-        f"interval: t over the seeds; floor: the larger of the null row's and the rerun floor"
-        f"{' (held out, rerun_noise.json)' if rerun_noise else ''}; band rule). Seeds for a 1 % resolution: "
-        + ", ".join(f"{k}: {v['seeds']}" for k, v in needed.items()))
+head = X.seeds.table_head(PROFILE, SEEDS, needed, held_out=bool(rerun_noise))
 written = X.seeds.write_many_seeds(frame, running, FIGURES_DIR, head=head)
 X.views.save_outputs(ctx, "11_many_seeds", figures={"many_seeds": written["fig"]},
                      tables={"many_seeds": frame, "many_seeds_running": running},

@@ -22,19 +22,12 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from types import SimpleNamespace
 
 from metacomp_lite.method import atomic
 from metacomp_lite.reporting.rerun_verdicts import (RERUN_NOISE_FILE, compare_runs, read_rerun_noise,
                                                      write_rerun_noise)
-from metacomp_lite.study.profiles import get_profile
 from metacomp_lite.study.result_store import main_job_store, read_store
-
-
-def _seeds_of(profile: str) -> SimpleNamespace:
-    """The profile's seeds (Table I / S1, and Tables II-V) in the form :func:`main_job_store` reads."""
-    prof = get_profile(profile)
-    return SimpleNamespace(seeds=list(prof["seeds"]), grid_seeds=list(prof.get("grid", {}).get("seeds", prof["seeds"])))
+from metacomp_lite.study.run_specs import context
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -60,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         if not path.exists():
             print(f"error: {path}: no result store (expected a results folder of `make reproduce`)", file=sys.stderr)
             return 2
-        stores.append(main_job_store(_seeds_of(args.profile), read_store(path)))
+        stores.append(main_job_store(context(args.profile, folder, progress=False), read_store(path)))
     res = compare_runs(*stores, holdout_noise=holdout)
     s = res["summary"]
     print(f"null floor alone: {s['changed']} of {s['compared']} verdicts compared changed"

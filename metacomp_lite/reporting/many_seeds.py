@@ -41,7 +41,8 @@ from .paper_claims import floor_fn
 from .paper_tables import CONTROL_ROW, NULL_ROW
 
 __all__ = ["COMPARISONS", "FIGURE_NAME", "TABLE_NAME", "RERUN_TABLE", "unit_rows", "compare_at", "many_seeds_frame",
-           "running_frame", "seeds_needed", "plot_many_seeds", "write_many_seeds"]
+           "running_frame", "seeds_needed", "design_needs", "table_head", "plot_many_seeds",
+           "write_many_seeds"]
 
 FIGURE_NAME = "figure_many_seeds"
 TABLE_NAME = "table_many_seeds"
@@ -194,6 +195,26 @@ def seeds_needed(units: Mapping[str, pd.Series], a: str, b: str, *, target_rel: 
             out["seeds"] = n
             break
     return out
+
+
+def design_needs(store: pd.DataFrame, seeds: list[int], frame: pd.DataFrame, *,
+                 comparisons: tuple[str, ...] = FIGURE_COMPARISONS) -> dict[str, dict[str, Any]]:
+    """{comparison: :func:`seeds_needed`} for ``comparisons``, from the study's rows at ``seeds`` and the floors of
+    ``frame`` (:func:`many_seeds_frame` at the same seeds)."""
+    units = unit_rows(store, seeds)
+    pairs = {name: (a, b) for name, a, b in COMPARISONS}
+    floors = frame.set_index("comparison")["floor"]
+    return {name: seeds_needed(units, *pairs[name], floor=float(floors.loc[name]), seeds_now=len(seeds))
+            for name in comparisons}
+
+
+def table_head(profile: str, seeds: list[int], needed: Mapping[str, Mapping[str, Any]], *, held_out: bool) -> str:
+    """The line above ``table_many_seeds.md``: the design, the rule and the seeds a 1 % resolution needs
+    (:func:`design_needs`); ``held_out``: the rerun floor came from ``rerun_noise.json``."""
+    return (f"Table I's question at {len(seeds)} seeds (profile {profile}, RMSE in mm on the kitti-like val videos; "
+            f"interval: t over the seeds; floor: the larger of the null row's and the rerun floor"
+            f"{' (held out, rerun_noise.json)' if held_out else ''}; band rule). Seeds for a 1 % resolution: "
+            + ", ".join(f"{k}: {v['seeds']}" for k, v in needed.items()))
 
 
 def plot_many_seeds(running: pd.DataFrame) -> Figure:
