@@ -33,6 +33,9 @@ _AUGMENT = {"jitter": 0.1, "flip": 0.5}
 # "Competent pre-trained models"); the paper profile keeps Ma's linear output.
 _MODEL_CPU = {"layers": 18, "width": 0.125, "pose_layers": 18, "pose_width": 0.125, "norm": "group",
               "output": "residual"}
+#: what the quick and full profiles change in ``_MODEL_CPU`` (the smoke profile keeps width 1/8 and the paper's
+#: pose scale 0.01, for speed and so that its tests stay as they are)
+_MODEL_CPU_WIDER = {"width": 0.25, "pose_scale": 0.1}
 _MODEL_PAPER = {"layers": 34, "width": 1.0, "pose_layers": 18, "pose_width": 1.0, "norm": "group"}
 
 
@@ -156,7 +159,10 @@ PROFILES: dict[str, dict[str, Any]] = {
         "seeds": [0, 1, 2],
         "workers": 2,  # two single-threaded runs side by side use the 2 cores best (small convolutions)
         "threads": 1,
-        "model": dict(_MODEL_CPU),
+        # DepthNet at width 1/4 and PoseNet's output scale 0.1: the one recipe change that lifts DepthNet's gain over
+        # its CoarseNet map at three seeds on the kitti-like *train* videos (4.6 -> 9.0 %, mean of seeds 0-2), at
+        # 1.5x the step cost (docs/decisions.md, "The factor study's seed" and "The quick recipe of 2026-12-21")
+        "model": {**_MODEL_CPU, **_MODEL_CPU_WIDER},
         "data": {
             # geometry "kitti": VKITTI is a virtual clone of KITTI's scenes, so the source shares the target's layout
             # and camera and differs in appearance (docs/decisions.md, "Competent pre-trained models")
@@ -213,7 +219,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "seeds": [0, 1, 2],
         "workers": 2,
         "threads": 1,
-        "model": {**_MODEL_CPU, "width": 0.25, "pose_width": 0.25},
+        "model": {**_MODEL_CPU, **_MODEL_CPU_WIDER, "pose_width": 0.25},
         "data": {
             "vkitti2": {"height": 64, "width": 224, "scenes": 15, "frames": 80, "conditions": list(CONDITIONS),
                         "geometry": "kitti"},
