@@ -16,7 +16,9 @@ both. A model, not a measurement: job times of a run under load are longer than 
 schedules. Writes ``--out`` (JSON) and prints the two makespans and their ratio.
 
 Run: ``python scripts/schedule_model.py RESULTS/quick --out /tmp/schedule_model.json``; ``--seeds 0 1`` models the same
-grid with Table I's and S1's seeds 0 and 1 only (the finished run's own jobs, fewer of them).
+grid with Table I's and S1's seeds 0 and 1 only (the finished run's own jobs, fewer of them); ``--set KEY=VALUE``
+(a dotted profile key and a JSON value, e.g. ``--set 'grid.train_densities=[0.05]'``) models the grid of a profile
+that asks for fewer jobs (every job it keeps must be in the finished run).
 """
 
 from __future__ import annotations
@@ -32,6 +34,22 @@ import pandas as pd
 
 from metacomp_lite import experiments as X
 from metacomp_lite.study import scheduler as S
+from metacomp_lite.study.profiles import resolve
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["a.b=[1, 2]", ...]`` -> ``{"a.b": [1, 2]}``: a dotted profile key and its value as JSON (a bare word that
+    is not JSON stays a string)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
 
 
 def _batches(ctx: X.Context) -> list[list[dict[str, Any]]]:
@@ -90,8 +108,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=None,
                    help="model the grid with these seeds of Table I and S1 instead of the profile's (e.g. 0 1: what "
                         "two seeds would cost; every job must be in the finished run)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a dotted profile override with a JSON value (repeatable), e.g. 'grid.train_densities=[0.05]'")
     args = p.parse_args(argv)
-    ctx = X.context(args.profile, args.results, progress=False)
+    ctx = X.context(resolve(args.profile, **parse_overrides(args.set)), args.results, progress=False)
     if args.seeds:
         ctx.seeds = list(args.seeds)
     workers = args.workers or int(ctx.profile.get("workers", 1))
@@ -134,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
     prefetch = simulate(order, deps_all, seconds, workers, fifo=False)
     work = sum(seconds.values())
     res = {"results": str(Path(args.results).resolve()), "workers": workers, "seeds": list(ctx.seeds),
+           "overrides": parse_overrides(args.set),
            "jobs": len(seconds),
            "job_seconds": round(work, 1), "ideal_seconds": round(work / workers, 1),
            "per_notebook_seconds": round(per_notebook, 1), "prefetch_seconds": round(prefetch, 1),

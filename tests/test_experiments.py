@@ -230,6 +230,26 @@ def test_the_schedule_model_on_jobs_whose_makespans_are_known():
     assert mod.simulate([("train", "lf"), ("train", "bml")] + cells_first[:4], deps, seconds, 2, fifo=False) == 20.0
 
 
+def test_the_schedule_model_reads_profile_overrides_as_json():
+    """``--set KEY=VALUE``: the value is JSON (a list stays a list, a number a number), a bare word a string, and an
+    item without '=' is refused by name; the overrides reach the profile the grid is built from."""
+    import importlib.util  # noqa: PLC0415
+
+    from metacomp_lite.study.profiles import resolve  # noqa: PLC0415
+
+    spec = importlib.util.spec_from_file_location("schedule_model", X.REPO_ROOT / "scripts" / "schedule_model.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    got = mod.parse_overrides(["grid.train_densities=[0.05]", "online.lr=0.01", "model.output=linear"])
+    assert got == {"grid.train_densities": [0.05], "online.lr": 0.01, "model.output": "linear"}
+    prof = resolve("quick", **got)
+    assert prof["grid"]["train_densities"] == [0.05] and prof["online"]["lr"] == 0.01
+    ctx = X.context(prof, "/nonexistent", progress=False)
+    assert len(X.cells_table_3(ctx)) < len(X.cells_table_3(X.context("quick", "/nonexistent", progress=False)))
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        mod.parse_overrides(["grid.train_densities"])
+
+
 def test_reproduce_prefetches_once_before_notebook_02_and_goes_on_when_it_fails(tmp_path, monkeypatch):
     """With every notebook and a profile of several workers, reproduce runs the prefetch once, after notebook 01 and
     before 02; with one worker or a subset of 02-08 it does not; a failed prefetch is recorded and the notebooks run."""
