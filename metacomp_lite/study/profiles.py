@@ -161,7 +161,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "threads": 1,
         # DepthNet at width 1/4 and PoseNet's output scale 0.1: the one recipe change that lifts DepthNet's gain over
         # its CoarseNet map at three seeds on the kitti-like *train* videos (4.6 -> 9.0 %, mean of seeds 0-2), at
-        # 1.5x the step cost (docs/decisions.md, "The factor study's seed" and "The quick recipe of 2026-12-21")
+        # 1.5x a step's cost (1.7x a run, two side by side; docs/decisions.md, "The factor study's seed" and
+        # "The quick recipe of 2026-12-21")
         "model": {**_MODEL_CPU, **_MODEL_CPU_WIDER},
         "data": {
             # geometry "kitti": VKITTI is a virtual clone of KITTI's scenes, so the source shares the target's layout
