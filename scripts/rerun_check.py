@@ -11,7 +11,11 @@ how far other kernels move a difference of two rows, and one trained model, per 
 notebook 09 reads from ``paper_figures/rerun_check/``, and with the same measurement's rows alone (a comparison's rows
 taken as moving independently, the floor before the paired one).
 With ``--holdout FILE`` once more, with a floor another pair of runs measured (an out-of-sample test of the
-floor). ``make rerun-check`` makes the two folders: the quick profile under the machine's default
+floor). A run's argument may also be its store file itself (``results.csv``, or a copy of it such as
+``paper_figures/rerun_check/<run>/results.csv.gz``): a committed store stands in for a run that another machine made.
+With ``--figures``, the arguments are two rendered paper_figures folders (``compare_figures``: the verdicts as
+rendered and before the called ties, and the cells of every table; no rerun floor, which needs both stores): what is
+left to compare when one run's store is gone. ``make rerun-check`` makes the two folders: the quick profile under the machine's default
 kernels and under ``ATEN_CPU_CAPABILITY=default`` (ATen's scalar kernels: another machine's round-off), and runs
 the fast test suite under the second setting too.
 """
@@ -24,8 +28,8 @@ import sys
 from pathlib import Path
 
 from metacomp_lite.method import atomic
-from metacomp_lite.reporting.rerun_verdicts import (RERUN_NOISE_FILE, compare_runs, read_rerun_noise,
-                                                     write_rerun_noise)
+from metacomp_lite.reporting.rerun_verdicts import (RERUN_NOISE_FILE, compare_figures, compare_runs,
+                                                     read_rerun_noise, write_rerun_noise)
 from metacomp_lite.study.result_store import main_job_store, read_store
 from metacomp_lite.study.run_specs import context
 
@@ -40,7 +44,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--env-b", default="", help="the second run's kernel setting, recorded in rerun_noise.json")
     ap.add_argument("--holdout", help="a rerun_noise.json measured by another pair of runs: decide the verdicts a "
                                       "third time with that floor (does a floor carry over to runs it did not see?)")
+    ap.add_argument("--figures", action="store_true",
+                    help="a and b are rendered paper_figures folders: compare their claims and tables (no floor)")
     args = ap.parse_args(argv)
+    if args.figures:
+        return _figures(args)
     holdout = None
     if args.holdout:
         holdout = read_rerun_noise(args.holdout)
@@ -49,11 +57,12 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     stores = []
     for folder in (args.a, args.b):
-        path = Path(folder) / "store" / "results.csv"
+        path = Path(folder) if Path(folder).is_file() else Path(folder) / "store" / "results.csv"
         if not path.exists():
-            print(f"error: {path}: no result store (expected a results folder of `make reproduce`)", file=sys.stderr)
+            print(f"error: {path}: no result store (expected a results folder of `make reproduce`, or its "
+                  f"store/results.csv)", file=sys.stderr)
             return 2
-        stores.append(main_job_store(context(args.profile, folder, progress=False), read_store(path)))
+        stores.append(main_job_store(context(args.profile, path.parent.parent, progress=False), read_store(path)))
     res = compare_runs(*stores, holdout_noise=holdout)
     s = res["summary"]
     print(f"null floor alone: {s['changed']} of {s['compared']} verdicts compared changed"
@@ -85,6 +94,35 @@ def main(argv: list[str] | None = None) -> int:
         atomic.write_text(out / "cells.csv", res["cells"].to_csv(index=False))
         atomic.write_text(out / "summary.json", json.dumps({**s, "a": args.a, "b": args.b}, indent=2))
         write_rerun_noise(out / RERUN_NOISE_FILE, res["noise"], a=args.a, b=args.b, env_b=args.env_b)
+    return 0
+
+
+def _figures(args: argparse.Namespace) -> int:
+    """The ``--figures`` mode: two paper_figures folders, verdicts and cells (``compare_figures``)."""
+    try:
+        res = compare_figures(args.a, args.b)
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    s = res["summary"]
+    print(f"as rendered: {s['changed']} of {s['compared']} verdicts changed"
+          + (f": {', '.join(s['changed_ids'])}" if s["changed"] else ""))
+    print(f"before the called ties (each run alone): {s['changed_alone']} of {s['compared']} changed"
+          + (f": {', '.join(s['changed_ids_alone'])}" if s["changed_alone"] else ""))
+    v = res["verdicts"]
+    changed = v[v["changed"] | v["changed_alone"]]
+    if len(changed):
+        print(changed[["id", "a", "b", "a_alone", "b_alone", "claim"]].to_string(index=False))
+    for name, m in s["rmse_moves"].items():
+        print(f"{name}: RMSE cells moved by a median {m['median'] * 100:.3f} %, at most {m['max'] * 100:.3f} % "
+              f"({m['cells']} cells)")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        atomic.write_text(out / "verdicts.csv", v.to_csv(index=False))
+        atomic.write_text(out / "cells.csv", res["cells"].to_csv(index=False))
+        atomic.write_text(out / "summary.json", json.dumps({**s, "a": args.a, "b": args.b, "env_b": args.env_b},
+                                                           indent=2))
     return 0
 
 

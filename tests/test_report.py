@@ -520,6 +520,69 @@ def test_a_verdict_that_changed_in_the_rerun_check_is_called_a_tie(tmp_path):
         read_unstable(tmp_path / "bad.csv")
 
 
+def test_two_rendered_figure_folders_compare_as_their_stores_do(tmp_path):
+    """compare_figures reads only what notebook 09 commits (claims.csv, table_*.csv): its verdict changes and cell
+    moves equal compare_runs' on the stores behind them (null floor), and a claim the rerun check called a tie is
+    compared on what its run decided alone."""
+    from metacomp_lite.reporting.rerun_verdicts import compare_figures, compare_runs
+
+    base = _full_store_rows()
+    moved = [(_revideo({**r, "rmse": 1506.0}) if (r["label"] == "BML+OA" and r["target"] == "kitti"
+                                                  and r["source"] == "vkitti2" and math.isnan(r["test_density"]))
+              else r) for r in base]
+    R.write_tables(store(base), tmp_path / "a")
+    R.write_tables(store(moved), tmp_path / "b")
+    fig = compare_figures(tmp_path / "a", tmp_path / "b")
+    runs = compare_runs(store(base), store(moved))
+    assert fig["summary"]["changed_ids"] == runs["summary"]["changed_ids"] and "1" in fig["summary"]["changed_ids"]
+    assert fig["summary"]["changed_ids_alone"] == fig["summary"]["changed_ids"]  # nothing was called a tie
+    key = ["table", "group", "row", "column"]
+    cells = fig["cells"].set_index(key)["rel"]
+    want = runs["cells"].set_index(key)["rel"]
+    assert cells.loc[("table_1", "", "BML+OA", "RMSE")] == pytest.approx(1506.0 / 1480.0 - 1)
+    assert set(cells.index) == set(want.index)  # the CSVs hold exactly our cells (no reference rows, no frames/s)
+    assert np.allclose(cells.loc[want.index].to_numpy(), want.to_numpy(), rtol=1e-9, atol=1e-12)
+    fm, rm = fig["summary"]["rmse_moves"], runs["summary"]["rmse_moves"]
+    assert set(fm) == set(rm) and all(fm[t] == pytest.approx(rm[t]) for t in rm)
+    # run b rendered with claim 1 called a tie: as rendered a holds, b ties; alone a holds, b fails
+    R.write_tables(store(moved), tmp_path / "c", unstable={"1": "run a: holds, run b: fails"})
+    called = compare_figures(tmp_path / "a", tmp_path / "c")["verdicts"].set_index("id").loc["1"]
+    assert (called["a"], called["b"], called["a_alone"], called["b_alone"]) == ("holds", "tie", "holds", "fails")
+    assert bool(called["changed"]) and bool(called["changed_alone"])
+    same = compare_figures(tmp_path / "b", tmp_path / "c")["verdicts"].set_index("id").loc["1"]
+    assert bool(same["changed"]) and not bool(same["changed_alone"])  # the same numbers: only the call differs
+    with pytest.raises(ValueError, match="claims.csv"):
+        compare_figures(tmp_path / "a", tmp_path / "absent")
+
+
+def test_the_rerun_check_script_takes_a_committed_store_file_and_figure_folders(tmp_path):
+    """scripts/rerun_check.py accepts a store file (a gzipped copy of results.csv, as committed) in place of a results
+    folder, and with --figures two paper_figures folders; both write their comparison."""
+    import importlib.util  # noqa: PLC0415
+
+    from metacomp_lite import experiments as X  # noqa: PLC0415
+
+    spec = importlib.util.spec_from_file_location("rerun_check", X.REPO_ROOT / "scripts" / "rerun_check.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    base = _full_store_rows()
+    moved = [({**r, "rmse": r["rmse"] * 1.001} if r["label"] == "L_f" else r) for r in base]
+    store(base).to_csv(tmp_path / "a.csv.gz", index=False)
+    (tmp_path / "b" / "store").mkdir(parents=True)
+    store(moved).to_csv(tmp_path / "b" / "store" / "results.csv", index=False)
+    assert mod.main([str(tmp_path / "a.csv.gz"), str(tmp_path / "b"), "--out", str(tmp_path / "out")]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["compared"] == summary["claims"] and (tmp_path / "out" / "rerun_noise.json").exists()
+    assert mod.main([str(tmp_path / "absent.csv.gz"), str(tmp_path / "b")]) == 2
+    R.write_tables(store(base), tmp_path / "fa")
+    R.write_tables(store(moved), tmp_path / "fb")
+    assert mod.main(["--figures", str(tmp_path / "fa"), str(tmp_path / "fb"), "--out", str(tmp_path / "fo")]) == 0
+    cells = pd.read_csv(tmp_path / "fo" / "cells.csv")
+    lf = cells[(cells["table"] == "table_1") & (cells["row"] == "L_f") & (cells["column"] == "RMSE")]
+    assert lf["rel"].iloc[0] == pytest.approx(0.001)
+    assert mod.main(["--figures", str(tmp_path / "fa"), str(tmp_path / "nothing")]) == 2
+
+
 def test_the_rerun_noise_is_the_rms_of_each_models_relative_move_per_table_metric_and_family(tmp_path):
     """Three seeds of Table I; in the second run BML+OA moves by -1 / +2 / -3 % on its seeds (every video alike) and
     L_f(-) by +10 % on seed 0: the 'model' family's RMSE noise is the root mean square over every model cell and seed

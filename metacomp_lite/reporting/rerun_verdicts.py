@@ -10,6 +10,7 @@ result stores with the same code and says which verdicts changed and how far eve
 from __future__ import annotations
 
 import math
+import re
 from typing import Any
 
 import numpy as np
@@ -24,7 +25,7 @@ from .paper_claims import _family, claims_from_tables, is_pair_family, pair_fami
 from .paper_tables import FPS_COL, build_tables
 from .table_layout import METRIC_TITLES, unit_getter
 
-__all__ = ["compare_runs", "cell_moves", "verdict_changes", "rerun_noise", "read_rerun_noise", "write_rerun_noise",
+__all__ = ["compare_runs", "compare_figures", "cell_moves", "verdict_changes", "rerun_noise", "read_rerun_noise", "write_rerun_noise",
            "read_unstable", "rows_only", "RERUN_NOISE_FILE", "RERUN_VERDICTS_FILE"]
 
 #: the rerun floor's measurement, written by ``scripts/rerun_check.py`` into its output folder (which ``make
@@ -206,6 +207,17 @@ def read_unstable(path: str | Path) -> dict[str, str]:
     return {str(r["id"]): f"run a: {r['a_rerun']}, run b: {r['b_rerun']}" for r in changed.to_dict("records")}
 
 
+def _rmse_moves(cells: pd.DataFrame) -> dict[str, dict[str, Any]]:
+    """Per table, the median and the largest |relative move| of its RMSE cells (the RMSE, density and condition
+    columns of :func:`cell_moves`' frame): {table: {"median", "max", "cells"}}."""
+    moves = {}
+    rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE", FPS_COL])]
+    for name, part in rmse.groupby("table"):
+        mag = part["rel"].abs()
+        moves[name] = {"median": float(mag.median()), "max": float(mag.max()), "cells": int(len(part))}
+    return moves
+
+
 def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = True,
                  holdout_noise: dict[str, dict[str, dict[str, float]]] | None = None) -> dict[str, Any]:
     """Tables and claims of both stores (the same code), their verdict changes and cell moves.
@@ -240,11 +252,7 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
         verdicts[f"a_{name}"], verdicts[f"b_{name}"] = other["a"].to_numpy(), other["b"].to_numpy()
         verdicts[f"changed_{name}"] = other["changed"].to_numpy()
     cells = cell_moves(ta, tb)
-    moves = {}
-    rmse = cells[~cells["column"].isin(["MAE", "iRMSE", "iMAE", FPS_COL])]  # RMSE, the density / condition columns
-    for name, part in rmse.groupby("table"):
-        mag = part["rel"].abs()
-        moves[name] = {"median": float(mag.median()), "max": float(mag.max()), "cells": int(len(part))}
+    moves = _rmse_moves(cells)
     summary = {"claims": int(len(verdicts)), "compared": int(verdicts["compared"].sum()),
                "changed": int(verdicts["changed"].sum()),
                "changed_ids": verdicts.loc[verdicts["changed"], "id"].tolist(),
@@ -257,3 +265,78 @@ def compare_runs(store_a: pd.DataFrame, store_b: pd.DataFrame, *, real: bool = T
         summary["changed_holdout"] = int(verdicts["changed_holdout"].sum())
         summary["changed_ids_holdout"] = verdicts.loc[verdicts["changed_holdout"], "id"].tolist()
     return {"verdicts": verdicts, "cells": cells, "noise": noise, "summary": summary}
+
+
+_ALONE = re.compile(r"\(this run alone: (holds|fails|tie|n/a)\)")
+
+
+def _figure_verdicts(folder: Path) -> pd.DataFrame:
+    """``claims.csv`` of a rendered paper_figures folder as ``id``, ``claim``, ``table``, ``verdict`` (as rendered)
+    and ``alone`` (before a rerun check's call of a tie: the "(this run alone: ...)" of the evidence, else the
+    verdict). A folder without ``claims.csv`` or a file without the columns raises ValueError naming it."""
+    path = folder / "claims.csv"
+    if not path.exists():
+        raise ValueError(f"{path}: no claims (expected a paper_figures folder that notebook 09 rendered)")
+    df = pd.read_csv(path, dtype={"id": str}, keep_default_na=False)
+    need = {"id", "claim", "table", "ours", "evidence"}
+    if not need <= set(df.columns):
+        raise ValueError(f"{path}: not a claims table (expected the columns {sorted(need)}; found {list(df.columns)})")
+    alone = [(m.group(1) if (m := _ALONE.search(str(e))) else str(v)) for v, e in zip(df["ours"], df["evidence"])]
+    return pd.DataFrame({"id": df["id"], "claim": df["claim"], "table": df["table"], "verdict": df["ours"].astype(str),
+                         "alone": alone})
+
+
+class _CsvTable:
+    """The one attribute of a :class:`metacomp_lite.reporting.paper_tables.Table` that :func:`cell_moves` reads:
+    ``numeric``, the long frame a table's ``<name>.csv`` holds."""
+
+    def __init__(self, numeric: pd.DataFrame):
+        numeric = numeric.copy()
+        for col in ("group", "row", "column"):
+            numeric[col] = numeric[col].astype("string").fillna("").astype(str)
+        numeric["mean"] = pd.to_numeric(numeric["mean"], errors="coerce")
+        self.numeric = numeric
+
+
+def _figure_tables(folder: Path) -> dict[str, _CsvTable]:
+    """Every ``table_*.csv`` of a paper_figures folder, our cells only (reference rows and frames/s left out)."""
+    out = {}
+    for path in sorted(folder.glob("table_*.csv")):
+        num = pd.read_csv(path)
+        if not {"group", "row", "column", "mean"} <= set(num.columns):
+            continue  # a study's own table (e.g. table_many_seeds.csv): not a cell table of the paper
+        if "reference" in num:
+            num = num[~num["reference"].astype(str).str.lower().eq("true")]
+        out[path.stem] = _CsvTable(num[num["column"].astype(str) != FPS_COL])
+    return out
+
+
+def compare_figures(folder_a: str | Path, folder_b: str | Path) -> dict[str, Any]:
+    """Two rendered paper_figures folders (the same code run twice, e.g. on two CPUs) compared verdict by verdict and
+    cell by cell, when the result stores behind them are not both at hand (a store lives in the gitignored results/;
+    the committed figures are all that is left of a run on another machine).
+
+    What a store-level :func:`compare_runs` gives and this cannot: the rerun floor (it needs the paired per-video
+    values). The verdicts are those each folder rendered (``a`` / ``b``, ``changed``: with the floor and the called
+    ties the folders were rendered with) and those before the called ties (``a_alone`` / ``b_alone``,
+    ``changed_alone``: a claim the rerun check called a tie is compared on what its run decided alone). The cells are
+    the means over seeds of every ``table_*.csv`` both hold (``rel`` = (b - a) / a). Returns ``{"verdicts",
+    "cells", "summary"}`` with the summary's ``changed`` / ``changed_ids``, ``changed_alone`` / ``changed_ids_alone``,
+    ``claims``, ``compared`` (the ids in both) and ``rmse_moves`` as in :func:`compare_runs`."""
+    fa, fb = Path(folder_a), Path(folder_b)
+    va, vb = _figure_verdicts(fa), _figure_verdicts(fb)
+    v = va.merge(vb[["id", "verdict", "alone"]], on="id", how="outer", suffixes=("_a", "_b"))
+    v = v.rename(columns={"verdict_a": "a", "verdict_b": "b", "alone_a": "a_alone", "alone_b": "b_alone"})
+    v = v[["id", "claim", "table", "a", "b", "a_alone", "b_alone"]].fillna({"a": "n/a", "b": "n/a",
+                                                                            "a_alone": "n/a", "b_alone": "n/a"})
+    v["compared"] = v["id"].isin(set(va["id"]) & set(vb["id"]))
+    v["changed"] = v["compared"] & (v["a"] != v["b"])
+    v["changed_alone"] = v["compared"] & (v["a_alone"] != v["b_alone"])
+    cells = cell_moves(_figure_tables(fa), _figure_tables(fb))
+    moves = _rmse_moves(cells)
+    summary = {"claims": int(len(v)), "compared": int(v["compared"].sum()),
+               "changed": int(v["changed"].sum()), "changed_ids": v.loc[v["changed"], "id"].tolist(),
+               "changed_alone": int(v["changed_alone"].sum()),
+               "changed_ids_alone": v.loc[v["changed_alone"], "id"].tolist(),
+               "not_compared_ids": v.loc[~v["compared"], "id"].tolist(), "rmse_moves": moves}
+    return {"verdicts": v, "cells": cells, "summary": summary}
