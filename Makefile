@@ -66,16 +66,23 @@ RERUN_OUT ?= paper_figures/rerun_check
 # RERUN_HOLDOUT: a rerun_noise.json of another pair (e.g. paper_figures/rerun_check/holdout_floor_binomial_profile.json):
 # the verdicts decided a third time with that floor, an out-of-sample test of the pair's own
 RERUN_HOLDOUT ?=
+# RERUN_A: a committed store of an earlier run (e.g. paper_figures/rerun_check/store.csv.gz, which the check writes) in
+# place of the first run: only the second runs (one leg, e.g. on another machine), and paper_figures are rendered from it
+RERUN_A ?=
+RERUN_RENDER = results/$(PROFILE)-kernels-$(if $(RERUN_A),b,a)
 rerun-check: setup
+ifeq ($(RERUN_A),)
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a \
 		--figures results/$(PROFILE)-kernels-a/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
+endif
 	env $(RERUN_ENV) $(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-b \
 		--figures results/$(PROFILE)-kernels-b/paper_figures $(if $(RERUN_NOTEBOOKS),--notebooks $(RERUN_NOTEBOOKS))
 	env $(RERUN_ENV) $(PY) -m pytest -q -m "not notebooks"
-	$(PY) scripts/rerun_check.py results/$(PROFILE)-kernels-a results/$(PROFILE)-kernels-b --profile $(PROFILE) --out $(RERUN_OUT) \
-		--env-b "$(RERUN_ENV)" $(if $(RERUN_HOLDOUT),--holdout $(RERUN_HOLDOUT))
-	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out results/$(PROFILE)-kernels-a --figures paper_figures \
+	$(PY) scripts/rerun_check.py $(or $(RERUN_A),results/$(PROFILE)-kernels-a) results/$(PROFILE)-kernels-b \
+		--profile $(PROFILE) --out $(RERUN_OUT) --env-b "$(RERUN_ENV)" $(if $(RERUN_HOLDOUT),--holdout $(RERUN_HOLDOUT))
+	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(RERUN_RENDER) --figures paper_figures \
 		--notebooks 09_paper_tables_and_figures
+	gzip -n -c $(RERUN_RENDER)/store/results.csv > $(RERUN_OUT)/store.csv.gz
 
 notebooks: setup
 	$(VENV)/bin/jupytext --update --to ipynb notebooks/[0-9]*.py

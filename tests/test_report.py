@@ -553,6 +553,13 @@ def test_two_rendered_figure_folders_compare_as_their_stores_do(tmp_path):
     assert bool(same["changed"]) and not bool(same["changed_alone"])  # the same numbers: only the call differs
     with pytest.raises(ValueError, match="claims.csv"):
         compare_figures(tmp_path / "a", tmp_path / "absent")
+    # its verdicts, written as the script does, name the claims to call ties: those that changed alone
+    from metacomp_lite.reporting.rerun_verdicts import read_unstable  # noqa: PLC0415
+
+    res = compare_figures(tmp_path / "a", tmp_path / "c")
+    res["verdicts"].to_csv(tmp_path / "verdicts.csv", index=False)
+    unstable = read_unstable(tmp_path / "verdicts.csv")
+    assert set(unstable) == set(res["summary"]["changed_ids_alone"]) and unstable["1"] == "run a: holds, run b: fails"
 
 
 def test_the_rerun_check_script_takes_a_committed_store_file_and_figure_folders(tmp_path):

@@ -189,8 +189,10 @@ def read_rerun_noise(path: str | Path) -> dict[str, dict[str, dict[str, float]]]
 def read_unstable(path: str | Path) -> dict[str, str]:
     """The claims whose verdict changed between the rerun check's two runs under the rerun floor: ``{id: "run a:
     holds, run b: tie"}``. ``path`` is the check's folder, its ``verdicts.csv`` or its ``rerun_noise.json`` (the file
-    beside it is read); no file: ``{}``. A file without the columns ``id``, ``changed_rerun``, ``a_rerun``,
-    ``b_rerun`` raises ValueError naming it."""
+    beside it is read); no file: ``{}``. The file is a store-level check's (``scripts/rerun_check.py``: the columns
+    ``changed_rerun``, ``a_rerun``, ``b_rerun``) or a figures-level one's (``--figures``, :func:`compare_figures`:
+    ``changed_alone``, ``a_alone``, ``b_alone``, each run's verdicts before any called tie); a file with neither set
+    of columns (and ``id``) raises ValueError naming it."""
     path = Path(path)
     if path.is_dir():
         path = path / RERUN_VERDICTS_FILE
@@ -199,12 +201,15 @@ def read_unstable(path: str | Path) -> dict[str, str]:
     if not path.exists():
         return {}
     df = pd.read_csv(path, dtype={"id": str})
-    need = {"id", "changed_rerun", "a_rerun", "b_rerun"}
-    if not need <= set(df.columns):
-        raise ValueError(f"{path}: not the rerun check's verdicts (expected the columns {sorted(need)}, as "
-                         f"scripts/rerun_check.py writes; found {list(df.columns)})")
-    changed = df[df["changed_rerun"].astype(str).str.lower() == "true"]
-    return {str(r["id"]): f"run a: {r['a_rerun']}, run b: {r['b_rerun']}" for r in changed.to_dict("records")}
+    for suffix in ("rerun", "alone"):
+        need = {"id", f"changed_{suffix}", f"a_{suffix}", f"b_{suffix}"}
+        if need <= set(df.columns):
+            changed = df[df[f"changed_{suffix}"].astype(str).str.lower() == "true"]
+            return {str(r["id"]): f"run a: {r[f'a_{suffix}']}, run b: {r[f'b_{suffix}']}"
+                    for r in changed.to_dict("records")}
+    raise ValueError(f"{path}: not the rerun check's verdicts (expected the columns id, changed_rerun, a_rerun, "
+                     f"b_rerun, as scripts/rerun_check.py writes, or id, changed_alone, a_alone, b_alone, as its "
+                     f"--figures mode writes; found {list(df.columns)})")
 
 
 def _rmse_moves(cells: pd.DataFrame) -> dict[str, dict[str, Any]]:
