@@ -169,6 +169,14 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 0.3, "model.width": 0.25}}),
     "scan+pose0.1+width0.5": ("PoseNet output scale", "scan + pose_scale 0.1 + width 1/2", {
         "data": {"sparse_pattern": "scan"}, "profile": {"model.pose_scale": 0.1, "model.width": 0.5}}),
+    # the real target's protocol thins its LiDAR (~29 % of the pixels as read) at random to 5 %, a pattern no source
+    # trained on (docs/decisions.md, "The source's sensor pattern"): the quick recipe (scan + pose 0.1 + width 1/4)
+    # with a source that shows it, alone or beside the kitti-like target's 5 % scan (2026-12-21, fifth session)
+    "scanthin+pose0.1+width0.25": ("source pattern (real protocol)", "thinned scan + pose_scale 0.1 + width 1/4", {
+        "data": {"sparse_pattern": "scan_thinned"}, "profile": {"model.pose_scale": 0.1, "model.width": 0.25}}),
+    "scanmix+pose0.1+width0.25": ("source pattern (real protocol)",
+                                  "scan or thinned scan per frame + pose_scale 0.1 + width 1/4", {
+        "data": {"sparse_pattern": "scan_mix"}, "profile": {"model.pose_scale": 0.1, "model.width": 0.25}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 

@@ -4,9 +4,10 @@ scores its first 39), with the real target's protocol (the LiDAR thinned at rand
 the LiDAR as read (every second ring, ~30 % of the 64x224 pixels). Final depth and CoarseNet only, no adaptation.
 
     OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors
+    OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors --runs NAME [NAME ...]
     OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors --oa RUN [RUN ...]
 
-Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output. ``--oa``: instead,
+``--runs``: the factor runs to score by name (default ``base``, ``scan``, ``mix``). Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output. ``--oa``: instead,
 score the given run folders on the same 80 frames (the protocol's 5 %) without and with L_f's online adaptation (the
 profile's ``online.lr``), overall and per frame in the clip's first 40 frames and after (docs/decisions.md, "PoseNet's
 translation and the photometric term's headroom").
@@ -65,12 +66,13 @@ def main() -> None:
         online_check(ctx, spec, preset, sys.argv[sys.argv.index("--oa") + 1:])
         return
     runs = {p.name.split("-")[0]: p for p in (factors / "runs").iterdir() if (p / "final.json").exists()}
+    names = sys.argv[sys.argv.index("--runs") + 1:] if "--runs" in sys.argv else ["base", "scan", "mix"]
     for dens in (0.05, None):
         seqs = _unreported_frames(spec, dens)
         near = evaluate_reference(seqs, "nearest", preset)["overall"]
         n = sum(len(s.records) for s in seqs)
         print(f"density {dens}: {n} frames, nearest {near['rmse']:.1f} / {near['mae']:.1f}")
-        for name in [n for n in ("base", "scan", "mix") if n in runs]:
+        for name in [n for n in names if n in runs]:
             cfg = json.loads((runs[name] / "config.json").read_text())["model_config"]
             r = score(runs[name] / "model.safetensors", cfg, seqs, None, preset=preset)
             print(f"  {name}: final {r['rmse_final']:.1f} / {r['mae_final']:.1f}  "

@@ -308,6 +308,36 @@ def test_vkitti2_mix_pattern_draws_each_frame_from_one_of_the_two_patterns(tmp_p
     assert any(chosen) and not all(chosen)
 
 
+def test_vkitti2_scan_thinned_is_a_random_share_of_a_denser_scan_and_scan_mix_picks_per_frame(tmp_path):
+    """``"scan_thinned"``: every frame's points are a subset of the scan aimed at ``scan_density`` (same depths), about
+    ``sparse_density`` of the pixels, on the same rings; ``"scan_mix"``: each frame is the 5 % scan or the thinned
+    one, both occur, and a second read repeats every map (a smooth depth: the scanner needs surfaces, not noise)."""
+    write_vkitti2_tree(tmp_path, frames=range(8), size=(40, 64),
+                       depth_m={("Scene01", f): np.full((40, 64), 12.0 + f) for f in range(8)})
+    kw = dict(conditions=["clone"], sparse_density=0.05)
+    thin = load_sequences("vkitti2", tmp_path, sparse_pattern="scan_thinned", scan_density=0.3, **kw)[0]
+    dense = load_sequences("vkitti2", tmp_path, sparse_pattern="scan", conditions=["clone"], sparse_density=0.3)[0]
+    scan = load_sequences("vkitti2", tmp_path, sparse_pattern="scan", **kw)[0]
+    mix = load_sequences("vkitti2", tmp_path, sparse_pattern="scan_mix", scan_density=0.3, **kw)[0]
+    again = load_sequences("vkitti2", tmp_path, sparse_pattern="scan_mix", scan_density=0.3, **kw)[0]
+    shares, chosen = [], []
+    for i in range(len(thin)):
+        t, d = thin[i]["sparse"], dense[i]["sparse"]
+        assert (d[t > 0] == t[t > 0]).all() and (t > 0).sum() < (d > 0).sum()  # a strict subset, depths unchanged
+        shares.append(float((t > 0).float().mean()))
+        m = mix[i]["sparse"]
+        is_scan, is_thin = torch.equal(m, scan[i]["sparse"]), torch.equal(m, t)
+        assert is_scan != is_thin, i
+        chosen.append(is_scan)
+        assert torch.equal(again[i]["sparse"], m)
+    assert abs(sum(shares) / len(shares) - 0.05) < 0.015
+    assert any(chosen) and not all(chosen)
+    with pytest.raises(ValueError, match="scan_density must lie in"):
+        load_sequences("vkitti2", tmp_path, sparse_pattern="scan_thinned", scan_density=0.04, **kw)
+    with pytest.raises(ValueError, match="vkitti2 only"):
+        load_sequences("kitti", tmp_path, sparse_pattern="scan_mix")
+
+
 def test_vkitti2_gap_text_errors_and_truncated_jpeg(tmp_path):
     info = write_vkitti2_tree(tmp_path, conditions=("clone",), frames=[0, 1, 2, 4, 5])
     seqs = load_sequences("vkitti2", tmp_path)

@@ -31,6 +31,10 @@ RESET_WINDOW = 3  # adapted frames (count) whose median loss is the reference of
 TRAIN_DENSITY = 0.05
 # The paper's test density (KITTI's LiDAR at full resolution, the 5 % of Tables III-V), a fraction of pixels.
 TEST_DENSITY = TRAIN_DENSITY
+# The vkitti-like source's "scan_thinned" pattern: the scanner aimed at this fraction of the pixels (it reaches ~22 % at
+# 64 x 224, where the real drives' LiDAR as read covers ~29 %), then thinned at random to the source density: the
+# pattern of the real target's protocol (its LiDAR thinned to 5 %; docs/decisions.md, "The source's sensor pattern").
+SCAN_THINNED_FROM = 0.30
 
 # The six conditions of VKITTI (Table V's columns, the vkitti-like world's renderings), in the paper's order.
 CONDITIONS = ("clone", "fog", "morning", "overcast", "rain", "sunset")

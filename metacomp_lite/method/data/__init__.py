@@ -33,7 +33,7 @@ def _name_set(values: Iterable[Any] | str | int | None) -> set[str] | None:
 
 
 #: how load_sequences draws VKITTI2's sparse input from its ground truth
-SPARSE_PATTERNS = ("binomial", "scan", "mix")
+SPARSE_PATTERNS = ("binomial", "scan", "mix", "scan_thinned", "scan_mix")
 
 
 def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = None,
@@ -42,7 +42,7 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
                    crop: tuple[int, int] | list[int] | None = None, downscale: int = 1,
                    sparse_density: float | None = None, resample_density: float | None = None,
                    sparse_seed: int = 0, sparse_pattern: str = "binomial", check_max_255: bool = True,
-                   camera: int | None = None,
+                   scan_density: float = D.SCAN_THINNED_FROM, camera: int | None = None,
                    void_points: int | None = None, void_max_gap: float = 1.5,
                    on_bad_frame: str = "error") -> list[Sequence]:
     """Open the sequences of a dataset root.
@@ -67,7 +67,10 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         sparse_pattern: vkitti2: ``"binomial"`` (the paper's random 5 % of the ground truth) or ``"scan"``
             (a 64-beam LiDAR-like scan of the ground truth, :func:`metacomp_lite.method.sparsify.scan_sparsify`:
             rings as the kitti-like world's simulated LiDAR; deterministic) or ``"mix"`` (each frame one of the two,
-            by a fair coin seeded by ``sparse_seed``, the video and the frame: a DepthNet that sees both patterns).
+            by a fair coin seeded by ``sparse_seed``, the video and the frame: a DepthNet that sees both patterns) or
+            ``"scan_thinned"`` (the scan aimed at ``scan_density`` of the pixels, thinned at random to
+            ``sparse_density``: rings with gaps, the pattern of a LiDAR thinned as the real target's protocol thins
+            it) or ``"scan_mix"`` (each frame ``"scan"`` or ``"scan_thinned"`` by the same seeded coin).
             kitti / void, whose sparse input is on disk: ``"binomial"`` (the default) reads the files as they are;
             ``"mix"`` makes each frame, by the same seeded coin, either the file's map or a binomial
             ``sparse_density`` of the frame's ground truth (the sensor's pattern and the paper's synthetic one, so
@@ -76,6 +79,8 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         resample_density: any kind: thin the sparse map to this fraction of the image pixels
             (:func:`metacomp_lite.method.sparsify.resample_to_density`; warns and keeps all points when the map is
             already sparser).
+        scan_density: vkitti2, patterns ``"scan_thinned"`` / ``"scan_mix"``: the fraction of the pixels the scanner
+            aims at before the thinning (default ``defaults.SCAN_THINNED_FROM``); must exceed ``sparse_density``.
         sparse_seed: seed of the sparse draws; each frame's draw depends on ``(sparse_seed, key, frame)`` only, with
             key = the VKITTI2 scene or the sequence name.
         check_max_255: kitti only: reject depth PNGs whose largest value is <= 255 (KITTI devkit's 8-bit check;
@@ -125,18 +130,23 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
             raise ValueError(f"load_sequences: {name} must be a fraction in [0, 1], got {d}")
     if sparse_pattern not in SPARSE_PATTERNS:
         raise ValueError(f"load_sequences: sparse_pattern must be one of {SPARSE_PATTERNS}, got {sparse_pattern!r}")
-    if sparse_pattern == "scan" and kind != "vkitti2":
-        raise ValueError(f"load_sequences: sparse_pattern 'scan' applies to vkitti2 only (kind {kind!r} has sparse "
+    if sparse_pattern.startswith("scan") and kind != "vkitti2":
+        raise ValueError(f"load_sequences: sparse_pattern {sparse_pattern!r} applies to vkitti2 only (kind {kind!r} has sparse "
                          "input files: 'binomial' reads them, 'mix' mixes them with a binomial of the ground truth)")
     if sparse_pattern == "mix" and kind != "vkitti2" and sparse_density is None:
         raise ValueError(f"load_sequences: sparse_pattern 'mix' on {kind!r} needs sparse_density (the binomial "
                          "frames' keep-probability of the ground truth, e.g. 0.05)")
     if kind == "vkitti2" and sparse_density is None:
         sparse_density = D.TRAIN_DENSITY
+    if sparse_pattern in ("scan_thinned", "scan_mix") and not float(sparse_density) < float(scan_density) <= 1.0:
+        raise ValueError(f"load_sequences: sparse_pattern {sparse_pattern!r} thins a scan aimed at scan_density of the "
+                         f"pixels to sparse_density, so scan_density must lie in (sparse_density, 1]; got "
+                         f"scan_density={scan_density}, sparse_density={sparse_density}")
     options = FrameOptions(crop=crop, downscale=int(downscale),
                            sparse_density=None if sparse_density is None else float(sparse_density),
                            resample_density=None if resample_density is None else float(resample_density),
-                           sparse_seed=int(sparse_seed), sparse_pattern=str(sparse_pattern))
+                           sparse_seed=int(sparse_seed), sparse_pattern=str(sparse_pattern),
+                           scan_density=float(scan_density))
     names = _name_set(sequences)
     mf = None if max_frames is None else int(max_frames)
     if kind == "kitti":

@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 import torch
 
+from ..defaults import SCAN_THINNED_FROM
 from ..geometry import crop_intrinsics, resize_intrinsics
 from ..sparsify import binomial_sparsify, resample_to_density, scan_sparsify
 from .io import BadFileError, check_same_size, load_matrix_txt, load_pose_txt, read_rgb
@@ -41,6 +42,7 @@ ON_BAD_FRAME = ("error", "skip")
 _SALT_BINOMIAL = 0
 _SALT_RESAMPLE = 1
 _SALT_PATTERN = 2
+_SALT_THIN = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,10 +79,13 @@ class FrameOptions:
     sparse_density: float | None = None
     resample_density: float | None = None
     sparse_seed: int = 0
-    #: how a sparse map is drawn from the ground truth (VKITTI2): "binomial" (the paper's), "scan" (LiDAR-like) or
-    #: "mix" (each frame one of the two, by a seeded coin); with sparse files on disk (KITTI, VOID): "binomial" reads
+    #: how a sparse map is drawn from the ground truth (VKITTI2): "binomial" (the paper's), "scan" (LiDAR-like),
+    #: "mix" (each frame one of the two, by a seeded coin), "scan_thinned" (a denser scan thinned at random) or
+    #: "scan_mix" (each frame "scan" or "scan_thinned"); with sparse files on disk (KITTI, VOID): "binomial" reads
     #: them, "mix" makes each frame the file's map or a binomial ``sparse_density`` of its ground truth
     sparse_pattern: str = "binomial"
+    #: "scan_thinned" / "scan_mix": the fraction of the pixels the scanner aims at before the thinning
+    scan_density: float = SCAN_THINNED_FROM
 
 
 def bottom_crop_offsets(height: int, width: int, crop: tuple[int, int], path) -> tuple[int, int]:
@@ -396,11 +401,17 @@ class Sequence:
                 if opt.sparse_density is None:
                     raise ValueError(f"{self.name}: this dataset has no sparse input files; pass sparse_density")
                 pattern = opt.sparse_pattern
-                if pattern == "mix":  # each frame one of the two, by a fair coin seeded by (seed, video, frame)
+                if pattern in ("mix", "scan_mix"):  # each frame one of two, by a fair coin seeded by (seed, video, frame)
                     coin = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_PATTERN).random()
-                    pattern = "scan" if coin < 0.5 else "binomial"
+                    pattern = ("scan" if coin < 0.5 else "binomial") if pattern == "mix" else \
+                        ("scan" if coin < 0.5 else "scan_thinned")
                 if pattern == "scan":  # deterministic: the scanner's beams on this frame's depth
                     sparse = scan_sparsify(gt, K, target_density=opt.sparse_density)
+                elif pattern == "scan_thinned":  # a denser scan, thinned at random: rings with gaps
+                    rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_THIN)
+                    sparse = resample_to_density(scan_sparsify(gt, K, target_density=opt.scan_density),
+                                                 opt.sparse_density, generator=rng,
+                                                 on_excess="ignore").astype(np.float32)
                 else:
                     rng = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_BINOMIAL)
                     sparse = binomial_sparsify(gt, opt.sparse_density, generator=rng).astype(np.float32)
