@@ -7,7 +7,11 @@ the LiDAR as read (every second ring, ~30 % of the 64x224 pixels). Final depth a
     OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors --runs NAME [NAME ...]
     OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors --oa RUN [RUN ...]
 
-``--runs``: the factor runs to score by name (default ``base``, ``scan``, ``mix``). Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output. ``--oa``: instead,
+``--runs``: the factor runs to score by name (default ``base``, ``scan``, ``mix``). ``--bins``: instead, per
+ground-truth depth range, the RMSE and the mean error (bias) of the final depth, of CoarseNet's map and of the final
+depth with a grey image, the mean log-correction log(final / coarse), and the pooled RMSE after a per-frame median
+rescale of the final depth to the sparse points (is the loss a scale offset?), on the same 80 frames at 5 %; with
+``--kitti-train`` on the factor script's kitti-like train videos instead (the first 24 frames of each). Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output. ``--oa``: instead,
 score the given run folders on the same 80 frames (the protocol's 5 %) without and with L_f's online adaptation (the
 profile's ``online.lr``), overall and per frame in the clip's first 40 frames and after (docs/decisions.md, "PoseNet's
 translation and the photometric term's headroom").
@@ -57,6 +61,41 @@ def online_check(ctx: specs.Context, spec: dict, preset: str, runs: list[str]) -
               f"{100 * rel[:40].mean():+.2f} %, 40-{len(rel) - 1} {100 * rel[40:].mean():+.2f} %", flush=True)
 
 
+def depth_bins(net, seqs: list, preset: dict) -> None:
+    """Print, per ground-truth depth range (m), what DepthNet does to its CoarseNet map (``--bins``)."""
+    import numpy as np  # noqa: PLC0415
+
+    from diagnose_appearance import BINS, frame_arrays  # noqa: PLC0415
+
+    acc: dict[str, list] = {k: [] for k in ("gt", "final", "coarse", "grey", "aligned")}
+    with torch.no_grad():
+        for s in seqs:
+            for i in range(len(s)):
+                item = s[i]
+                gt, sp = item["gt"][0].numpy(), item["sparse"][0].numpy()
+                m, v = (gt > preset["min_depth"]) & (gt <= preset["max_depth"]), sp > 0
+                maps = frame_arrays(net, item)
+                maps["aligned"] = maps["final"] * np.median(sp[v] / np.maximum(maps["final"][v], 1e-3))
+                for k, x in maps.items():
+                    acc[k].append(np.clip(x, preset["pred_min"], preset["pred_max"])[m])
+                acc["gt"].append(gt[m])
+    c = {k: np.concatenate(x) for k, x in acc.items()}
+    logr = np.log(c["final"] / c["coarse"])
+    rmse = lambda k, b: float(np.sqrt(((c[k][b] - c["gt"][b]) ** 2).mean())) * 1000  # noqa: E731
+    bias = lambda k, b: float((c[k][b] - c["gt"][b]).mean()) * 1000  # noqa: E731
+    every = np.ones_like(c["gt"], dtype=bool)
+    print(f"  pooled RMSE (mm): final {rmse('final', every):.0f}, coarse {rmse('coarse', every):.0f}, grey image "
+          f"{rmse('grey', every):.0f}, final rescaled to the sparse points per frame {rmse('aligned', every):.0f}; "
+          f"mean log-correction {logr.mean():+.4f}")
+    for lo, hi in BINS + ((BINS[-1][1], float("inf")),):
+        b = (c["gt"] > lo) & (c["gt"] <= hi)
+        if b.any():
+            print(f"  {lo:g}-{hi:g} m ({b.mean():.1%} of the pixels): RMSE final {rmse('final', b):.0f}, coarse "
+                  f"{rmse('coarse', b):.0f}, grey {rmse('grey', b):.0f}; bias final {bias('final', b):+.0f}, coarse "
+                  f"{bias('coarse', b):+.0f} mm; log-correction mean {logr[b].mean():+.4f}, |.| "
+                  f"{np.abs(logr[b]).mean():.4f}", flush=True)
+
+
 def main() -> None:
     torch.set_num_threads(1)
     factors = Path(sys.argv[1] if len(sys.argv) > 1 else "results/factors")
@@ -66,7 +105,21 @@ def main() -> None:
         online_check(ctx, spec, preset, sys.argv[sys.argv.index("--oa") + 1:])
         return
     runs = {p.name.split("-")[0]: p for p in (factors / "runs").iterdir() if (p / "final.json").exists()}
-    names = sys.argv[sys.argv.index("--runs") + 1:] if "--runs" in sys.argv else ["base", "scan", "mix"]
+    names = ([a for a in sys.argv[sys.argv.index("--runs") + 1:] if not a.startswith("--")] if "--runs" in sys.argv
+             else ["base", "scan", "mix"])
+    if "--bins" in sys.argv:
+        from metacomp_lite.method.online import EVAL_PRESETS  # noqa: PLC0415
+        from metacomp_lite.method.runs import load_trained  # noqa: PLC0415
+
+        if "--kitti-train" in sys.argv:
+            spec, preset = specs.target_spec(ctx, "kitti")
+            seqs = load_sequences(spec["kind"], spec["root"], **{**spec["options"], "split": "train", "max_frames": 24})
+        else:
+            seqs = _unreported_frames(spec, 0.05)
+        for name in [n for n in names if n in runs]:
+            print(name, "(kitti-like train videos)" if "--kitti-train" in sys.argv else "(real frames 40-119, 5 %)")
+            depth_bins(load_trained(runs[name], device="cpu").eval(), seqs, EVAL_PRESETS[preset])
+        return
     for dens in (0.05, None):
         seqs = _unreported_frames(spec, dens)
         near = evaluate_reference(seqs, "nearest", preset)["overall"]
