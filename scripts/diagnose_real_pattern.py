@@ -7,7 +7,7 @@ the LiDAR as read (every second ring, ~30 % of the 64x224 pixels). Final depth a
     OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors --runs NAME [NAME ...]
     OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors --oa RUN [RUN ...]
 
-``--runs``: the factor runs to score by name (default ``base``, ``scan``, ``mix``). ``--bins``: instead, per
+``--runs``: the factor runs to score by name (default ``base``, ``scan``, ``mix``; ``NAME@s1``: its seed-1 run). ``--bins``: instead, per
 ground-truth depth range, the RMSE and the mean error (bias) of the final depth, of CoarseNet's map and of the final
 depth with a grey image, the mean log-correction log(final / coarse), and the pooled RMSE after a per-frame median
 rescale of the final depth to the sparse points (is the loss a scale offset?), on the same 80 frames at 5 %; with
@@ -61,6 +61,14 @@ def online_check(ctx: specs.Context, spec: dict, preset: str, runs: list[str]) -
               f"{100 * rel[:40].mean():+.2f} %, 40-{len(rel) - 1} {100 * rel[40:].mean():+.2f} %", flush=True)
 
 
+def _run_name(folder: str) -> str:
+    """A factor run's name from its folder ``<name>-<hash>[-s<seed>]``: ``<name>``, or ``<name>@s<seed>`` for a run of
+    another seed than 0 (``depthnet_factors.py --seed``)."""
+    parts = folder.split("-")
+    seeded = len(parts) > 2 and parts[-1][:1] == "s" and parts[-1][1:].isdigit()
+    return parts[0] + (f"@{parts[-1]}" if seeded else "")
+
+
 def depth_bins(net, seqs: list, preset: dict) -> None:
     """Print, per ground-truth depth range (m), what DepthNet does to its CoarseNet map (``--bins``)."""
     import numpy as np  # noqa: PLC0415
@@ -104,7 +112,7 @@ def main() -> None:
     if "--oa" in sys.argv:
         online_check(ctx, spec, preset, sys.argv[sys.argv.index("--oa") + 1:])
         return
-    runs = {p.name.split("-")[0]: p for p in (factors / "runs").iterdir() if (p / "final.json").exists()}
+    runs = {_run_name(p.name): p for p in (factors / "runs").iterdir() if (p / "final.json").exists()}
     names = ([a for a in sys.argv[sys.argv.index("--runs") + 1:] if not a.startswith("--")] if "--runs" in sys.argv
              else ["base", "scan", "mix"])
     if "--bins" in sys.argv:
