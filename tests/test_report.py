@@ -560,6 +560,15 @@ def test_two_rendered_figure_folders_compare_as_their_stores_do(tmp_path):
     res["verdicts"].to_csv(tmp_path / "verdicts.csv", index=False)
     unstable = read_unstable(tmp_path / "verdicts.csv")
     assert set(unstable) == set(res["summary"]["changed_ids_alone"]) and unstable["1"] == "run a: holds, run b: fails"
+    # a folder: its own check and those of its subfolders, united, each reason named by its check
+    (tmp_path / "checks" / "other_machine").mkdir(parents=True)
+    res["verdicts"].to_csv(tmp_path / "checks" / "other_machine" / "verdicts.csv", index=False)
+    own = res["verdicts"].assign(changed_alone=res["verdicts"]["id"] == "1")
+    own.to_csv(tmp_path / "checks" / "verdicts.csv", index=False)
+    both = read_unstable(tmp_path / "checks")
+    assert set(both) == set(unstable)
+    assert both["1"] == "run a: holds, run b: fails; other_machine: run a: holds, run b: fails"
+    assert all(both[i] == f"other_machine: {unstable[i]}" for i in unstable if i != "1")
 
 
 def test_the_rerun_check_script_takes_a_committed_store_file_and_figure_folders(tmp_path):

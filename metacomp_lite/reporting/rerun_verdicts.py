@@ -192,11 +192,18 @@ def read_unstable(path: str | Path) -> dict[str, str]:
     beside it is read); no file: ``{}``. The file is a store-level check's (``scripts/rerun_check.py``: the columns
     ``changed_rerun``, ``a_rerun``, ``b_rerun``) or a figures-level one's (``--figures``, :func:`compare_figures`:
     ``changed_alone``, ``a_alone``, ``b_alone``, each run's verdicts before any called tie); a file with neither set
-    of columns (and ``id``) raises ValueError naming it."""
+    of columns (and ``id``) raises ValueError naming it. A folder also contributes the checks of its immediate
+    subfolders that hold a ``verdicts.csv`` (further reruns: another kernel set, another machine): a claim that
+    changed in any check is returned, its reasons joined by "; " and each but the folder's own named by its
+    subfolder."""
     path = Path(path)
     if path.is_dir():
-        path = path / RERUN_VERDICTS_FILE
-    elif path.suffix == ".json":
+        out = dict(read_unstable(path / RERUN_VERDICTS_FILE))
+        for sub in sorted(p for p in path.iterdir() if (p / RERUN_VERDICTS_FILE).is_file()):
+            for cid, why in read_unstable(sub / RERUN_VERDICTS_FILE).items():
+                out[cid] = (f"{out[cid]}; " if cid in out else "") + f"{sub.name}: {why}"
+        return out
+    if path.suffix == ".json":
         path = path.with_name(RERUN_VERDICTS_FILE)
     if not path.exists():
         return {}
