@@ -84,6 +84,15 @@ def main(argv: list[str] | None = None) -> int:
         cols = (["id", "a", "b", "a_rerun", "b_rerun", "a_rerun_rows", "b_rerun_rows"]
                 + (["a_holdout", "b_holdout"] if holdout is not None else []))
         print(changed[cols + ["claim"]].to_string(index=False))
+    _report(args, res, {"a": args.a, "b": args.b})
+    if args.out:
+        write_rerun_noise(Path(args.out) / RERUN_NOISE_FILE, res["noise"], a=args.a, b=args.b, env_b=args.env_b)
+    return 0
+
+
+def _report(args: argparse.Namespace, res: dict, about: dict) -> None:
+    """Print each table's RMSE moves; with ``--out``, write the verdicts, the cells and the summary (plus ``about``)."""
+    s = res["summary"]
     for name, m in s["rmse_moves"].items():
         print(f"{name}: RMSE cells moved by a median {m['median'] * 100:.3f} %, at most {m['max'] * 100:.3f} % "
               f"({m['cells']} cells)")
@@ -92,9 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         atomic.write_text(out / "verdicts.csv", res["verdicts"].to_csv(index=False))
         atomic.write_text(out / "cells.csv", res["cells"].to_csv(index=False))
-        atomic.write_text(out / "summary.json", json.dumps({**s, "a": args.a, "b": args.b}, indent=2))
-        write_rerun_noise(out / RERUN_NOISE_FILE, res["noise"], a=args.a, b=args.b, env_b=args.env_b)
-    return 0
+        atomic.write_text(out / "summary.json", json.dumps({**s, **about}, indent=2))
 
 
 def _figures(args: argparse.Namespace) -> int:
@@ -113,16 +120,7 @@ def _figures(args: argparse.Namespace) -> int:
     changed = v[v["changed"] | v["changed_alone"]]
     if len(changed):
         print(changed[["id", "a", "b", "a_alone", "b_alone", "claim"]].to_string(index=False))
-    for name, m in s["rmse_moves"].items():
-        print(f"{name}: RMSE cells moved by a median {m['median'] * 100:.3f} %, at most {m['max'] * 100:.3f} % "
-              f"({m['cells']} cells)")
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        atomic.write_text(out / "verdicts.csv", v.to_csv(index=False))
-        atomic.write_text(out / "cells.csv", res["cells"].to_csv(index=False))
-        atomic.write_text(out / "summary.json", json.dumps({**s, "a": args.a, "b": args.b, "env_b": args.env_b},
-                                                           indent=2))
+    _report(args, res, {"a": args.a, "b": args.b, "env_b": args.env_b})
     return 0
 
 
