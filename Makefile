@@ -67,7 +67,8 @@ RERUN_OUT ?= paper_figures/rerun_check
 # the verdicts decided a third time with that floor, an out-of-sample test of the pair's own
 RERUN_HOLDOUT ?=
 # RERUN_A: a committed store of an earlier run (e.g. paper_figures/rerun_check/store.csv.gz, which the check writes) in
-# place of the first run: only the second runs (one leg, e.g. on another machine), and paper_figures are rendered from it
+# place of the first run: only the second runs (one leg, e.g. on another machine: RERUN_ENV= for its default kernels),
+# and paper_figures are rendered from it
 RERUN_A ?=
 RERUN_RENDER = results/$(PROFILE)-kernels-$(if $(RERUN_A),b,a)
 rerun-check: setup

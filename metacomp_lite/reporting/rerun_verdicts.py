@@ -25,8 +25,8 @@ from .paper_claims import _family, claims_from_tables, is_pair_family, pair_fami
 from .paper_tables import FPS_COL, build_tables
 from .table_layout import METRIC_TITLES, unit_getter
 
-__all__ = ["compare_runs", "compare_figures", "cell_moves", "verdict_changes", "rerun_noise", "read_rerun_noise", "write_rerun_noise",
-           "read_unstable", "rows_only", "RERUN_NOISE_FILE", "RERUN_VERDICTS_FILE"]
+__all__ = ["compare_runs", "compare_figures", "cell_moves", "verdict_changes", "rerun_noise", "read_rerun_noise",
+           "write_rerun_noise", "read_unstable", "rows_only", "RERUN_NOISE_FILE", "RERUN_VERDICTS_FILE"]
 
 #: the rerun floor's measurement, written by ``scripts/rerun_check.py`` into its output folder (which ``make
 #: rerun-check`` copies to ``paper_figures/rerun_check/``); notebook 09 reads it from there

@@ -401,7 +401,7 @@ class Sequence:
                 if opt.sparse_density is None:
                     raise ValueError(f"{self.name}: this dataset has no sparse input files; pass sparse_density")
                 pattern = opt.sparse_pattern
-                if pattern in ("mix", "scan_mix"):  # each frame one of two, by a fair coin seeded by (seed, video, frame)
+                if pattern in ("mix", "scan_mix"):  # each frame one of two, by a fair coin of (seed, video, frame)
                     coin = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_PATTERN).random()
                     pattern = ("scan" if coin < 0.5 else "binomial") if pattern == "mix" else \
                         ("scan" if coin < 0.5 else "scan_thinned")
