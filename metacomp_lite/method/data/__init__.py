@@ -132,7 +132,8 @@ def load_sequences(kind: str, root: str | os.PathLike, *, split: str | None = No
         raise ValueError(f"load_sequences: sparse_pattern must be one of {SPARSE_PATTERNS}, got {sparse_pattern!r}")
     if sparse_pattern.startswith("scan") and kind != "vkitti2":
         raise ValueError(f"load_sequences: sparse_pattern {sparse_pattern!r} applies to vkitti2 only (kind {kind!r} "
-                         "has sparse input files: 'binomial' reads them, 'mix' mixes them with a binomial of the ground truth)")
+                         "has sparse input files: 'binomial' reads them, 'mix' mixes them with a binomial of the "
+                         "ground truth)")
     if sparse_pattern == "mix" and kind != "vkitti2" and sparse_density is None:
         raise ValueError(f"load_sequences: sparse_pattern 'mix' on {kind!r} needs sparse_density (the binomial "
                          "frames' keep-probability of the ground truth, e.g. 0.05)")

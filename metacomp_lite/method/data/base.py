@@ -43,6 +43,8 @@ _SALT_BINOMIAL = 0
 _SALT_RESAMPLE = 1
 _SALT_PATTERN = 2
 _SALT_THIN = 3
+#: the mixed patterns of a VKITTI2 source: the pattern of a frame whose coin is < 0.5, and of the others
+_MIXES = {"mix": ("scan", "binomial"), "scan_mix": ("scan", "scan_thinned")}
 
 
 @dataclass(frozen=True, eq=False)
@@ -401,10 +403,9 @@ class Sequence:
                 if opt.sparse_density is None:
                     raise ValueError(f"{self.name}: this dataset has no sparse input files; pass sparse_density")
                 pattern = opt.sparse_pattern
-                if pattern in ("mix", "scan_mix"):  # each frame one of two, by a fair coin of (seed, video, frame)
+                if pattern in _MIXES:  # each frame one of two, by a fair coin of (seed, video, frame)
                     coin = seed_for(opt.sparse_seed, self.seed_key, rec.frame, _SALT_PATTERN).random()
-                    pattern = ("scan" if coin < 0.5 else "binomial") if pattern == "mix" else \
-                        ("scan" if coin < 0.5 else "scan_thinned")
+                    pattern = _MIXES[pattern][coin >= 0.5]
                 if pattern == "scan":  # deterministic: the scanner's beams on this frame's depth
                     sparse = scan_sparsify(gt, K, target_density=opt.sparse_density)
                 elif pattern == "scan_thinned":  # a denser scan, thinned at random: rings with gaps
