@@ -11,7 +11,10 @@ the LiDAR as read (every second ring, ~30 % of the 64x224 pixels). Final depth a
 ground-truth depth range, the RMSE and the mean error (bias) of the final depth, of CoarseNet's map and of the final
 depth with a grey image, the mean log-correction log(final / coarse), and the pooled RMSE after a per-frame median
 rescale of the final depth to the sparse points (is the loss a scale offset?), on the same 80 frames at 5 %; with
-``--kitti-train`` on the factor script's kitti-like train videos instead (the first 24 frames of each). Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output. ``--oa``: instead,
+``--kitti-train`` on the factor script's kitti-like train videos instead (the first 24 frames of each). Prints RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern", holds the measured output. ``--conf-bins``: instead,
+per band of CoarseNet's output confidence, the same RMSE of the final depth and of the map, and the pooled RMSE of
+the final depth with its log-correction scaled by ``(1 - confidence)`` or cut where the confidence exceeds a
+threshold, applied after training (would a correction bounded where the map is reliable help?). ``--oa``: instead,
 score the given run folders on the same 80 frames (the protocol's 5 %) without and with L_f's online adaptation (the
 profile's ``online.lr``), overall and per frame in the clip's first 40 frames and after (docs/decisions.md, "PoseNet's
 translation and the photometric term's headroom").
@@ -104,6 +107,49 @@ def depth_bins(net, seqs: list, preset: dict) -> None:
                   f"{np.abs(logr[b]).mean():.4f}", flush=True)
 
 
+CONF_BANDS = (0.0, 0.05, 0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
+
+
+def confidence_bins(net, seqs: list, preset: dict) -> None:
+    """Print, per band of CoarseNet's output confidence, what DepthNet does to its map, and what a post-hoc gate on
+    the log-correction (``(1 - c) * log(final / coarse)``, or none where ``c`` > a threshold) would score
+    (``--conf-bins``; RMSE in mm, the preset's valid pixels and prediction clip)."""
+    import numpy as np  # noqa: PLC0415
+
+    acc: dict[str, list] = {k: [] for k in ("gt", "final", "coarse", "conf")}
+    with torch.no_grad():
+        for s in seqs:
+            for i in range(len(s)):
+                item = s[i]
+                gt = item["gt"][0].numpy()
+                m = (gt > preset["min_depth"]) & (gt <= preset["max_depth"])
+                coarse, conf = net.forward_coarse(item["sparse"][None])
+                final = net.forward_depth(item["image"][None], coarse, item["sparse"][None], conf)
+                acc["final"].append(final[0, 0].numpy()[m])
+                acc["coarse"].append(coarse[0, 0].numpy()[m])
+                acc["conf"].append(conf[0, 0].numpy()[m])
+                acc["gt"].append(gt[m])
+    c = {k: np.concatenate(x).astype(np.float64) for k, x in acc.items()}
+    clip = lambda x: np.clip(x, preset["pred_min"], preset["pred_max"])  # noqa: E731
+    rmse = lambda x, b: float(np.sqrt(((clip(x[b]) - c["gt"][b]) ** 2).mean())) * 1000  # noqa: E731
+    logr = np.log(np.maximum(c["final"], 1e-6) / np.maximum(c["coarse"], 1e-6))
+    every = np.ones_like(c["gt"], dtype=bool)
+    q = np.quantile(c["conf"], [0.1, 0.5, 0.9])
+    print(f"  pooled RMSE (mm): final {rmse(c['final'], every):.0f}, coarse {rmse(c['coarse'], every):.0f}; "
+          f"confidence quantiles 10/50/90 % {q[0]:.3f} / {q[1]:.3f} / {q[2]:.3f}")
+    for lo, hi in zip(CONF_BANDS[:-1], CONF_BANDS[1:]):
+        b = (c["conf"] > lo) & (c["conf"] <= hi) if lo > 0 else c["conf"] <= hi
+        if b.any():
+            print(f"  confidence {lo:g}-{hi:g} ({b.mean():.1%} of the pixels, mean depth {c['gt'][b].mean():.1f} m): "
+                  f"RMSE final {rmse(c['final'], b):.0f}, coarse {rmse(c['coarse'], b):.0f}; log-correction mean "
+                  f"{logr[b].mean():+.4f}", flush=True)
+    gated = c["coarse"] * np.exp((1 - c["conf"]) * logr)
+    cuts = ", ".join(f"c > {t:g}: {rmse(np.where(c['conf'] > t, c['coarse'], c['final']), every):.0f}"
+                     for t in (0.05, 0.1, 0.2, 0.4))
+    print(f"  post-hoc gates, pooled RMSE (mm): (1 - c) x correction {rmse(gated, every):.0f}; no correction where "
+          f"{cuts}", flush=True)
+
+
 def main() -> None:
     torch.set_num_threads(1)
     factors = Path(sys.argv[1] if len(sys.argv) > 1 else "results/factors")
@@ -115,7 +161,7 @@ def main() -> None:
     runs = {_run_name(p.name): p for p in (factors / "runs").iterdir() if (p / "final.json").exists()}
     names = ([a for a in sys.argv[sys.argv.index("--runs") + 1:] if not a.startswith("--")] if "--runs" in sys.argv
              else ["base", "scan", "mix"])
-    if "--bins" in sys.argv:
+    if "--bins" in sys.argv or "--conf-bins" in sys.argv:
         from metacomp_lite.method.online import EVAL_PRESETS  # noqa: PLC0415
         from metacomp_lite.method.runs import load_trained  # noqa: PLC0415
 
@@ -126,7 +172,8 @@ def main() -> None:
             seqs = _unreported_frames(spec, 0.05)
         for name in [n for n in names if n in runs]:
             print(name, "(kitti-like train videos)" if "--kitti-train" in sys.argv else "(real frames 40-119, 5 %)")
-            depth_bins(load_trained(runs[name], device="cpu").eval(), seqs, EVAL_PRESETS[preset])
+            show = confidence_bins if "--conf-bins" in sys.argv else depth_bins
+            show(load_trained(runs[name], device="cpu").eval(), seqs, EVAL_PRESETS[preset])
         return
     for dens in (0.05, None):
         seqs = _unreported_frames(spec, dens)
