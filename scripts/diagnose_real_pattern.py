@@ -8,18 +8,17 @@ the LiDAR as read (every second ring, ~30 % of the 64x224 pixels). Final depth a
     OMP_NUM_THREADS=1 .venv/bin/python scripts/diagnose_real_pattern.py results/factors --oa RUN [RUN ...]
 
 ``--runs``: the factor runs to score by name (default ``base``, ``scan``, ``mix``; ``NAME@s1``: its seed-1 run).
-``--bins``: instead, per ground-truth depth range, the RMSE and the mean error (bias) of the final depth, of
-CoarseNet's map and of the final depth with a grey image, the mean log-correction log(final / coarse), and the pooled RMSE after a per-frame median
-rescale of the final depth to the sparse points (is the loss a scale offset?), on the same 80 frames at 5 %; with
-``--kitti-train`` on the factor script's kitti-like train videos instead (the first 24 frames of each). Prints RMSE /
-MAE (mm); docs/decisions.md, "The source's sensor pattern" and "Why the real frames' DepthNet is worse than its map",
-holds the measured output. ``--conf-bins``: instead, per band of CoarseNet's output confidence, the same RMSE of the
-final depth and of the map, and the pooled RMSE of the final depth with its log-correction scaled by
-``(1 - confidence)`` or cut where the confidence exceeds a threshold, applied after training (would a correction
-bounded where the map is reliable help?). ``--oa``: instead,
-score the given run folders on the same 80 frames (the protocol's 5 %) without and with L_f's online adaptation (the
-profile's ``online.lr``), overall and per frame in the clip's first 40 frames and after (docs/decisions.md, "PoseNet's
-translation and the photometric term's headroom").
+``--bins``: instead, per ground-truth depth range, the RMSE and the mean error (bias) of the final depth, of CoarseNet's
+map and of the final depth with a grey image, the mean log-correction log(final / coarse), and the pooled RMSE after a
+per-frame median rescale of the final depth to the sparse points (is the loss a scale offset?), on the same 80 frames at
+5 %; with ``--kitti-train`` on the factor script's kitti-like train videos instead (the first 24 frames of each). Prints
+RMSE / MAE (mm); docs/decisions.md, "The source's sensor pattern" and "Why the real frames' DepthNet is worse than its
+map", holds the measured output. ``--conf-bins``: instead, per band of CoarseNet's output confidence, the same RMSE of
+the final depth and of the map, and the pooled RMSE of the final depth with its log-correction scaled by ``(1 -
+confidence)`` or cut where the confidence exceeds a threshold, applied after training (would a correction bounded where
+the map is reliable help?). ``--oa``: instead, score the given run folders on the same 80 frames (the protocol's 5 %)
+without and with L_f's online adaptation (the profile's ``online.lr``), overall and per frame in the clip's first 40
+frames and after (docs/decisions.md, "PoseNet's translation and the photometric term's headroom").
 """
 import json
 import os
