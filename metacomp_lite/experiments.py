@@ -204,16 +204,26 @@ def cells_meta_budget(ctx: Context, *, seeds: list[int] | None = None,
             + [dict(method=m, seed=s, variant=v, **where) for s in seeds for v in variants for m in ("bml", "dml")])
 
 
-def cells_many_seeds(ctx: Context, *, seeds: list[int]) -> list[dict[str, Any]]:
+def cells_many_seeds(ctx: Context, *, seeds: list[int], depthnet_gain: bool = True) -> list[dict[str, Any]]:
     """The many-seeds study (notebook 11): Table I's question at more trained models than the main job has.
 
     Per seed, the six method rows of Table I with CoarseNet (L_f, BML, DML, each with and without OA) and the
     noise-floor control (``null``, with and without OA) on the kitti-like val videos, at Table I's setting (source
-    vkitti2 at 5 %). The profile's own seeds are the same cells as Table I's and the supplementary table's (the
-    same keys), so a finished main job's store already holds them."""
+    vkitti2 at 5 %). With ``depthnet_gain``, also what DepthNet adds per seed
+    (:func:`metacomp_lite.reporting.depthnet_figures.depthnet_gain_seeds`): L_f's ``CoarseNet only`` map on the
+    kitti-like val videos and, where the real sample is present, L_f and its map on the real KITTI frames (no OA;
+    scoring only, no training). The profile's own seeds are the same cells as Table I's and the supplementary table's
+    (the same keys), so a finished main job's store already holds them."""
     where = dict(source="vkitti2", train_density=TRAIN_DENSITY, target="kitti")
-    return ([dict(method=m, use_coarse=c, oa=oa, seed=s, **where) for s in seeds for m, c, oa in METHOD_ROWS]
-            + cells_supplementary(ctx, seeds=seeds, variants=["null"]))
+    cells = ([dict(method=m, use_coarse=c, oa=oa, seed=s, **where) for s in seeds for m, c, oa in METHOD_ROWS]
+             + cells_supplementary(ctx, seeds=seeds, variants=["null"]))
+    if depthnet_gain:
+        targets = ("kitti",) + (("kitti_real",) if ctx.roots["kitti_real"].exists() else ())
+        cells += [c for c in reference_cells(seeds=seeds, targets=targets) if c["method"] == "lf"]
+        if "kitti_real" in targets:
+            cells += [dict(method="lf", use_coarse=True, oa=False, source="vkitti2", train_density=TRAIN_DENSITY,
+                           target="kitti_real", seed=s, keep_frames=()) for s in seeds]
+    return cells
 
 
 def cells_main_job(ctx: Context) -> list[dict[str, Any]]:

@@ -83,9 +83,21 @@ running = X.seeds.running_frame(store, SEEDS, rerun_noise=rerun_noise)
 needed = X.seeds.design_needs(store, SEEDS, frame)
 needed
 
+# %% [markdown]
+# ## What DepthNet adds over its own CoarseNet map, per trained model (L_f, no OA, RMSE)
+#
+# The main job's `figure_depthnet_gain` gives this at the profile's seeds as one ratio of means; here it is a
+# gain per seed with a Student-t interval over the seeds, against the DepthNet issue's 10 % bar (kitti-like val
+# videos) and 0 (`vs_bar`, `vs_zero`: where the interval lies). Only scoring: the models are the study's L_f runs.
+
+# %%
+gain = X.seeds.depthnet_gain_seeds(store, SEEDS)
+gain
+
 # %%
 head = X.seeds.table_head(PROFILE, SEEDS, needed, held_out=bool(rerun_noise))
-written = X.seeds.write_many_seeds(frame, running, FIGURES_DIR, head=head)
+written = X.seeds.write_many_seeds(frame, running, FIGURES_DIR, head=head, gain=gain)
 X.views.save_outputs(ctx, "11_many_seeds", figures={"many_seeds": written["fig"]},
-                     tables={"many_seeds": frame, "many_seeds_running": running},
+                     tables={"many_seeds": frame, "many_seeds_running": running,
+                             "depthnet_gain_seeds": gain},
                      data={"seeds": SEEDS, "texts": frame["text"].tolist(), "seeds_needed": needed})

@@ -7,8 +7,8 @@ import math
 import pandas as pd
 import pytest
 
-from metacomp_lite.reporting.depthnet_figures import (depthnet_gain, figure_capacity, figure_depthnet_gain,
-                                                     write_capacity_figure)
+from metacomp_lite.reporting.depthnet_figures import (depthnet_gain, depthnet_gain_seeds, figure_capacity,
+                                                      figure_depthnet_gain, write_capacity_figure)
 
 CONDS = ("clone", "fog", "morning", "overcast", "rain", "sunset")
 
@@ -51,6 +51,40 @@ def test_gain_is_one_minus_final_over_coarse_per_target_averaged_over_seeds_and_
     assert math.isnan(g.loc[("Table I: real KITTI", "rmse"), "final"])  # not in the store: NaN, no invented number
     fig = figure_depthnet_gain(depthnet_gain(_store()))
     assert len(fig.axes) == 2
+
+
+def test_gain_per_seed_has_a_t_interval_over_the_trained_models_and_is_judged_against_each_targets_bar(tmp_path):
+    from scipy import stats
+
+    from metacomp_lite.reporting.many_seeds import GAIN_TABLE_NAME, _gain_markdown
+
+    rows = []
+    for seed, final, coarse in ((0, 900.0, 1000.0), (1, 880.0, 1000.0), (2, 850.0, 1000.0), (3, 700.0, 1000.0)):
+        rows += [_row("L_f", final, source="vkitti2", target="kitti", seed=seed),
+                 _row("CoarseNet only (L_f)", coarse, source="vkitti2", target="kitti", seed=seed)]
+    for seed, final in ((0, 1050.0), (1, 1040.0), (2, 1045.0)):  # real frames: worse than the map at every seed
+        rows += [_row("L_f", final, source="vkitti2", target="kitti_real", seed=seed),
+                 _row("CoarseNet only (L_f)", 1000.0, source="vkitti2", target="kitti_real", seed=seed)]
+    rows.append(_row("L_f", 500.0, source="vkitti2", target="kitti_real", seed=3))  # no map at seed 3: left out
+    g = depthnet_gain_seeds(pd.DataFrame(rows), [0, 1, 2, 3, 4]).set_index("target")
+    k = g.loc["Table I: kitti-like val"]
+    per = [10.0, 12.0, 15.0, 30.0]  # 100 (1 - final / coarse) by hand
+    half = stats.t.ppf(0.975, 3) * pd.Series(per).std(ddof=1) / 2
+    assert k["seeds"] == 4 and k["gain_pct"] == pytest.approx(16.75)
+    assert (k["lo"], k["hi"]) == (pytest.approx(16.75 - half), pytest.approx(16.75 + half))
+    assert k["gain_of_means_pct"] == pytest.approx(100 * (1 - 832.5 / 1000))
+    assert k["bar_pct"] == 10.0 and k["vs_zero"] == "above" and k["per_seed"] == "+10.00 +12.00 +15.00 +30.00"
+    assert k["vs_bar"] == "undecided"  # 16.75 +- 14.4: above 0, not above 10
+    r = g.loc["Table I: real KITTI"]  # -5, -4, -4.5 %: -4.5 +- t(2) 0.5 / sqrt(3) = [-5.74, -3.26]
+    assert r["seeds"] == 3 and r["gain_pct"] == pytest.approx(-4.5) and r["bar_pct"] == 0.0
+    assert r["hi"] == pytest.approx(-4.5 + stats.t.ppf(0.975, 2) * 0.5 / 3 ** 0.5)
+    assert r["vs_bar"] == r["vs_zero"] == "below"
+    three = depthnet_gain_seeds(pd.DataFrame(rows), [0, 1, 2], bars={"Table I: kitti-like val": 5.0})
+    assert three.set_index("target").loc["Table I: kitti-like val", "vs_bar"] == "above"  # 12.33 +- 6.25 > 5
+    assert "| Table I: real KITTI | rmse | 3 |" in _gain_markdown(g.reset_index())
+    assert GAIN_TABLE_NAME == "table_depthnet_gain_seeds"
+    with pytest.raises(ValueError, match="one-condition target"):
+        depthnet_gain_seeds(pd.DataFrame(rows), [0], targets=("Table V: kitti -> vkitti-like Scene01",))
 
 
 def test_capacity_figure_writes_png_pdf_and_the_curve_with_its_provenance(tmp_path):

@@ -169,3 +169,19 @@ def test_table_5_source_pattern_reaches_its_runs_and_no_other_table(tmp_path):
         assert same == (k[1] != "kitti"), k  # only Table V's kitti-like source moves
         assert runs["binomial"][k]["out_dir"] == runs[None][k]["out_dir"]
         assert "sparse_pattern" not in runs["binomial"][k]["kwargs"]["data"]["options"] or k[1] == "vkitti2"
+
+
+def test_many_seeds_depthnet_gain_cells_are_table_1s_and_score_the_studys_l_f_models(ctx):
+    def keys(cells):
+        return {X.cell_spec(ctx, **c)["key"] for c in cells}
+
+    main = keys(X.cells_table_1(ctx) + X.cells_supplementary(ctx, variants=["null"]))
+    assert keys(X.cells_many_seeds(ctx, seeds=ctx.seeds)) <= main  # after a main job nothing is scored again
+    extra = X.cells_many_seeds(ctx, seeds=[7])
+    gain = [X.cell_spec(ctx, **c) for c in extra if c not in X.cells_many_seeds(ctx, seeds=[7], depthnet_gain=False)]
+    assert ctx.roots["kitti_real"].exists()  # the committed real sample: both targets
+    assert sorted((s["row"]["label"], s["row"]["target"]) for s in gain) == [
+        ("CoarseNet only (L_f)", "kitti"), ("CoarseNet only (L_f)", "kitti_real"), ("L_f", "kitti_real")]
+    lf = X.cell_spec(ctx, method="lf", use_coarse=True, oa=False, seed=7)
+    assert {s["run"]["out_dir"] for s in gain} == {lf["run"]["out_dir"]}  # scoring only: the study's L_f model
+    assert all(s["mode"] == "none" for s in gain)

@@ -111,6 +111,10 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
         running = pd.read_csv(figs / "figure_many_seeds.csv")
         assert sorted(running["k"].unique()) == [2]
         assert (figs / "figure_many_seeds.png").stat().st_size > 0
+        # what DepthNet adds per seed, on both of Table I's targets, at both seeds (the study's gain cells scored)
+        gain = pd.read_csv(figs / "table_depthnet_gain_seeds.csv")
+        assert list(gain["target"]) == ["Table I: kitti-like val", "Table I: real KITTI"]
+        assert (gain["seeds"] == 2).all() and _finite(gain["gain_pct"]) and _finite(gain["lo"])
         # the study's extra seed is in the store (tests/test_many_seeds.py: the main job's tables leave it out)
         assert sorted(pd.read_csv(out / "store" / "results.csv")["seed"].unique()) == [0, 1]
     else:

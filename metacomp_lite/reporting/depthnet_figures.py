@@ -4,6 +4,9 @@
   the RMSE / MAE (mm) of the L_f model's final depth without online adaptation beside the same model's
   ``CoarseNet only (L_f)`` map, with the ``nearest`` and ``classical`` fills of the same frames as horizontal
   marks; the gain is ``1 - final / coarse`` (positive: DepthNet improves its input map).
+- :func:`depthnet_gain_seeds`: the same gain for Table I's two targets per trained model (seed), with a Student-t
+  interval over the seeds and its verdict against a bar (the DepthNet issue's 10 %) and against 0 (notebook 11, at as
+  many seeds as the many-seeds study trains).
 - :func:`figure_capacity` / :func:`write_capacity_figure`: RMSE on the kitti-like *train* videos against the CPU
   seconds of training, one line per DepthNet width, from ``curves.csv`` of ``scripts/depthnet_factors.py
   --curve`` (every kept checkpoint of each width run; the final depth solid, its CoarseNet map dotted, the
@@ -15,7 +18,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import pandas as pd
@@ -24,8 +27,10 @@ from matplotlib.figure import Figure
 from ..method import atomic
 from ..method.defaults import TEST_DENSITY, TRAIN_DENSITY
 from ..study.result_store import ANY, REFERENCE_SOURCE, index_store, select
+from . import statistics as C
 
-__all__ = ["GAIN_TARGETS", "depthnet_gain", "figure_depthnet_gain", "figure_capacity", "write_capacity_figure",
+__all__ = ["GAIN_TARGETS", "GAIN_BAR_PCT", "depthnet_gain", "depthnet_gain_seeds", "figure_depthnet_gain",
+           "figure_capacity", "write_capacity_figure",
            "CAPACITY_CAPTION"]
 
 #: The targets of :func:`depthnet_gain`: (title, selection of the model cells, conditions averaged over).
@@ -40,6 +45,9 @@ GAIN_TARGETS: tuple[tuple[str, dict[str, Any], tuple[str, ...]], ...] = (
                                                    test_density=TEST_DENSITY, native_as=TEST_DENSITY),
      ("clone", "fog", "morning", "overcast", "rain", "sunset")),
 )
+
+#: the DepthNet issue's bar on the kitti-like val videos: the final depth >= 10 % lower RMSE than its CoarseNet map
+GAIN_BAR_PCT = 10.0
 
 CAPACITY_CAPTION = ("RMSE (mm) on the kitti-like train videos (never the reported ones) against the CPU seconds of "
                     "training (one core), quick L_f run of each DepthNet width (solid: final depth; dotted: its "
@@ -78,6 +86,57 @@ def depthnet_gain(store: pd.DataFrame, *, method: str = "L_f") -> pd.DataFrame:
             rows.append({"target": title, "metric": metric, **v,
                          "gain_pct": 100 * (1 - v["final"] / v["coarse"]) if v["coarse"] else math.nan,
                          "final_over_nearest": v["final"] / v["nearest"] if v["nearest"] else math.nan})
+    return pd.DataFrame(rows)
+
+
+def _vs(lo: float, hi: float, level: float) -> str:
+    """"above" / "below" / "undecided": where an interval lies against ``level``."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "undecided"
+    return "above" if lo > level else "below" if hi < level else "undecided"
+
+
+def depthnet_gain_seeds(store: pd.DataFrame, seeds: list[int], *, method: str = "L_f", metric: str = "rmse",
+                        bars: Mapping[str, float] | None = None,
+                        targets: tuple[str, ...] = ("Table I: kitti-like val", "Table I: real KITTI"),
+                        level: float = C.LEVEL) -> pd.DataFrame:
+    """What DepthNet adds over its own CoarseNet map per trained model: ``100 (1 - final / coarse)`` of ``metric``
+    (``method`` without OA against ``CoarseNet only (method)``, the same frames) at every seed of ``seeds`` that the
+    store holds both cells for, on each of ``targets`` (titles of :data:`GAIN_TARGETS` with one condition).
+
+    Returns one row per target: ``seeds`` (how many), ``final`` / ``coarse`` (mm, means over those seeds),
+    ``gain_of_means_pct`` (the figure's number: 1 - mean final / mean coarse), ``gain_pct`` (the mean of the per-seed
+    gains) and its Student-t interval ``lo`` / ``hi`` at ``level`` over the seeds (the trained model is the unit:
+    :func:`metacomp_lite.reporting.statistics.paired_interval`, ``interval="seeds"``), ``per_seed`` (the gains, %),
+    ``bar_pct`` (the target's bar: ``bars[target]``, default :data:`GAIN_BAR_PCT` on the kitti-like val videos and 0,
+    "not worse than its map", on every other target), ``vs_bar`` / ``vs_zero`` (``"above"``, ``"below"`` or
+    ``"undecided"``: the interval against the bar and against 0).
+    """
+    bars = {"Table I: kitti-like val": GAIN_BAR_PCT} if bars is None else dict(bars)
+    st = index_store(store)
+    wanted = {t: (w, c) for t, w, c in GAIN_TARGETS}
+    rows = []
+    for title in targets:
+        if title not in wanted or len(wanted[title][1]) != 1:
+            raise ValueError(f"depthnet_gain_seeds: {title!r} is not a one-condition target of GAIN_TARGETS "
+                             f"({[t for t, _, c in GAIN_TARGETS if len(c) == 1]})")
+        where, (cond,) = wanted[title]
+        final, coarse = ({int(r.seed): float(getattr(r, metric))
+                          for r in select(st, label, **where, condition=cond).itertuples(index=False)}
+                         for label in (method, f"CoarseNet only ({method})"))
+        both = [s for s in seeds if s in final and s in coarse
+                and math.isfinite(final[s]) and math.isfinite(coarse[s]) and coarse[s] > 0]
+        gains = pd.Series([100 * (1 - final[s] / coarse[s]) for s in both],
+                          index=pd.MultiIndex.from_tuples([("all", s) for s in both], names=["video", "seed"]),
+                          dtype=float)
+        ci = C.paired_interval(gains, interval="seeds", level=level)
+        f_mean = float(np.mean([final[s] for s in both])) if both else math.nan
+        c_mean = float(np.mean([coarse[s] for s in both])) if both else math.nan
+        rows.append({"target": title, "metric": metric, "seeds": len(both), "final": f_mean, "coarse": c_mean,
+                     "gain_of_means_pct": 100 * (1 - f_mean / c_mean) if both else math.nan,
+                     "gain_pct": ci["est"], "lo": ci["lo"], "hi": ci["hi"], "bar_pct": bars.get(title, 0.0),
+                     "vs_bar": _vs(ci["lo"], ci["hi"], bars.get(title, 0.0)), "vs_zero": _vs(ci["lo"], ci["hi"], 0.0),
+                     "per_seed": " ".join(f"{g:+.2f}" for g in gains.to_numpy())})
     return pd.DataFrame(rows)
 
 

@@ -18,7 +18,8 @@ Beside each comparison stands **the paper's effect** (its Table I, relative to i
 interval, widened by the floor, **excludes** it: a meta-learning gain of the paper's size that our models do not show
 is a finding, whatever the verdict on 0. The running frame repeats every comparison on the first k seeds (k = 3, the
 main job's, ... n): how the interval narrows as models are added. Files: ``table_many_seeds.{csv,md}`` and
-``figure_many_seeds.{csv,png,pdf}``.
+``figure_many_seeds.{csv,png,pdf}``; with the study's L_f models, ``table_depthnet_gain_seeds.{csv,md}``: what DepthNet
+adds over its own CoarseNet map per seed (:func:`metacomp_lite.reporting.depthnet_figures.depthnet_gain_seeds`).
 """
 
 from __future__ import annotations
@@ -37,15 +38,19 @@ from ..method.defaults import TRAIN_DENSITY
 from ..study.result_store import index_store, select
 from . import paper_numbers as P
 from . import statistics as C
+from .depthnet_figures import depthnet_gain_seeds  # noqa: F401 - notebook 11's namespace (X.seeds)
 from .paper_claims import floor_fn
 from .paper_tables import CONTROL_ROW, NULL_ROW
 
-__all__ = ["COMPARISONS", "FIGURE_NAME", "TABLE_NAME", "RERUN_TABLE", "unit_rows", "compare_at", "many_seeds_frame",
+__all__ = ["COMPARISONS", "FIGURE_NAME", "TABLE_NAME", "GAIN_TABLE_NAME", "RERUN_TABLE", "depthnet_gain_seeds",
+           "unit_rows", "compare_at", "many_seeds_frame",
            "running_frame", "seeds_needed", "design_needs", "table_head", "plot_many_seeds",
            "write_many_seeds"]
 
 FIGURE_NAME = "figure_many_seeds"
 TABLE_NAME = "table_many_seeds"
+#: what DepthNet adds over its CoarseNet map per seed (:func:`depthnet_gain_seeds`), written beside the table
+GAIN_TABLE_NAME = "table_depthnet_gain_seeds"
 #: the rerun measurement whose floors apply (the supplementary table: Table I's setting, L_f, BML, DML and the null)
 RERUN_TABLE = "table_s1"
 #: (name, a, b): "a lower than b" in RMSE. A row name is a store label; ``drop X`` is X - X+OA per unit (the RMSE that
@@ -268,11 +273,24 @@ def _markdown(frame: pd.DataFrame, head: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _gain_markdown(gain: pd.DataFrame) -> str:
+    lines = ["What DepthNet adds over its own CoarseNet map per trained model (L_f, no OA; gain = 100 (1 - final / "
+             "coarse), a Student-t interval over the seeds; vs_bar / vs_zero: where the interval lies)", "",
+             "| target | metric | seeds | final (mm) | coarse (mm) | gain of means | gain [95 %] | bar | vs bar "
+             "| vs 0 | per seed (%) |", "|" + "---|" * 11]
+    for r in gain.to_dict("records"):
+        lines.append(f"| {r['target']} | {r['metric']} | {r['seeds']} | {r['final']:.0f} | {r['coarse']:.0f} | "
+                     f"{r['gain_of_means_pct']:+.2f} % | {r['gain_pct']:+.2f} [{r['lo']:+.2f}, {r['hi']:+.2f}] % | "
+                     f"{r['bar_pct']:.0f} % | {r['vs_bar']} | {r['vs_zero']} | {r['per_seed']} |")
+    return "\n".join(lines) + "\n"
+
+
 def write_many_seeds(frame: pd.DataFrame, running: pd.DataFrame, figures_dir: str | os.PathLike, *,
-                     head: str = "") -> dict[str, Any]:
+                     head: str = "", gain: pd.DataFrame | None = None) -> dict[str, Any]:
     """Write ``table_many_seeds.{csv,md}`` (``frame``, ``head`` above the markdown table) and
-    ``figure_many_seeds.{csv,png,pdf}`` (``running``, :func:`plot_many_seeds`) into ``figures_dir``; returns
-    ``{"csv", "md", "running_csv", "figure": [paths], "fig"}``."""
+    ``figure_many_seeds.{csv,png,pdf}`` (``running``, :func:`plot_many_seeds`) into ``figures_dir``, and with
+    ``gain`` (:func:`depthnet_gain_seeds`) ``table_depthnet_gain_seeds.{csv,md}``; returns ``{"csv", "md",
+    "running_csv", "figure": [paths], "fig"}`` (and ``"gain_csv"``, ``"gain_md"``)."""
     from .paper_figures import save_figure  # noqa: PLC0415
 
     out = Path(figures_dir)
@@ -282,4 +300,9 @@ def write_many_seeds(frame: pd.DataFrame, running: pd.DataFrame, figures_dir: st
     atomic.write_text(md, _markdown(frame, head or "Table I's question at many seeds (RMSE, mm)"))
     atomic.write_text(rcsv, running.to_csv(index=False))
     fig = plot_many_seeds(running)
-    return {"csv": csv, "md": md, "running_csv": rcsv, "figure": save_figure(fig, out / FIGURE_NAME), "fig": fig}
+    written = {"csv": csv, "md": md, "running_csv": rcsv, "figure": save_figure(fig, out / FIGURE_NAME), "fig": fig}
+    if gain is not None:
+        written["gain_csv"], written["gain_md"] = out / f"{GAIN_TABLE_NAME}.csv", out / f"{GAIN_TABLE_NAME}.md"
+        atomic.write_text(written["gain_csv"], gain.to_csv(index=False))
+        atomic.write_text(written["gain_md"], _gain_markdown(gain))
+    return written
