@@ -85,11 +85,12 @@ curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)
 
 # %% [markdown]
 # **What DepthNet adds over its own CoarseNet map** on every target is drawn by notebook 09
-# (`paper_figures/figure_depthnet_gain`, from the no-OA cells that notebooks 05-08 score): on the kitti-like train
-# videos it is 2-5 % of RMSE for every factor tried (width, source frames, loss terms, schedule), and giving it the
-# sparse points and their confidence makes it 10.6 % worse (`scripts/depthnet_factors.py`, docs/decisions.md,
-# "Competent pre-trained models"), and the capacity curve
-# (`paper_figures/figure_capacity`) sets it against the CPU seconds of training per width.
+# (`paper_figures/figure_depthnet_gain`, from the no-OA cells that notebooks 05-08 score) and, per trained model with
+# an interval, by notebook 11 (`paper_figures/table_depthnet_gain_seeds`). On the kitti-like train videos the
+# binomial source left it at 2-5 % of RMSE for every factor tried (width, source frames, loss terms, schedule); the
+# source's LiDAR-like scan and width 1/4 (the quick recipe) lift it to about 9 %, while giving DepthNet the sparse
+# points beside the map makes it worse (`scripts/depthnet_factors.py`, docs/decisions.md, "Competent pre-trained
+# models"). The capacity curve (`paper_figures/figure_capacity`) sets it against the CPU seconds of training per width.
 
 # %% [markdown]
 # ## A few predictions against the ground truth (source domain)
