@@ -145,3 +145,33 @@ def test_the_rerun_floor_widens_the_band_and_the_null_floor_verdict_is_kept_besi
     level = (store[store.label == "DML+OA"]["rmse"].mean() + store[store.label == "L_f+OA"]["rmse"].mean()) / 2
     assert wide["floor"] == pytest.approx(1.959964 * 0.02 * level / math.sqrt(10), rel=1e-4)
     assert wide["verdict"] == C.TIE and wide["verdict_null_floor"] == C.HOLDS
+
+
+def test_the_meta_budget_decides_with_the_larger_of_the_null_and_the_rerun_floor_and_reports_both():
+    from metacomp_lite.reporting import meta_budget as B
+    from metacomp_lite.reporting.paper_claims import RERUN_Z
+
+    store = _store({"BML+OA": 8.0, "DML+OA": 60.0}, seeds=3, sd_seed=0.0, sd_video=1.0)
+    # the 100 % points are the same models' cells under the variant's label, 8 and 60 mm above the control
+    extra = store[store.label.isin(["BML+OA", "DML+OA"])].copy()
+    extra["label"] = extra["label"].str.replace("+OA", "-100%+OA", regex=False)
+    extra["key"] = extra["key"] + "-100"
+    store = pd.concat([store, extra], ignore_index=True)
+    shares = {"": 0.4, "share100": 1.0}
+    plain = B.meta_budget_frame(store, shares).set_index("label")
+    null = M.many_seeds_frame(store, [0, 1, 2]).set_index("comparison").loc["L_f-NULL+OA - L_f+OA"]
+    null_floor = max(abs(null["lo"]), abs(null["hi"]))
+    assert plain["floor"].to_numpy() == pytest.approx([null_floor] * 4)  # no measurement: the null floor alone
+    assert (plain["verdict"] == plain["verdict_null_floor"]).all() and (plain["verdict"] == "fails").all()
+    rn = {"table_s1": {"RMSE": {"pair_between:model": 0.004, "pair_same:model": 0.002, "model": 0.003}}}
+    got = B.meta_budget_frame(store, shares, rerun_noise=rn).set_index("label")
+    for label in ("BML+OA", "DML-100%+OA"):
+        level = (store[store.label == label].rmse.mean() + store[store.label == "L_f+OA"].rmse.mean()) / 2
+        rerun = RERUN_Z * 0.004 * level / math.sqrt(3)  # one pair of two trained models, at 3 seeds
+        assert rerun > null_floor and got.loc[label, "floor"] == pytest.approx(rerun)
+        assert got.loc[label, "null_floor"] == pytest.approx(null_floor) and "rerun" in got.loc[label, "floor_text"]
+    # 8 mm clears the null floor (~2 mm), not the ~13 mm rerun floor; 60 mm clears both
+    assert got.loc["BML+OA", "verdict"] == "tie" and got.loc["BML+OA", "verdict_null_floor"] == "fails"
+    assert got.loc["DML-100%+OA", "verdict"] == got.loc["DML-100%+OA", "verdict_null_floor"] == "fails"
+    fig = B.plot_meta_budget(got.reset_index())
+    assert "null and rerun" in fig.axes[0].get_legend_handles_labels()[1][0]
