@@ -70,14 +70,15 @@ FIGURE_TEXT = {
                        "[figure_capacity.csv](figure_capacity.csv) states its provenance).",
     "figure_meta_budget": "Meta-learning's budget (notebook 10, not in the paper): BML+OA - L_f+OA and DML+OA - L_f+OA "
                           "in RMSE (mm) at three shares of the same updates made by meta-training (13 %, the "
-                          "profile's, 100 %), with the interval over the seeds; the grey band is the noise floor of "
-                          "the null row. Below 0: better than the control ([figure_meta_budget.csv]"
-                          "(figure_meta_budget.csv)).",
+                          "profile's, 100 %), with the interval over the seeds; the grey band is the noise floor "
+                          "(the null row's and the rerun floor, the larger). Below 0: better than the control "
+                          "([figure_meta_budget.csv](figure_meta_budget.csv)).",
     "figure_many_seeds": "Table I's question at many seeds (notebook 11, not in the paper): BML+OA - L_f+OA and DML+OA - "
                          "L_f+OA in % of the control's RMSE on the first k seeds (trained models), with the interval "
                          "over the seeds; the grey band is the noise floor (null row and rerun floor), the dashed line "
                          "the paper's effect ([table_many_seeds.md](table_many_seeds.md), "
-                         "[figure_many_seeds.csv](figure_many_seeds.csv)).",
+                         "[figure_many_seeds.csv](figure_many_seeds.csv)). What DepthNet adds over its CoarseNet map "
+                         "per seed of the same study: [table_depthnet_gain_seeds.md](table_depthnet_gain_seeds.md).",
     "figure_table_2": "Table II as a curve (not in the paper): RMSE (mm) against the adaptation step on the longest "
                       "kitti-like video, for the void-pretrained L_f, BML and DML, each without OA (thin) and with OA "
                       "(thick), running means over 10 frames with the raw frames faint; horizontal lines: the nearest "
