@@ -90,7 +90,7 @@ def depthnet_gain(store: pd.DataFrame, *, method: str = "L_f") -> pd.DataFrame:
 
 
 def _vs(lo: float, hi: float, level: float) -> str:
-    """"above" / "below" / "undecided": where an interval lies against ``level``."""
+    """Where the interval ``[lo, hi]`` lies against ``level``: ``"above"``, ``"below"`` or ``"undecided"``."""
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return "undecided"
     return "above" if lo > level else "below" if hi < level else "undecided"

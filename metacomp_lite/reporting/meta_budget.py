@@ -5,9 +5,10 @@ and DML continue the L_f run's checkpoint at step N for the remaining steps (or,
 of them), so the L_f run itself, adapted online, is the control of every point. A point is the paired difference
 ``X+OA - L_f+OA`` in RMSE (mm) with the claims' interval over the seeds
 (:func:`metacomp_lite.reporting.statistics.compare`) and, as for every comparison of two trained models, the noise
-floor: the larger of the null row's (:func:`metacomp_lite.reporting.paper_tables.noise_floor`) and, given the measurement of
-``make rerun-check`` (``rerun_noise``), the rerun floor of the supplementary table's setting, as the many-seeds study
-decides (:func:`metacomp_lite.reporting.paper_claims.floor_fn`); the verdict with the null floor alone stands beside it.
+floor: the larger of the null row's (:func:`metacomp_lite.reporting.paper_tables.noise_floor`) and, given the
+measurement of ``make rerun-check`` (``rerun_noise``), the rerun floor of the supplementary table's setting, as the
+many-seeds study decides (:func:`metacomp_lite.reporting.paper_claims.floor_fn`); the verdict with the null floor alone
+stands beside it.
 The floor is drawn as a band around 0. Files: ``figure_meta_budget.{csv,png,pdf}``.
 """
 
