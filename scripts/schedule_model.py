@@ -115,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.seeds:
         ctx.seeds = list(args.seeds)
     workers = args.workers or int(ctx.profile.get("workers", 1))
-    store = pd.read_csv(ctx.store_path).drop_duplicates("key", keep="last").set_index("key")
+    store = pd.read_csv(ctx.store_path, dtype={"key": str}).drop_duplicates("key", keep="last").set_index("key")
 
     def run_seconds(out_dir: str) -> float:
         return float(json.loads((Path(out_dir) / "final.json").read_text())["seconds"])

@@ -146,6 +146,20 @@ def test_the_store_file_does_not_depend_on_the_order_the_cells_finished(tmp_path
     assert list(store[store["key"] == rows[0]["key"]]["rmse"]) == [2.0, 1.0]
 
 
+def test_keys_that_look_like_numbers_are_read_back_as_the_same_strings(tmp_path):
+    """A key is a 12-digit hex digest; "609343e40439" parses as 6.09e40444 (inf) and "123456789012" as an integer, and
+    a store whose keys all look so came back as floats, which the key-order sort of the next write refused."""
+    ctx = X.context("smoke", tmp_path / "out", progress=False)
+    keys = ["609343e40439", "123456789012"]
+    for chosen in ([keys[0]], keys):
+        ST.write_store(ctx, pd.DataFrame([{**_store_row("smoke", i), "key": k, "per_video": "", "fps": 1.0}
+                                          for i, k in enumerate(chosen)]))
+        store = X.read_store(ctx)
+        assert list(store["key"]) == sorted(chosen)
+        ST.write_store(ctx, store)  # the next write sorts them as strings
+        assert list(X.read_store(ctx)["key"]) == sorted(chosen)
+
+
 def test_one_cell_asked_for_by_two_tables_keeps_the_frames_either_asks_for(tmp_path, monkeypatch):
     """The prefetch hands notebook 05's Table I cells (Fig. 4 keeps their predicted frames) and S2's copies of the
     same cells (no frames kept) to one call: the cell is evaluated once and keeps the union of the frames, in either

@@ -66,7 +66,8 @@ def read_store(ctx_or_path: Any) -> pd.DataFrame:
     path = ctx_or_path.store_path if is_ctx else Path(ctx_or_path)
     if not path.exists():
         return pd.DataFrame(columns=STORE_COLUMNS)
-    df = pd.read_csv(path, keep_default_na=True)
+    # a key is a hex digest: one like "609343e40439" or "123456789012" would otherwise be read as a number (inf here)
+    df = pd.read_csv(path, keep_default_na=True, dtype={"key": str})
     if "per_video" not in df.columns:  # a store written before the column existed: no per-video units
         df["per_video"] = ""
     if "fps" not in df.columns:  # a store written before the column existed: no measured speed
