@@ -177,8 +177,8 @@ def test_many_seeds_depthnet_gain_cells_are_table_1s_and_score_the_studys_l_f_mo
 
     main = keys(X.cells_table_1(ctx) + X.cells_supplementary(ctx, variants=["null"]))
     assert keys(X.cells_many_seeds(ctx, seeds=ctx.seeds)) <= main  # after a main job nothing is scored again
-    extra = X.cells_many_seeds(ctx, seeds=[7])
-    gain = [X.cell_spec(ctx, **c) for c in extra if c not in X.cells_many_seeds(ctx, seeds=[7], depthnet_gain=False)]
+    without = X.cells_many_seeds(ctx, seeds=[7], depthnet_gain=False)
+    gain = [X.cell_spec(ctx, **c) for c in X.cells_many_seeds(ctx, seeds=[7]) if c not in without]
     assert ctx.roots["kitti_real"].exists()  # the committed real sample: both targets
     assert sorted((s["row"]["label"], s["row"]["target"]) for s in gain) == [
         ("CoarseNet only (L_f)", "kitti"), ("CoarseNet only (L_f)", "kitti_real"), ("L_f", "kitti_real")]
