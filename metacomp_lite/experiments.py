@@ -81,16 +81,18 @@ def reference_cells(*, seeds: list[int], targets: tuple[str, ...] = ("kitti",), 
                     train_density: float | None = TRAIN_DENSITY, test_density: float | None = None,
                     conditions: tuple[str | None, ...] = (None,)) -> list[dict[str, Any]]:
     """The reference rows of a table (docs/decisions.md, "Reference rows"): ``nearest`` and ``classical`` on each target
-    (and condition), and
-    ``CoarseNet only`` of the L_f, BML and DML models of the table's cells (every seed), without OA."""
+    (and condition), ``CoarseNet only`` of the L_f, BML and DML models of the table's cells (every seed), without OA,
+    and the L_f model's final depth under the held-out correction gate (``output="gated"``, label ``L_f (gated)``;
+    docs/decisions.md, "A gate on DepthNet's correction"), without OA."""
     cells: list[dict[str, Any]] = []
     for target in targets:
         for cond in conditions:
             cells += [dict(method=m, oa=False, target=target, test_density=test_density, condition=cond)
                       for m in FILL_REFERENCES]
-            cells += [dict(method=m, use_coarse=True, oa=False, source=source, train_density=train_density,
-                           target=target, test_density=test_density, condition=cond, seed=seed, output="coarse")
-                      for seed in seeds for m in ("lf", "bml", "dml")]
+            model = dict(use_coarse=True, oa=False, source=source, train_density=train_density, target=target,
+                         test_density=test_density, condition=cond)
+            cells += [dict(method=m, seed=seed, output="coarse", **model) for seed in seeds for m in ("lf", "bml", "dml")]
+            cells += [dict(method="lf", seed=seed, output="gated", **model) for seed in seeds]
     return cells
 
 

@@ -49,8 +49,15 @@ def test_gain_is_one_minus_final_over_coarse_per_target_averaged_over_seeds_and_
     assert t5["final"] == pytest.approx(1125.0) and t5["coarse"] == pytest.approx(1025.0)
     assert t5["gain_pct"] < 0  # DepthNet worse than its input map there
     assert math.isnan(g.loc[("Table I: real KITTI", "rmse"), "final"])  # not in the store: NaN, no invented number
+    assert math.isnan(t1["gated"]) and math.isnan(t1["gain_gated_pct"])
     fig = figure_depthnet_gain(depthnet_gain(_store()))
-    assert len(fig.axes) == 2
+    assert len(fig.axes) == 2 and len(fig.axes[0].patches) == 2 * 4  # coarse and final bars of 4 targets
+    gated = pd.concat([_store(), pd.DataFrame([_row("L_f (gated)", 950.0, source="vkitti2", target="kitti", seed=s)
+                                               for s in (0, 1)])], ignore_index=True)
+    t1g = depthnet_gain(gated).set_index(["target", "metric"]).loc[("Table I: kitti-like val", "rmse")]
+    assert t1g["gated"] == pytest.approx(950.0) and t1g["gain_gated_pct"] == pytest.approx(5.0)
+    assert t1g["gated_over_nearest"] == pytest.approx(950 / 1200)
+    assert len(figure_depthnet_gain(depthnet_gain(gated)).axes[0].patches) == 3 * 4  # a gated bar beside them
 
 
 def test_gain_per_seed_has_a_t_interval_over_the_trained_models_and_is_judged_against_each_targets_bar(tmp_path):
@@ -81,7 +88,17 @@ def test_gain_per_seed_has_a_t_interval_over_the_trained_models_and_is_judged_ag
     assert r["vs_bar"] == r["vs_zero"] == "below"
     three = depthnet_gain_seeds(pd.DataFrame(rows), [0, 1, 2], bars={"Table I: kitti-like val": 5.0})
     assert three.set_index("target").loc["Table I: kitti-like val", "vs_bar"] == "above"  # 12.33 +- 6.25 > 5
-    assert "| Table I: real KITTI | rmse | 3 |" in _gain_markdown(g.reset_index())
+    assert "| Table I: real KITTI | final | rmse | 3 |" in _gain_markdown(g.reset_index())
+    assert set(g["output"]) == {"final"}  # no gated cell in the store: no gated row
+    for seed, gated in ((0, 1000.0), (1, 995.0), (2, 1010.0)):  # the gate on the real frames: 0, +0.5, -1 %
+        rows.append(_row("L_f (gated)", gated, source="vkitti2", target="kitti_real", seed=seed))
+    both = depthnet_gain_seeds(pd.DataFrame(rows), [0, 1, 2, 3, 4]).set_index(["target", "output"])
+    gr = both.loc[("Table I: real KITTI", "gated")]
+    assert gr["seeds"] == 3 and gr["gain_pct"] == pytest.approx(-0.5 / 3) and gr["final"] == pytest.approx(3005.0 / 3)
+    assert gr["vs_zero"] == "undecided" and gr["per_seed"] == "+0.00 +0.50 -1.00"
+    assert both.loc[("Table I: real KITTI", "final"), "gain_pct"] == pytest.approx(-4.5)  # the ungated row unchanged
+    assert ("Table I: kitti-like val", "gated") not in both.index
+    assert "| Table I: real KITTI | gated | rmse | 3 |" in _gain_markdown(both.reset_index())
     assert GAIN_TABLE_NAME == "table_depthnet_gain_seeds"
     with pytest.raises(ValueError, match="one-condition target"):
         depthnet_gain_seeds(pd.DataFrame(rows), [0], targets=("Table V: kitti -> vkitti-like Scene01",))

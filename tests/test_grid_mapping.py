@@ -181,7 +181,8 @@ def test_many_seeds_depthnet_gain_cells_are_table_1s_and_score_the_studys_l_f_mo
     gain = [X.cell_spec(ctx, **c) for c in X.cells_many_seeds(ctx, seeds=[7]) if c not in without]
     assert ctx.roots["kitti_real"].exists()  # the committed real sample: both targets
     assert sorted((s["row"]["label"], s["row"]["target"]) for s in gain) == [
-        ("CoarseNet only (L_f)", "kitti"), ("CoarseNet only (L_f)", "kitti_real"), ("L_f", "kitti_real")]
+        ("CoarseNet only (L_f)", "kitti"), ("CoarseNet only (L_f)", "kitti_real"), ("L_f", "kitti_real"),
+        ("L_f (gated)", "kitti"), ("L_f (gated)", "kitti_real")]
     lf = X.cell_spec(ctx, method="lf", use_coarse=True, oa=False, seed=7)
     assert {s["run"]["out_dir"] for s in gain} == {lf["run"]["out_dir"]}  # scoring only: the study's L_f model
     assert all(s["mode"] == "none" for s in gain)

@@ -27,6 +27,13 @@ MAD_DECAY = 0.99  # per adapted frame, the decay of every block's score
 MAD_RATE = 0.01  # the weight of a block's loss gain in its score
 RESET_WINDOW = 3  # adapted frames (count) whose median loss is the reference of the loss-spike reset
 
+# The held-out correction gate (method.correction_gate; not in the paper; docs/decisions.md, "A gate on DepthNet's
+# correction"): the share of a frame's sparse points held out of a second pass, the largest weight of the correction,
+# and the seed of the held-out draws (drawn per frame index, the same for every video).
+GATE_HOLDOUT_SHARE = 0.2
+GATE_ALPHA_MAX = 2.0
+GATE_SEED = 0
+
 # Training density of the source domain (VKITTI: binomial sampling of 5 % of the valid pixels), a fraction of pixels.
 TRAIN_DENSITY = 0.05
 # The paper's test density (KITTI's LiDAR at full resolution, the 5 % of Tables III-V), a fraction of pixels.

@@ -56,6 +56,7 @@ import torch
 
 from . import defaults as DEF
 from . import distributed as dist_utils
+from .correction_gate import HeldoutGate
 # the evaluation's tables and files are re-exported: callers of online.write_evaluation etc. keep working
 from .evaluation_io import (STATUSES, check_output_dir, evaluation_identity, frame_counters, frames_table,  # noqa: F401
                             rmse_curves, software_versions, tabulate, write_evaluation)
@@ -80,7 +81,7 @@ MAD_DEPTH_BLOCKS: dict[str, tuple[str, ...]] = {
 _NORM_TYPES = (torch.nn.GroupNorm, torch.nn.BatchNorm2d, torch.nn.LayerNorm, torch.nn.InstanceNorm2d)
 #: What is scored: the final depth ``P_t`` (the paper's rows) or CoarseNet's coarse map ``C_t`` (the
 #: "CoarseNet only" reference rows; same frames, same order of scoring and adapting, same ranges and clamps).
-OUTPUTS = ("depth", "coarse")
+OUTPUTS = ("depth", "coarse", "gated")
 
 # Evaluation presets: which ground-truth pixels count and how predictions are clamped before scoring.
 EVAL_PRESETS: dict[str, dict[str, Any]] = {
@@ -243,6 +244,7 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
                  mad_decay: float = DEF.MAD_DECAY, mad_rate: float = DEF.MAD_RATE, mad_seed: int = 0,
                  max_frames: int | None = None, keep_frames: Iterable[int] = (),
                  device: str | torch.device = "auto", output: str = "depth",
+                 gate_options: dict[str, Any] | None = None,
                  on_frame: Callable[[int], Any] | None = None,
                  probe: Callable[[int, torch.nn.Module, dict[str, Any]], Any] | None = None,
                  ) -> tuple[list[dict[str, Any]], dict[int, torch.Tensor]]:
@@ -271,7 +273,11 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         device: ``auto`` / ``cpu`` / ``cuda``.
         output: ``"depth"`` scores the final depth (metres); ``"coarse"`` scores CoarseNet's coarse map of the
             same weights at the same moment (metres; the "CoarseNet only" reference rows; needs a CoarseNet).
-            The adaptation itself is the same either way.
+            ``"gated"`` scores the final depth with DepthNet's correction weighted by held-out sparse points
+            (:class:`metacomp_lite.method.correction_gate.HeldoutGate`, one per video; needs a CoarseNet; not in the
+            paper). The adaptation itself is the same for every output.
+        gate_options: keyword arguments of :class:`~metacomp_lite.method.correction_gate.HeldoutGate` (``share``,
+            ``alpha_max``, ``seed``) for ``output="gated"``; None: its defaults.
         on_frame: called with 1 after every frame (a progress bar's ``update``).
         probe: called as ``probe(index, net, D_t)`` at every frame with a previous frame, before its update, with
             the weights that score the frame (e.g. PoseNet's estimate, :mod:`metacomp_lite.study.pose_check`); it must
@@ -289,8 +295,13 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         raise ValueError("mode 'dml' adapts CoarseNet first; this model has no CoarseNet (use_coarse=False)")
     if output not in OUTPUTS:
         raise ValueError(f"output must be one of {OUTPUTS}, got {output!r}")
-    if output == "coarse" and getattr(model, "coarse_net", None) is None:
-        raise ValueError("output 'coarse' scores CoarseNet's map; this model has no CoarseNet (use_coarse=False)")
+    if output in ("coarse", "gated") and getattr(model, "coarse_net", None) is None:
+        raise ValueError(f"output {output!r} scores CoarseNet's map or weighs DepthNet's correction of it; this model "
+                         "has no CoarseNet (use_coarse=False)")
+    if gate_options is not None and output != "gated":
+        raise ValueError(f"gate_options are for output='gated', got output={output!r}")
+    gate = HeldoutGate(**(gate_options or {})) if output == "gated" else None
+    inner_output = "depth" if output == "gated" else output  # what the adaptation's own forward passes return
     if int(steps_per_frame) != steps_per_frame or steps_per_frame < 1:
         raise ValueError(f"steps_per_frame must be an integer >= 1, got {steps_per_frame!r}")
     if reset_ratio is not None and not (reset_ratio > 0 and math.isfinite(reset_ratio)):
@@ -333,9 +344,10 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
         adapt = mode != "none" and prev is not None
         if probe is not None and prev is not None:
             probe(i, net, {"image_prev": prev["image"], "image": cur["image"], "sparse": cur["sparse"], "K": cur["K"]})
+        gated = gate.predict(net, cur, i) if gate is not None else None  # the weights that score the frame
         if not adapt:
             with torch.no_grad():
-                depth = predict(net, cur, output)
+                depth = gated if gated is not None else predict(net, cur, output)
             scores = score_frame(depth, cur["gt"], pre)
         else:
             D = {"image_prev": prev["image"], "image": cur["image"], "sparse": cur["sparse"], "K": cur["K"]}
@@ -343,7 +355,7 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
             for k in range(steps_per_frame):
                 if mode == "dml":
                     d, loss = dml_frame_step(net, optimizer, D, guard_c, guard, f_kw, c_kw, score=(k == 0),
-                                             output=output)
+                                             output=inner_output)
                     skipped += loss[1]
                     loss_value = loss[0]
                     if k == 0:
@@ -377,6 +389,8 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
                     net.load_state_dict(initial)
                 optimizer, guard, guard_c, sampler, reference = start()
                 skipped = 0
+            if gated is not None:  # the same pre-update weights as the depth of the adaptation's pass
+                depth = gated
             scores = score_frame(depth, cur["gt"], pre)
         if i in keep:
             kept[i] = depth.detach().squeeze(0).cpu()
@@ -389,6 +403,8 @@ def adapt_online(model: torch.nn.Module, sequence: Any, mode: str, lr: float = D
                "status": status, "gt_pixels": gt_pixels(cur["gt"], pre)}
         if mode == "mad":
             row["block"] = block or ""
+        if gate is not None:
+            row["gate_alpha"] = gate.alpha
         rows.append(row)
         prev = cur
         if on_frame is not None:

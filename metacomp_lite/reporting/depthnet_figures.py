@@ -3,7 +3,9 @@
 - :func:`depthnet_gain` / :func:`figure_depthnet_gain`: from the result store, per target of Tables I, II and V,
   the RMSE / MAE (mm) of the L_f model's final depth without online adaptation beside the same model's
   ``CoarseNet only (L_f)`` map, with the ``nearest`` and ``classical`` fills of the same frames as horizontal
-  marks; the gain is ``1 - final / coarse`` (positive: DepthNet improves its input map).
+  marks; the gain is ``1 - final / coarse`` (positive: DepthNet improves its input map); beside them the same
+  model's final depth under the held-out correction gate (:mod:`metacomp_lite.method.correction_gate`, not in the
+  paper), where the store has it.
 - :func:`depthnet_gain_seeds`: the same gain for Table I's two targets per trained model (seed), with a Student-t
   interval over the seeds and its verdict against a bar (the DepthNet issue's 10 %) and against 0 (notebook 11, at as
   many seeds as the many-seeds study trains).
@@ -68,11 +70,14 @@ def _mean_over(store: Any, label: str, where: dict[str, Any], conditions: tuple[
 
 
 def depthnet_gain(store: pd.DataFrame, *, method: str = "L_f") -> pd.DataFrame:
-    """Per target of :data:`GAIN_TARGETS`: final depth of ``method`` (no OA) vs its CoarseNet map and the fills.
+    """Per target of :data:`GAIN_TARGETS`: final depth of ``method`` (no OA) vs its CoarseNet map and the fills, and the
+    same model's final depth under the held-out correction gate (``method (gated)``, :mod:`metacomp_lite.method.
+    correction_gate`).
 
     Returns:
-        one row per (target, metric in rmse / mae): ``final``, ``coarse``, ``nearest``, ``classical`` (mm; NaN
-        when not in the store), ``gain_pct`` = 100 (1 - final / coarse) and ``final_over_nearest``.
+        one row per (target, metric in rmse / mae): ``final``, ``coarse``, ``gated``, ``nearest``, ``classical`` (mm;
+        NaN when not in the store), ``gain_pct`` = 100 (1 - final / coarse), ``gain_gated_pct`` = 100 (1 - gated /
+        coarse), ``final_over_nearest`` and ``gated_over_nearest``.
     """
     st = index_store(store)
     rows = []
@@ -81,11 +86,14 @@ def depthnet_gain(store: pd.DataFrame, *, method: str = "L_f") -> pd.DataFrame:
         for metric in ("rmse", "mae"):
             v = {"final": _mean_over(st, method, where, conds, metric),
                  "coarse": _mean_over(st, f"CoarseNet only ({method})", where, conds, metric),
+                 "gated": _mean_over(st, f"{method} (gated)", where, conds, metric),
                  "nearest": _mean_over(st, "nearest", fill_where, conds, metric),
                  "classical": _mean_over(st, "classical", fill_where, conds, metric)}
             rows.append({"target": title, "metric": metric, **v,
                          "gain_pct": 100 * (1 - v["final"] / v["coarse"]) if v["coarse"] else math.nan,
-                         "final_over_nearest": v["final"] / v["nearest"] if v["nearest"] else math.nan})
+                         "gain_gated_pct": 100 * (1 - v["gated"] / v["coarse"]) if v["coarse"] else math.nan,
+                         "final_over_nearest": v["final"] / v["nearest"] if v["nearest"] else math.nan,
+                         "gated_over_nearest": v["gated"] / v["nearest"] if v["nearest"] else math.nan})
     return pd.DataFrame(rows)
 
 
@@ -102,9 +110,11 @@ def depthnet_gain_seeds(store: pd.DataFrame, seeds: list[int], *, method: str = 
                         level: float = C.LEVEL) -> pd.DataFrame:
     """What DepthNet adds over its own CoarseNet map per trained model: ``100 (1 - final / coarse)`` of ``metric``
     (``method`` without OA against ``CoarseNet only (method)``, the same frames) at every seed of ``seeds`` that the
-    store holds both cells for, on each of ``targets`` (titles of :data:`GAIN_TARGETS` with one condition).
+    store holds both cells for, on each of ``targets`` (titles of :data:`GAIN_TARGETS` with one condition); and the
+    same for the model's final depth under the held-out correction gate (``method (gated)``) where the store has it.
 
-    Returns one row per target: ``seeds`` (how many), ``final`` / ``coarse`` (mm, means over those seeds),
+    Returns one row per target and output (``output``: ``"final"``, then ``"gated"`` when any seed has it): ``seeds``
+    (how many), ``final`` / ``coarse`` (mm, means over those seeds),
     ``gain_of_means_pct`` (the figure's number: 1 - mean final / mean coarse), ``gain_pct`` (the mean of the per-seed
     gains) and its Student-t interval ``lo`` / ``hi`` at ``level`` over the seeds (the trained model is the unit:
     :func:`metacomp_lite.reporting.statistics.paired_interval`, ``interval="seeds"``), ``per_seed`` (the gains, %),
@@ -121,22 +131,26 @@ def depthnet_gain_seeds(store: pd.DataFrame, seeds: list[int], *, method: str = 
             raise ValueError(f"depthnet_gain_seeds: {title!r} is not a one-condition target of GAIN_TARGETS "
                              f"({[t for t, _, c in GAIN_TARGETS if len(c) == 1]})")
         where, (cond,) = wanted[title]
-        final, coarse = ({int(r.seed): float(getattr(r, metric))
-                          for r in select(st, label, **where, condition=cond).itertuples(index=False)}
-                         for label in (method, f"CoarseNet only ({method})"))
-        both = [s for s in seeds if s in final and s in coarse
-                and math.isfinite(final[s]) and math.isfinite(coarse[s]) and coarse[s] > 0]
-        gains = pd.Series([100 * (1 - final[s] / coarse[s]) for s in both],
-                          index=pd.MultiIndex.from_tuples([("all", s) for s in both], names=["video", "seed"]),
-                          dtype=float)
-        ci = C.paired_interval(gains, interval="seeds", level=level)
-        f_mean = float(np.mean([final[s] for s in both])) if both else math.nan
-        c_mean = float(np.mean([coarse[s] for s in both])) if both else math.nan
-        rows.append({"target": title, "metric": metric, "seeds": len(both), "final": f_mean, "coarse": c_mean,
-                     "gain_of_means_pct": 100 * (1 - f_mean / c_mean) if both else math.nan,
-                     "gain_pct": ci["est"], "lo": ci["lo"], "hi": ci["hi"], "bar_pct": bars.get(title, 0.0),
-                     "vs_bar": _vs(ci["lo"], ci["hi"], bars.get(title, 0.0)), "vs_zero": _vs(ci["lo"], ci["hi"], 0.0),
-                     "per_seed": " ".join(f"{g:+.2f}" for g in gains.to_numpy())})
+        final, coarse, gated = ({int(r.seed): float(getattr(r, metric))
+                                 for r in select(st, label, **where, condition=cond).itertuples(index=False)}
+                                for label in (method, f"CoarseNet only ({method})", f"{method} (gated)"))
+        for output, scored in (("final", final), ("gated", gated)):
+            both = [s for s in seeds if s in scored and s in coarse
+                    and math.isfinite(scored[s]) and math.isfinite(coarse[s]) and coarse[s] > 0]
+            if output == "gated" and not both:
+                continue
+            gains = pd.Series([100 * (1 - scored[s] / coarse[s]) for s in both],
+                              index=pd.MultiIndex.from_tuples([("all", s) for s in both], names=["video", "seed"]),
+                              dtype=float)
+            ci = C.paired_interval(gains, interval="seeds", level=level)
+            f_mean = float(np.mean([scored[s] for s in both])) if both else math.nan
+            c_mean = float(np.mean([coarse[s] for s in both])) if both else math.nan
+            rows.append({"target": title, "output": output, "metric": metric, "seeds": len(both), "final": f_mean,
+                         "coarse": c_mean, "gain_of_means_pct": 100 * (1 - f_mean / c_mean) if both else math.nan,
+                         "gain_pct": ci["est"], "lo": ci["lo"], "hi": ci["hi"], "bar_pct": bars.get(title, 0.0),
+                         "vs_bar": _vs(ci["lo"], ci["hi"], bars.get(title, 0.0)),
+                         "vs_zero": _vs(ci["lo"], ci["hi"], 0.0),
+                         "per_seed": " ".join(f"{g:+.2f}" for g in gains.to_numpy())})
     return pd.DataFrame(rows)
 
 
@@ -148,16 +162,22 @@ def figure_depthnet_gain(gain: pd.DataFrame, *, metrics: tuple[str, ...] = ("rms
     x = np.arange(len(targets))
     for ax, metric in zip(axes, metrics):
         g = gain[gain["metric"] == metric].set_index("target").reindex(targets)
-        ax.bar(x - 0.2, g["coarse"], 0.4, color="tab:orange", label="CoarseNet only (L_f)")
-        ax.bar(x + 0.2, g["final"], 0.4, color="tab:blue", label="final depth (L_f)")
+        gated = "gated" in g and bool(np.isfinite(g["gated"].to_numpy(dtype=float)).any())
+        w = 0.27 if gated else 0.4
+        at = {"coarse": x - w if gated else x - 0.2, "final": x if gated else x + 0.2, "gated": x + w}
+        ax.bar(at["coarse"], g["coarse"], w, color="tab:orange", label="CoarseNet only (L_f)")
+        ax.bar(at["final"], g["final"], w, color="tab:blue", label="final depth (L_f)")
+        if gated:
+            ax.bar(at["gated"], g["gated"], w, color="tab:green", label="final depth, gated (L_f)")
         for ref, style in (("nearest", dict(color="0.15", linestyle=":")),
                            ("classical", dict(color="0.45", linestyle="-."))):
             for i, v in enumerate(g[ref]):
                 if math.isfinite(v):
                     ax.hlines(v, i - 0.45, i + 0.45, linewidth=2, label=ref if i == 0 else None, **style)
-        for i, (f, p) in enumerate(zip(g["final"], g["gain_pct"])):
-            if math.isfinite(f) and math.isfinite(p):
-                ax.annotate(f"{p:+.1f} %", (i + 0.2, f), ha="center", va="bottom", fontsize=8)
+        for col, pct in (("final", "gain_pct"),) + ((("gated", "gain_gated_pct"),) if gated else ()):
+            for i, (f, p) in enumerate(zip(g[col], g[pct])):
+                if math.isfinite(f) and math.isfinite(p):
+                    ax.annotate(f"{p:+.1f} %", (at[col][i], f), ha="center", va="bottom", fontsize=7)
         ax.set_xticks(x, [t.replace(": ", ":\n") for t in targets], fontsize=8)
         ax.set_ylabel(f"{metric.upper()} (mm)")
         ax.set_title(f"What DepthNet adds to its CoarseNet map, no OA ({metric.upper()}; label: gain vs coarse)")

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..method import defaults as DEF
 from ..method.defaults import TEST_DENSITY, TRAIN_DENSITY
 from .profiles import get_profile
 from .result_store import FILL_REFERENCES, REFERENCE_SOURCE, nan_if_none, profile_name
@@ -51,6 +52,17 @@ def row_label(method: str, use_coarse: bool, oa: bool, variant: str = "") -> str
 def reference_label(method: str, oa: bool = False) -> str:
     """The row name of a model's CoarseNet map scored alone: ``CoarseNet only (L_f)`` (``+OA`` after adaptation)."""
     return f"CoarseNet only ({row_label(method, True, False)})" + ("+OA" if oa else "")
+
+
+def gated_label(method: str, oa: bool = False) -> str:
+    """The row name of a model's final depth under the held-out correction gate (``output="gated"``,
+    :mod:`metacomp_lite.method.correction_gate`): ``L_f (gated)`` (``+OA`` after adaptation)."""
+    return f"{row_label(method, True, False)} (gated)" + ("+OA" if oa else "")
+
+
+def gate_options() -> dict[str, Any]:
+    """The gate's settings of a ``gated`` cell (``defaults.GATE_*``), part of its key."""
+    return {"share": DEF.GATE_HOLDOUT_SHARE, "alpha_max": DEF.GATE_ALPHA_MAX, "seed": DEF.GATE_SEED}
 
 
 @dataclass
@@ -314,7 +326,8 @@ def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, s
     """The resolved evaluation of one table cell: its training run, target data, mode and store key.
 
     ``output="coarse"`` scores the CoarseNet map of the same run instead of the final depth (the ``CoarseNet only``
-    reference rows, label :func:`reference_label`); ``method`` ``nearest`` / ``classical`` is a reference fill
+    reference rows, label :func:`reference_label`), ``output="gated"`` its final depth under the held-out correction
+    gate (label :func:`gated_label`; settings :func:`gate_options`); ``method`` ``nearest`` / ``classical`` is a reference fill
     that needs no run (:func:`reference_spec`). ``rule`` (with ``oa``): a name of the profile's ``online_rules``
     (supplementary table S2), whose mode (None: the method's own +OA mode), rate, steps per frame and reset ratio
     replace the profile's online settings; label :func:`rule_label`.
@@ -322,10 +335,11 @@ def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, s
     if method in FILL_REFERENCES:
         return reference_spec(ctx, method=method, target=target, test_density=test_density, condition=condition,
                               keep_frames=keep_frames)
-    if output not in ("depth", "coarse"):
-        raise ValueError(f"output must be 'depth' or 'coarse', got {output!r}")
-    if output == "coarse" and not use_coarse:
-        raise ValueError("output 'coarse' scores CoarseNet's map: the cell needs use_coarse=True")
+    if output not in ("depth", "coarse", "gated"):
+        raise ValueError(f"output must be 'depth', 'coarse' or 'gated', got {output!r}")
+    if output in ("coarse", "gated") and not use_coarse:
+        raise ValueError(f"output {output!r} scores CoarseNet's map or gates DepthNet's correction of it: the cell "
+                         "needs use_coarse=True")
     if source != "vkitti2":
         train_density = None
     run = run_spec(ctx, method=method, use_coarse=use_coarse, source=source, train_density=train_density, seed=seed,
@@ -345,15 +359,19 @@ def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, s
             "online": online}
     if output != "depth":  # the final-depth cells keep the keys they always had
         what["output"] = output
+    if output == "gated":
+        what["gate"] = gate_options()
     key = config_hash(what)
-    label = reference_label(method, oa) if output == "coarse" else row_label(method, use_coarse, oa, variant)
+    label = (reference_label(method, oa) if output == "coarse" else gated_label(method, oa) if output == "gated"
+             else row_label(method, use_coarse, oa, variant))
     if rule:
         label = rule_label(method, use_coarse, rule)
     meta = {"key": key, "label": label, "method": method, "use_coarse": use_coarse,
             "oa": oa, "source": source, "train_density": nan_if_none(train_density), "target": target,
             "test_density": nan_if_none(test_density), "condition": condition or "", "seed": seed}
     return {"key": key, "run": run, "data": data, "preset": preset, "mode": mode, "online": online,
-            "keep_frames": tuple(keep_frames), "row": meta, "output": output}
+            "keep_frames": tuple(keep_frames), "row": meta, "output": output,
+            **({"gate_options": what["gate"]} if output == "gated" else {})}
 
 
 def reference_spec(ctx: Context, *, method: str, target: str = "kitti", test_density: float | None = None,

@@ -226,6 +226,8 @@ def _eval_job(cell: dict[str, Any], out: str, device: str, threads: int | None) 
     else:
         model = load_trained(cell["run"]["out_dir"], device=device)
         extra = {"reset_ratio": online["reset_ratio"]} if online.get("reset_ratio") is not None else {}
+        if cell.get("gate_options") is not None:
+            extra["gate_options"] = cell["gate_options"]
         res = evaluate(model, seqs, mode=cell["mode"], lr=online["lr"],
                        steps_per_frame=online.get("steps_per_frame", 1), preset=cell["preset"],
                        max_frames=online.get("max_frames"), device=device, keep_frames=cell["keep_frames"],
