@@ -97,6 +97,10 @@ def test_the_weight_of_a_frame_reads_no_later_frame():
     assert 0.0 < a.alpha < 1.0  # the running sums: frame 0 says 1, frame 1 says 0
     assert not torch.equal(out_a[2], out_b[2])
     assert G.HeldoutGate().alpha == 1.0  # no evidence yet: the model as trained
+    per_frame = G.HeldoutGate(running=False)
+    for i, f in enumerate(frames[:2]):
+        per_frame.predict(net, f, i)
+    assert per_frame.alpha == pytest.approx(0.0, abs=1e-6)  # frame 1's own points only: its correction is wrong
 
 
 def test_gated_scores_change_what_is_scored_not_the_adaptation(videos):

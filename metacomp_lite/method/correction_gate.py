@@ -68,15 +68,18 @@ class HeldoutGate:
         alpha_max: the largest weight of the correction (default ``defaults.GATE_ALPHA_MAX`` = 2).
         seed: seed of the held-out draws; the draw of frame ``index`` is the same in every video.
         floor: metres; the map's floor (the residual output's ``residual_floor``; None: read from the model).
+        running: True (default): ``alpha`` from the held-out points of every frame so far; False: of the current frame
+            alone.
     """
 
     def __init__(self, *, share: float = DEF.GATE_HOLDOUT_SHARE, alpha_max: float = DEF.GATE_ALPHA_MAX,
-                 seed: int = DEF.GATE_SEED, floor: float | None = None) -> None:
+                 seed: int = DEF.GATE_SEED, floor: float | None = None, running: bool = True) -> None:
         if not 0.0 < share < 1.0:
             raise ValueError(f"HeldoutGate: share must be in (0, 1), got {share!r}")
         if not (alpha_max > 0 and math.isfinite(alpha_max)):
             raise ValueError(f"HeldoutGate: alpha_max must be a finite number > 0, got {alpha_max!r}")
         self.share, self.alpha_max, self.seed, self.floor = float(share), float(alpha_max), int(seed), floor
+        self.running = bool(running)
         self.num = 0.0  # sum of r * u_h over the held-out points so far
         self.den = 0.0  # sum of u_h ** 2
         self.points = 0  # held-out points so far
@@ -97,6 +100,8 @@ class HeldoutGate:
     def observe(self, net: torch.nn.Module, cur: dict[str, Any], index: int) -> int:
         """Add frame ``index``'s held-out points to the sums (the model's pass without them); returns their count."""
         floor = self._floor(net)
+        if not self.running:
+            self.num, self.den, self.points = 0.0, 0.0, 0
         g = torch.Generator().manual_seed(self.seed * 1_000_003 + int(index))
         shown, held = hold_out(cur["sparse"], self.share, g)
         if not bool(held.any()):
