@@ -91,6 +91,10 @@ curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)
 # source's LiDAR-like scan and width 1/4 (the quick recipe) lift it to about 9 %, while giving DepthNet the sparse
 # points beside the map makes it worse (`scripts/depthnet_factors.py`, docs/decisions.md, "Competent pre-trained
 # models"). The capacity curve (`paper_figures/figure_capacity`) sets it against the CPU seconds of training per width.
+# Both also show the final depth under the held-out correction gate (`output="gated"`, not in the paper): DepthNet's
+# correction weighted by how well it predicts sparse points held out of a second pass, so that it is kept where the
+# frame's own measurements confirm it and dropped where they do not (docs/decisions.md, "A gate on DepthNet's
+# correction").
 
 # %% [markdown]
 # ## A few predictions against the ground truth (source domain)

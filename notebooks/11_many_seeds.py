@@ -89,6 +89,8 @@ needed
 # The main job's `figure_depthnet_gain` gives this at the profile's seeds as one ratio of means; here it is a
 # gain per seed with a Student-t interval over the seeds, against the DepthNet issue's 10 % bar (kitti-like val
 # videos) and 0 (`vs_bar`, `vs_zero`: where the interval lies). Only scoring: the models are the study's L_f runs.
+# The rows with output `gated` score the same models under the held-out correction gate (not in the paper;
+# docs/decisions.md, "A gate on DepthNet's correction").
 
 # %%
 gain = X.seeds.depthnet_gain_seeds(store, SEEDS)

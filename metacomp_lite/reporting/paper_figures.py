@@ -62,9 +62,10 @@ FIGURE_TEXT = {
                      "model is reset to the pre-trained weights at the start of every video.",
     "figure_depthnet_gain": "What DepthNet adds (not in the paper): the final depth of the L_f model beside its own "
                             "CoarseNet map, without OA, per target (Table I kitti-like and real, Table II, Table V's "
-                            "mean over conditions), RMSE and MAE in mm; the nearest and classical fills as marks "
+                            "mean over conditions), RMSE and MAE in mm; the nearest and classical fills as marks; in "
+                            "green the same model's final depth under the held-out correction gate (not in the paper) "
                             "([figure_depthnet_gain.csv](figure_depthnet_gain.csv); docs/decisions.md, \"Competent "
-                            "pre-trained models\").",
+                            "pre-trained models\", \"A gate on DepthNet's correction\").",
     "figure_capacity": "Capacity (not in the paper): RMSE (mm) on the kitti-like train videos against the CPU seconds "
                        "of training, for DepthNet widths 1/8, 1/4, 1/2 (scripts/depthnet_factors.py; "
                        "[figure_capacity.csv](figure_capacity.csv) states its provenance).",
