@@ -253,6 +253,8 @@ def cmd_adapt(args: argparse.Namespace) -> int:
     settings = {"mode": args.mode, "lr": plan["lr"], "steps_per_frame": plan["steps_per_frame"],
                 "preset": plan["preset"], "max_frames": plan["max_frames"], "device": args.device}
     extra = {"reset_ratio": args.reset_ratio} if args.reset_ratio is not None else {}
+    if args.output != "depth":  # the final depth's evaluations keep the settings (and folder identity) they had
+        extra["output"] = args.output
     settings.update(extra)
     seqs = load_sequences(data["kind"], data["root"], **data["options"])
     if _is_main():  # the folder is usable, and holds no evaluation of something else, before any work
@@ -402,6 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="restore the pre-trained weights and a fresh Adam when a frame's loss exceeds this multiple "
                          "of the median loss of the first adapted frames (MADNet's reset; default: never)")
     ad.add_argument("--max-frames", type=int, help="first N frames of each video (default: the profile's)")
+    ad.add_argument("--output", choices=["depth", "coarse", "gated"], default="depth",
+                    help="what is scored: the final depth (default), CoarseNet's map, or the final depth under the "
+                         "held-out correction gate (not in the paper)")
     ad.add_argument("--preset", choices=["kitti", "vkitti2", "void"], help="evaluation range (default: KIND)")
     ad.add_argument("--option", action="append", metavar="KEY=VALUE",
                     help="load_sequences option, e.g. split=val, on_bad_frame=skip (repeatable)")

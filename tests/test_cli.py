@@ -280,6 +280,22 @@ def test_adapt_summary_records_checkpoint_data_mode_rate_commit_and_versions(tin
         assert f"`{column}`" in section, column
 
 
+def test_adapt_scores_the_gated_depth_on_request_and_records_it(tiny_run, tmp_path, capsys):
+    run, root = tiny_run
+    outs = {}
+    for output in ("depth", "gated"):
+        outs[output] = tmp_path / output
+        argv = ["adapt", "--checkpoint", str(run), "--data", f"kitti:{root}/", "--target", "kitti", "--mode", "none",
+                "--profile", "smoke", "--out", str(outs[output]), "--device", "cpu", "--quiet", "--max-frames", "3"]
+        assert cli.main(argv + ([] if output == "depth" else ["--output", output])) == 0, capsys.readouterr().err
+    plain, gated = (pd.read_csv(outs[o] / "frames.csv") for o in ("depth", "gated"))
+    assert "gate_alpha" not in plain and gated["gate_alpha"].between(0, 2).all()
+    assert atomic.read_json(outs["gated"] / "summary.json")["settings"]["output"] == "gated"
+    assert "output" not in atomic.read_json(outs["depth"] / "summary.json")["settings"]
+    section = (REPO / "README.md").read_text().split("## The command line", 1)[1].split("\n## ", 1)[0]
+    assert "`gate_alpha`" in section and "--output gated" in section
+
+
 def test_reproduce_passes_parameters_to_the_notebooks_as_literals(monkeypatch):
     seen = {}
 
