@@ -9,6 +9,10 @@ weight alpha) and prints it.
     OMP_NUM_THREADS=1 .venv/bin/python scripts/select_gate.py results/quick [--out docs]
     OMP_NUM_THREADS=1 .venv/bin/python scripts/select_gate.py results/quick --oa [--out docs]
 
+``--draws``: instead, a check of a reported number, not a choice: Table I's real frames (the protocol's 5 %, every
+frame quick scores) under the gate with the held-out draws of seeds 0, 1 and 2, for Table I's L_f models at the
+seeds the store has (``OUT/gate_draws.csv``): does "the gated depth is not worse than its map" depend on the draw?
+
 ``--oa``: instead, the same models with L_f's online adaptation (mode ``lf``, the profile's online rate) on the
 kitti-like train videos and the real frames 40-119, their final depth and their final depth under the gate at the
 default setting (``OUT/gate_selection_oa.csv``): does the gate help or hurt a model that adapts?
@@ -70,16 +74,41 @@ def _oa(ctx: specs.Context, out: Path) -> None:
     atomic.write_text(out / "gate_selection_oa.csv", pd.DataFrame(rows).to_csv(index=False))
 
 
+def _draws(ctx: specs.Context, out: Path, seeds: range = range(7)) -> None:
+    """``--draws``: the real target's gated gain over the map at gate seeds 0-2, per model seed."""
+    spec, preset = specs.target_spec(ctx, "kitti_real")
+    seqs = load_sequences(spec["kind"], spec["root"], **spec["options"])
+    rows = []
+    for seed in seeds:
+        run = Path(specs.run_spec(ctx, method="lf", source="vkitti2", train_density=TRAIN_DENSITY, seed=seed)["out_dir"])
+        if not (run / "final.json").exists():
+            continue
+        net = load_trained(run, device="cpu").eval()
+        kw = dict(mode="none", preset=preset, device="cpu", max_frames=ctx.profile["online"].get("max_frames"))
+        coarse = evaluate(net, seqs, output="coarse", **kw)["overall"]["rmse"]
+        for draw in (0, 1, 2):
+            o = evaluate(net, seqs, output="gated", gate_options={"seed": draw}, **kw)["overall"]
+            rows.append({"seed": seed, "gate_seed": draw, "rmse": round(o["rmse"], 1), "rmse_coarse": round(coarse, 1),
+                         "gain_pct": round(100 * (1 - o["rmse"] / coarse), 3)})
+            print(rows[-1], flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(out / "gate_draws.csv", pd.DataFrame(rows).to_csv(index=False))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("store", help="a quick profile's results folder (data/ and runs/)")
     ap.add_argument("--out", default="docs", help="folder of gate_selection.csv")
     ap.add_argument("--oa", action="store_true", help="with L_f's online adaptation, default gate only")
+    ap.add_argument("--draws", action="store_true", help="the reported real frames at three held-out draws (a check)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     ctx = specs.context("quick", args.store, device="cpu", progress=False)
     if args.oa:
         _oa(ctx, Path(args.out))
+        return
+    if args.draws:
+        _draws(ctx, Path(args.out))
         return
     rows = []
     for name, seqs, preset, runs in _sets(ctx):
