@@ -13,8 +13,8 @@ What the notebooks show and write is reached from here too, one namespace per ki
 import: ``X.views`` (:mod:`metacomp_lite.reporting.notebook_views`: samples, losses, predictions, saving a notebook's
 outputs), ``X.report`` (:mod:`metacomp_lite.reporting.report_writer`: the paper's tables and claims, their files),
 ``X.curves`` (:mod:`metacomp_lite.study.learning_curves`), ``X.pose`` (:mod:`metacomp_lite.study.pose_check`),
-``X.budget`` (:mod:`metacomp_lite.reporting.meta_budget`), ``X.seeds`` (:mod:`metacomp_lite.reporting.many_seeds`) and
-``X.figures``
+``X.budget`` (:mod:`metacomp_lite.reporting.meta_budget`), ``X.seeds`` (:mod:`metacomp_lite.reporting.many_seeds`),
+``X.depthnet`` (:mod:`metacomp_lite.reporting.depthnet_figures`) and ``X.figures``
 (:mod:`metacomp_lite.reporting.paper_figures`).
 """
 
@@ -25,7 +25,8 @@ from typing import Any
 import pandas as pd
 
 from .method.data import load_sequences
-from .reporting import many_seeds as seeds  # noqa: F401 - the notebooks' namespaces (module docstring)
+from .reporting import depthnet_figures as depthnet  # noqa: F401 - the notebooks' namespaces (module docstring)
+from .reporting import many_seeds as seeds  # noqa: F401
 from .reporting import meta_budget as budget  # noqa: F401
 from .reporting import notebook_views as views  # noqa: F401
 from .reporting import report_writer as report  # noqa: F401
@@ -226,6 +227,18 @@ def cells_many_seeds(ctx: Context, *, seeds: list[int], depthnet_gain: bool = Tr
             cells += [dict(method="lf", use_coarse=True, oa=False, source="vkitti2", train_density=TRAIN_DENSITY,
                            target="kitti_real", seed=s, keep_frames=()) for s in seeds]
     return cells
+
+
+def cells_depthnet_gain(ctx: Context) -> list[dict[str, Any]]:
+    """What DepthNet adds per target (notebook 02's figure, :func:`metacomp_lite.reporting.depthnet_figures.
+    depthnet_gain`): the L_f model with CoarseNet without OA, its ``CoarseNet only`` map, its gated depth and the two
+    fills, on Table I's targets (the profile's seeds), Table II's and Table V's (every condition; the grid seeds): the
+    same cells (and keys) as those tables', so a main job scores none of them twice."""
+    def wanted(c: dict[str, Any]) -> bool:  # a fill, or L_f without OA (its final depth, map or gated depth)
+        return c["method"] in FILL_REFERENCES or (c["method"] == "lf" and not c["oa"] and c.get("use_coarse", True)
+                                                  and not c.get("variant"))
+    cells = cells_table_1(ctx) + cells_table_2(ctx, variants=[]) + cells_table_5(ctx)
+    return [c for c in cells if wanted(c)]
 
 
 def cells_main_job(ctx: Context) -> list[dict[str, Any]]:

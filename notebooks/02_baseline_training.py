@@ -84,17 +84,29 @@ fig_curve = X.curves.plot_learning_curve(curve, levels)
 curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)
 
 # %% [markdown]
-# **What DepthNet adds over its own CoarseNet map** on every target is drawn by notebook 09
-# (`paper_figures/figure_depthnet_gain`, from the no-OA cells that notebooks 05-08 score) and, per trained model with
-# an interval, by notebook 11 (`paper_figures/table_depthnet_gain_seeds`). On the kitti-like train videos the
-# binomial source left it at 2-5 % of RMSE for every factor tried (width, source frames, loss terms, schedule); the
-# source's LiDAR-like scan and width 1/4 (the quick recipe) lift it to about 9 %, while giving DepthNet the sparse
-# points beside the map makes it worse (`scripts/depthnet_factors.py`, docs/decisions.md, "Competent pre-trained
-# models"). The capacity curve (`paper_figures/figure_capacity`) sets it against the CPU seconds of training per width.
-# Both also show the final depth under the held-out correction gate (`output="gated"`, not in the paper): DepthNet's
-# correction weighted by how well it predicts sparse points held out of a second pass, so that it is kept where the
-# frame's own measurements confirm it and dropped where they do not (docs/decisions.md, "A gate on DepthNet's
-# correction").
+# ## What DepthNet adds over its own CoarseNet map, per target
+#
+# The same L_f model (with CoarseNet, no OA) on every target of the paper's tables that it or its twins are scored
+# on: Table I's kitti-like val videos and real KITTI frames, Table II's void-pretrained model on the kitti-like videos
+# and Table V's kitti-pretrained model on the vkitti-like Scene01 (mean of the six conditions). Each bar pair is the
+# final depth beside its own `CoarseNet only` map, the label the gain 1 - final / coarse; the nearest and classical
+# fills of the same frames are the marks. In green the same model under the held-out correction gate (not in the
+# paper): DepthNet's correction weighted by how well it predicts 20 % of the frame's own sparse points held out of a
+# second pass, so that it is kept where the frame's measurements confirm it and dropped where they do not
+# (docs/decisions.md, "A gate on DepthNet's correction"). These are the cells of notebooks 05, 06 and 08 (the same
+# keys): after a main job nothing is scored twice. Per trained model with an interval: notebook 11
+# (`paper_figures/table_depthnet_gain_seeds`).
+#
+# On the kitti-like train videos the binomial source left the gain at 2-5 % of RMSE for every factor tried (width,
+# source frames, loss terms, schedule); the source's LiDAR-like scan and width 1/4 (the quick recipe) lift it to about
+# 9 %, while giving DepthNet the sparse points beside the map makes it worse (`scripts/depthnet_factors.py`,
+# docs/decisions.md, "Competent pre-trained models"). The capacity curve (`paper_figures/figure_capacity`) sets it
+# against the CPU seconds of training per width.
+
+# %%
+X.evaluate_cells(ctx, X.cells_depthnet_gain(ctx))
+gain, fig_gain = X.views.depthnet_gain_figure(ctx, FIGURES_DIR, save=True)
+gain.round(2)
 
 # %% [markdown]
 # ## A few predictions against the ground truth (source domain)
@@ -104,7 +116,9 @@ fig_pred = X.views.show_predictions(ctx, runs, domain="vkitti2")
 
 # %%
 X.views.save_outputs(ctx, "02_baseline_training",
-                      figures={"loss_curves": fig_loss, "predictions": fig_pred, "learning_curve": fig_curve},
+                      figures={"loss_curves": fig_loss, "predictions": fig_pred, "learning_curve": fig_curve,
+                               "depthnet_gain": fig_gain},
+                      tables={"depthnet_gain": gain},
                       data={"runs": {k: str(v) for k, v in runs.items()}, "final_losses": X.views.final_losses(runs),
                                  "learning_curve": curve.to_dict(orient="records"),
                                  "references": levels.to_dict(orient="records")})

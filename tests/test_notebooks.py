@@ -77,6 +77,11 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
         assert np.isfinite(stats.select_dtypes("number").drop(columns="index", errors="ignore").to_numpy()).all()
     elif name in TRAINED:
         _check_training(out, name)
+        if name == "02_baseline_training":  # what DepthNet adds on every target, the gated depth beside it
+            gain = pd.read_csv(out / "paper_figures" / "figure_depthnet_gain.csv")
+            assert len(gain) == 8 and gain["target"].nunique() == 4
+            assert _finite(gain[["final", "coarse", "gated", "nearest", "classical", "gain_pct"]])
+            assert (out / "paper_figures" / "figure_depthnet_gain.png").stat().st_size > 0
     elif name in TABLES:
         _check_cells(out, name)
         for table in TABLES[name]:
@@ -113,7 +118,9 @@ def test_notebook_runs_at_smoke_profile(smoke_run, name):
         assert (figs / "figure_many_seeds.png").stat().st_size > 0
         # what DepthNet adds per seed, on both of Table I's targets, at both seeds (the study's gain cells scored)
         gain = pd.read_csv(figs / "table_depthnet_gain_seeds.csv")
-        assert list(gain["target"]) == ["Table I: kitti-like val", "Table I: real KITTI"]
+        assert list(zip(gain["target"], gain["output"])) == [  # and the same models under the correction gate
+            ("Table I: kitti-like val", "final"), ("Table I: kitti-like val", "gated"),
+            ("Table I: real KITTI", "final"), ("Table I: real KITTI", "gated")]
         assert (gain["seeds"] == 2).all() and _finite(gain["gain_pct"]) and _finite(gain["lo"])
         # the study's extra seed is in the store (tests/test_many_seeds.py: the main job's tables leave it out)
         assert sorted(pd.read_csv(out / "store" / "results.csv")["seed"].unique()) == [0, 1]

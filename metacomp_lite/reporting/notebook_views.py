@@ -404,6 +404,27 @@ def figure_4_inputs(ctx: Context, *, seed: int = 0) -> tuple[list[Any], dict[str
     return images, {label: [preds[label][k] for k in keys] for label in FIG4_LABELS}, gts
 
 
+def depthnet_gain_figure(ctx: Context, figures_dir: str | os.PathLike, *,
+                         save: bool = False) -> tuple[pd.DataFrame, Figure] | None:
+    """What DepthNet adds over its CoarseNet map per target (L_f, no OA; :func:`metacomp_lite.reporting.
+    depthnet_figures.depthnet_gain` of the main job's store): writes ``figure_depthnet_gain.csv`` in ``figures_dir``
+    (with ``save``, the figure's PNG and PDF too) and returns ``(gain, figure)``, or None when the store has none of
+    the cells (notebook 02 after :func:`metacomp_lite.experiments.cells_depthnet_gain`; notebook 09)."""
+    from . import depthnet_figures as capacity  # noqa: PLC0415
+    from .paper_figures import save_figure  # noqa: PLC0415
+
+    gain = capacity.depthnet_gain(main_job_store(ctx))
+    if not gain[["final", "coarse"]].notna().any(axis=None):
+        return None
+    out = Path(figures_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(out / "figure_depthnet_gain.csv", gain.to_csv(index=False))
+    fig = capacity.figure_depthnet_gain(gain)
+    if save:
+        save_figure(fig, out / "figure_depthnet_gain")
+    return gain, fig
+
+
 def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0, show: bool = True) -> dict[str, str]:
     """Figs. 4-6 and the three schematics, saved as PNG + PDF in ``figures_dir`` (and, with ``show``, shown in the
     notebook: :func:`show_figure`); {name: path stem}."""
@@ -421,11 +442,9 @@ def paper_figures(ctx: Context, figures_dir: str | os.PathLike, *, seed: int = 0
     refs = reference_curves_for(ctx, target="kitti", seed=seed)
     made["figure_5"] = figure_5_from(curves, video="short", references=refs)
     made["figure_6"] = figure_6_from(curves, video="long", references=refs)
-    from . import depthnet_figures as capacity  # noqa: PLC0415 - what DepthNet adds over its CoarseNet map, per target (no OA)
-    gain = capacity.depthnet_gain(main_job_store(ctx))
-    if gain[["final", "coarse"]].notna().any(axis=None):
-        atomic.write_text(out / "figure_depthnet_gain.csv", gain.to_csv(index=False))
-        made["figure_depthnet_gain"] = capacity.figure_depthnet_gain(gain)
+    gain = depthnet_gain_figure(ctx, out)  # also notebook 02's, from the same store: the same files
+    if gain is not None:
+        made["figure_depthnet_gain"] = gain[1]
     paths = {}
     for name, fig in made.items():
         if fig is not None:
