@@ -92,7 +92,8 @@ def reference_cells(*, seeds: list[int], targets: tuple[str, ...] = ("kitti",), 
                       for m in FILL_REFERENCES]
             model = dict(use_coarse=True, oa=False, source=source, train_density=train_density, target=target,
                          test_density=test_density, condition=cond)
-            cells += [dict(method=m, seed=seed, output="coarse", **model) for seed in seeds for m in ("lf", "bml", "dml")]
+            cells += [dict(method=m, seed=seed, output="coarse", **model)
+                      for seed in seeds for m in ("lf", "bml", "dml")]
             cells += [dict(method="lf", seed=seed, output="gated", **model) for seed in seeds]
     return cells
 

@@ -8,6 +8,7 @@ weight alpha) and prints it.
 
     OMP_NUM_THREADS=1 .venv/bin/python scripts/select_gate.py results/quick [--out docs]
     OMP_NUM_THREADS=1 .venv/bin/python scripts/select_gate.py results/quick --oa [--out docs]
+    OMP_NUM_THREADS=1 .venv/bin/python scripts/select_gate.py results/quick --draws [--out docs]
 
 ``--draws``: instead, a check of a reported number, not a choice: Table I's real frames (the protocol's 5 %, every
 frame quick scores) under the gate with the held-out draws of seeds 0, 1 and 2, for Table I's L_f models at the
@@ -80,7 +81,8 @@ def _draws(ctx: specs.Context, out: Path, seeds: range = range(7)) -> None:
     seqs = load_sequences(spec["kind"], spec["root"], **spec["options"])
     rows = []
     for seed in seeds:
-        run = Path(specs.run_spec(ctx, method="lf", source="vkitti2", train_density=TRAIN_DENSITY, seed=seed)["out_dir"])
+        lf = specs.run_spec(ctx, method="lf", source="vkitti2", train_density=TRAIN_DENSITY, seed=seed)
+        run = Path(lf["out_dir"])
         if not (run / "final.json").exists():
             continue
         net = load_trained(run, device="cpu").eval()

@@ -277,11 +277,11 @@ def _gain_markdown(gain: pd.DataFrame) -> str:
     lines = ["What DepthNet adds over its own CoarseNet map per trained model (L_f, no OA; gain = 100 (1 - final / "
              "coarse), a Student-t interval over the seeds; vs_bar / vs_zero: where the interval lies; output gated: "
              "the final depth under the held-out correction gate, not in the paper)", "",
-             "| target | output | metric | seeds | final (mm) | coarse (mm) | gain of means | gain [95 %] | bar | vs bar "
-             "| vs 0 | per seed (%) |", "|" + "---|" * 12]
+             "| target | output | metric | seeds | final (mm) | coarse (mm) | gain of means | gain [95 %] | bar "
+             "| vs bar | vs 0 | per seed (%) |", "|" + "---|" * 12]
     for r in gain.to_dict("records"):
-        lines.append(f"| {r['target']} | {r.get('output', 'final')} | {r['metric']} | {r['seeds']} | {r['final']:.0f} | "
-                     f"{r['coarse']:.0f} | "
+        lines.append(f"| {r['target']} | {r.get('output', 'final')} | {r['metric']} | {r['seeds']} | "
+                     f"{r['final']:.0f} | {r['coarse']:.0f} | "
                      f"{r['gain_of_means_pct']:+.2f} % | {r['gain_pct']:+.2f} [{r['lo']:+.2f}, {r['hi']:+.2f}] % | "
                      f"{r['bar_pct']:.0f} % | {r['vs_bar']} | {r['vs_zero']} | {r['per_seed']} |")
     return "\n".join(lines) + "\n"
