@@ -328,9 +328,9 @@ def cell_spec(ctx: Context, *, method: str, use_coarse: bool = True, oa: bool, s
     ``output="coarse"`` scores the CoarseNet map of the same run instead of the final depth (the ``CoarseNet only``
     reference rows, label :func:`reference_label`), ``output="gated"`` its final depth under the held-out correction
     gate (label :func:`gated_label`; settings :func:`gate_options`); ``method`` ``nearest`` / ``classical`` is a
-    reference fill that needs no run (:func:`reference_spec`). ``rule`` (with ``oa``): a name of the profile's ``online_rules``
-    (supplementary table S2), whose mode (None: the method's own +OA mode), rate, steps per frame and reset ratio
-    replace the profile's online settings; label :func:`rule_label`.
+    reference fill that needs no run (:func:`reference_spec`). ``rule`` (with ``oa``): a name of the profile's
+    ``online_rules`` (supplementary table S2), whose mode (None: the method's own +OA mode), rate, steps per frame and
+    reset ratio replace the profile's online settings; label :func:`rule_label`.
     """
     if method in FILL_REFERENCES:
         return reference_spec(ctx, method=method, target=target, test_density=test_density, condition=condition,
