@@ -79,8 +79,9 @@ MAD_DEPTH_BLOCKS: dict[str, tuple[str, ...]] = {
     "depth_1/16": ("conv6",),
 }
 _NORM_TYPES = (torch.nn.GroupNorm, torch.nn.BatchNorm2d, torch.nn.LayerNorm, torch.nn.InstanceNorm2d)
-#: What is scored: the final depth ``P_t`` (the paper's rows) or CoarseNet's coarse map ``C_t`` (the
-#: "CoarseNet only" reference rows; same frames, same order of scoring and adapting, same ranges and clamps).
+#: What is scored: the final depth ``P_t`` (the paper's rows), CoarseNet's coarse map ``C_t`` (the "CoarseNet only"
+#: reference rows) or the final depth under the held-out correction gate (``L_f (gated)``; the gate's running sums go
+#: on through a reset of the weights); same frames, same order of scoring and adapting, same ranges and clamps.
 OUTPUTS = ("depth", "coarse", "gated")
 
 # Evaluation presets: which ground-truth pixels count and how predictions are clamped before scoring.
