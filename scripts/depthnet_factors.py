@@ -177,6 +177,34 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "scanmix+pose0.1+width0.25": ("source pattern (real protocol)",
                                   "scan or thinned scan per frame + pose_scale 0.1 + width 1/4", {
         "data": {"sparse_pattern": "scan_mix"}, "profile": {"model.pose_scale": 0.1, "model.width": 0.25}}),
+    # the depth channels' encoding before DepthNet's first layer (Ma's linear d / 10 m), and a higher rate, on the quick
+    # recipe (2026-12-22, ninth session)
+    "recipe+log": ("depth encoding", "log(1 + d / 10 m), quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.25, "model.depth_encoding": "log"}}),
+    "recipe+inverse": ("depth encoding", "10 m / d, quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.25, "model.depth_encoding": "inverse"}}),
+    "recipe+lr3e-3": ("lr", "3e-3 (1e-3), quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.25, "train.lf.lr": 3e-3}}),
+    # 3e-3 moves CoarseNet's map as much as the final depth: the rate for DepthNet and PoseNet alone
+    "recipe+lr3e-3+coarse1e-3": ("lr", "3e-3, CoarseNet's 1e-3, quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.25, "train.lf.lr": 3e-3},
+        "train": {"lr_scale": {"coarse": 1 / 3}}}),
+    "recipe+coarse3e-3": ("lr", "1e-3, CoarseNet's 3e-3, quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.25}, "train": {"lr_scale": {"coarse": 3.0}}}),
+    "recipe+coarse1e-2": ("lr", "1e-3, CoarseNet's 1e-2, quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.25}, "train": {"lr_scale": {"coarse": 10.0}}}),
+    # Table II's source (void-like) with the quick recipe's model, and with CoarseNet's rate x3
+    "void+recipe": ("source void (Table II)", "quick recipe", {
+        "source": "void", "profile": {"model.pose_scale": 0.1, "model.width": 0.25}}),
+    "void+recipe+coarse3e-3": ("source void (Table II)", "quick recipe, CoarseNet's 3e-3", {
+        "source": "void", "profile": {"model.pose_scale": 0.1, "model.width": 0.25},
+        "train": {"lr_scale": {"coarse": 3.0}}}),
 }
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 
@@ -194,6 +222,9 @@ def run_arguments(ctx: specs.Context, name: str, out: Path) -> dict[str, Any]:
     """The keywords of :func:`train` for factor run ``name``: the quick L_f run with the factor's overrides."""
     _, _, ov = FACTORS[name]
     prof = resolve("quick", **ov.get("profile", {}))
+    # the factors' base keeps one rate for the whole model, the recipe they were measured against (quick steps
+    # CoarseNet at 3x since 2026-12-22; the "coarse3e-3" factors name it)
+    prof["train"]["lf"].pop("lr_scale", None)
     data = specs.source_spec(ctx, ov.get("source", "vkitti2"), None)
     data["options"].update(ov.get("data", {}))
     if "root" in ov:

@@ -22,6 +22,7 @@ frames and after (docs/decisions.md, "PoseNet's translation and the photometric 
 """
 import json
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -67,10 +68,11 @@ def online_check(ctx: specs.Context, spec: dict, preset: str, runs: list[str]) -
 
 def _run_name(folder: str) -> str:
     """A factor run's name from its folder ``<name>-<hash>[-s<seed>]``: ``<name>``, or ``<name>@s<seed>`` for a run of
-    another seed than 0 (``depthnet_factors.py --seed``)."""
-    parts = folder.split("-")
-    seeded = len(parts) > 2 and parts[-1][:1] == "s" and parts[-1][1:].isdigit()
-    return parts[0] + (f"@{parts[-1]}" if seeded else "")
+    another seed than 0 (``depthnet_factors.py --seed``). Names may hold dashes (``recipe+lr3e-3``)."""
+    m = re.fullmatch(r"(.+)-[0-9a-f]{10}(?:-(s\d+))?", folder)
+    if m is None:
+        return folder
+    return m.group(1) + (f"@{m.group(2)}" if m.group(2) else "")
 
 
 def depth_bins(net, seqs: list, preset: dict) -> None:

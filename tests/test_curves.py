@@ -83,6 +83,33 @@ def test_confidence_input_uses_coarsenets_confidence(depth_input):
     torch.testing.assert_close(model.forward_depth(image, coarse, sparse), a)
 
 
+@pytest.mark.parametrize("encoding", ["linear", "log", "inverse"])
+def test_depth_encoding_is_the_documented_function_of_metres(encoding):
+    net = build_model(**TINY_MODEL, depth_encoding=encoding, depth_scale=10.0, residual_floor=0.5, seed=0).depth_net
+    d = torch.tensor([[[[0.0, 0.2, 5.0, 10.0, 80.0]]]])
+    expected = {"linear": [0.0, 0.02, 0.5, 1.0, 8.0],
+                "log": [0.0, math.log(1.02), math.log(1.5), math.log(2.0), math.log(9.0)],
+                "inverse": [0.0, 20.0, 2.0, 1.0, 0.125]}[encoding]  # inverse: 0.2 m is read as the 0.5 m floor
+    torch.testing.assert_close(net.encode_depth(d), torch.tensor(expected).view(1, 1, 1, 5))
+    assert build_model(**TINY_MODEL, depth_encoding=encoding).config["depth_encoding"] == encoding
+
+
+def test_depth_encoding_changes_only_the_first_layers_input():
+    image, sparse = _pair()
+    lin = build_model(**TINY_MODEL, output="residual", seed=0)
+    log = build_model(**TINY_MODEL, output="residual", depth_encoding="log", seed=0)
+    assert lin.depth_net.depth_encoding == "linear"  # Ma's d / depth_scale stays the default
+    torch.testing.assert_close(dict(lin.named_parameters()), dict(log.named_parameters()))  # same weights, same seed
+    coarse = lin.forward_coarse(sparse)[0]
+    # the untrained residual network is the identity on its map whatever the encoding; the linear one is not
+    torch.testing.assert_close(log.depth_net(image, coarse), lin.depth_net(image, coarse))
+    lin_l = build_model(**TINY_MODEL, seed=0).depth_net
+    log_l = build_model(**TINY_MODEL, depth_encoding="log", seed=0).depth_net
+    assert (lin_l(image, coarse) - log_l(image, coarse)).abs().max() > 0
+    with pytest.raises(ValueError, match="depth_encoding"):
+        build_model(**TINY_MODEL, depth_encoding="sqrt")
+
+
 def test_learning_curve_scores_each_kept_checkpoint_as_the_evaluation_tool_does(smoke_worlds, tmp_path):
     data = {"kind": "vkitti2", "root": str(smoke_worlds / "vkitti2"),
             "options": {"sparse_density": 0.05, "conditions": ["clone"]}}

@@ -124,6 +124,48 @@ def test_pickle_and_foreign_checkpoints_are_refused(tmp_path):
         checkpoint.load_weights(garbage)
 
 
+def test_lr_scale_steps_each_part_at_its_own_rate(smoke_worlds, tmp_path):
+    # Adam's first step is lr * m_hat / (sqrt(v_hat) + eps): the same gradients, so a part's first displacement
+    # scales exactly with its rate, and the parts left at 1 move as in the one-group run
+    kw = dict(method="lf", data=_data(smoke_worlds), model_config={**TINY_MODEL, "use_coarse": True}, steps=1,
+              batch_size=2, lr=1e-3, seed=0, progress=False)
+    torch.manual_seed(0)
+    init = build_model(**TINY_MODEL, use_coarse=True, seed=0).state_dict()
+    one = _weights(train(out_dir=tmp_path / "one", **kw))
+    scaled = _weights(train(out_dir=tmp_path / "scaled", lr_scale={"coarse": 0.25, "pose": 1.0}, **kw))
+    assert init.keys() >= one.keys()
+    for name in one:
+        if not one[name].is_floating_point() or torch.equal(one[name], init[name]):
+            continue
+        factor = 0.25 if name.startswith("coarse_net.") else 1.0
+        torch.testing.assert_close(scaled[name] - init[name], factor * (one[name] - init[name]),
+                                   rtol=1e-3, atol=2e-7)  # float32 rounding of w + step; a step is ~1e-3
+    cfg = (tmp_path / "scaled" / "config.json").read_text()
+    assert '"lr_scale"' in cfg and '"lr_scale"' not in (tmp_path / "one" / "config.json").read_text()
+    with pytest.raises(ValueError, match="lr_scale"):
+        train(out_dir=tmp_path / "bad", lr_scale={"encoder": 0.5}, **kw)
+    with pytest.raises(ValueError, match="lr_scale"):
+        train(out_dir=tmp_path / "bad", lr_scale={"depth": 0.0}, **kw)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_a_continued_run_with_lr_scale_keeps_its_parts_rates(smoke_worlds, tmp_path):
+    # the profiles' warm start: BML/DML continue step N of the L_f run (its Adam groups); L_f continued the same way
+    # is the L_f run itself, bit for bit, and DML loads the three groups
+    kw = dict(data=_data(smoke_worlds), model_config={**TINY_MODEL, "use_coarse": True}, batch_size=2, lr=1e-3,
+              alpha=1e-4, seed=0, progress=False, lr_scale={"coarse": 3.0})
+    whole = train(method="lf", out_dir=tmp_path / "lf", steps=4, keep_steps=(2,), **kw)
+    ckpt = str(whole / "checkpoints" / "step-0000002")
+    cont = train(method="lf", out_dir=tmp_path / "cont", steps=2, init_from=ckpt, init_continue=True, **kw)
+    a, b = _weights(whole), _weights(cont)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    dml = train(method="dml", out_dir=tmp_path / "dml", steps=2, init_from=ckpt, init_continue=True, **kw)
+    assert (dml / "final.json").exists()
+    with pytest.raises(ValueError):  # the optimiser state of three groups does not fit a one-group run
+        train(method="lf", out_dir=tmp_path / "one", steps=2, init_from=ckpt, init_continue=True,
+              **{**kw, "lr_scale": None})
+
+
 def test_cosine_lr_schedule_hits_its_endpoints_and_decreases():
     from metacomp_lite.method.train import lr_at
 

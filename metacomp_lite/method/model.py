@@ -42,6 +42,7 @@ DEFAULT_MODEL_CONFIG: dict[str, Any] = {
     "residual_gain": 0.1,  # log-depth gain of output="residual"
     "residual_floor": 0.5,  # metres; output="residual" corrects max(coarse, floor)
     "depth_input": "dense",  # DepthNet depth input: dense (coarse map) | dense+sparse | dense+confidence | dense+sparse+confidence
+    "depth_encoding": "linear",  # DepthNet's depth channels: linear (d / depth_scale, Ma's) | log (log1p) | inverse
     "pose_layers": 18,  # PoseNet ResNet depth (monodepth2: 18)
     "pose_width": 1.0,  # PoseNet channel multiplier
     "pose_norm": None,  # PoseNet norm; None = same as "norm"
@@ -214,6 +215,7 @@ class MetaCompModel(nn.Module):
             residual_gain=d.residual_gain,
             residual_floor=d.residual_floor,
             depth_input=d.depth_input,
+            depth_encoding=d.depth_encoding,
             pose_layers=p.layers,
             pose_width=p.width,
             pose_norm=p.norm,
@@ -273,6 +275,7 @@ def build_model(*, seed: int | None = None, **config: Any) -> MetaCompModel:
             residual_gain=cfg["residual_gain"],
             residual_floor=cfg["residual_floor"],
             depth_input=cfg["depth_input"] if cfg["use_coarse"] else "dense",
+            depth_encoding=cfg["depth_encoding"],
         )
         pose = PoseNet(layers=cfg["pose_layers"], width=cfg["pose_width"], norm=pose_norm, pose_scale=cfg["pose_scale"])
         return MetaCompModel(coarse, depth, pose, use_coarse=bool(cfg["use_coarse"]))

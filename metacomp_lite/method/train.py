@@ -37,7 +37,7 @@ from .data import TripletDataset, load_sequences, pair_t
 from .geometry import pose_vec_to_mat
 from .losses import loss_f, split_loss_kwargs
 from .meta import INNER_RULES, GradReduce, bml_step, dml_step, reduce_param_grads
-from .model import build_model
+from .model import GROUPS, build_model
 # config_differences, load_trained and TrainingInterrupted are re-exported: notebooks and scripts import them from here
 from .runs import (StopOnInterrupt, TrainingInterrupted, append_loss, check_same_run, config_differences,  # noqa: F401
                    load_trained, truncate_losses)
@@ -45,6 +45,19 @@ from .utils import resolve_device, seed_everything, to_device
 
 METHODS = ("lf", "bml", "dml")
 LR_SCHEDULES = ("constant", "cosine")
+
+
+def _lr_scales(lr_scale: dict[str, float] | None) -> dict[str, float]:
+    """``train``'s ``lr_scale`` checked and completed: a factor > 0 for each of ``coarse``, ``depth``, ``pose``."""
+    given = dict(lr_scale or {})
+    unknown = sorted(set(given) - set(GROUPS))
+    if unknown:
+        raise ValueError(f"lr_scale: unknown parts {unknown}; allowed {sorted(GROUPS)}")
+    out = {g: float(given.get(g, 1.0)) for g in GROUPS}
+    bad = {g: v for g, v in out.items() if not (v > 0 and math.isfinite(v))}
+    if bad:
+        raise ValueError(f"lr_scale: factors must be finite and > 0, got {bad}")
+    return out
 
 
 def lr_at(step: int, total: int, lr: float, schedule: str = "constant", final: float = 0.0) -> float:
@@ -201,7 +214,8 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
           stop_after: int | None = None, on_step: Callable[[int, dict[str, float]], None] | None = None,
           amp: bool | str = False, augment: dict[str, float] | None = None,
           inner_rule: str = "paper", inner_floor: float = DEF.INNER_FLOOR, init_continue: bool = False,
-          init_jitter: float = 0.0, lr_schedule: str = "constant", lr_final: float = 0.0) -> Path:
+          init_jitter: float = 0.0, lr_schedule: str = "constant", lr_final: float = 0.0,
+          lr_scale: dict[str, float] | None = None) -> Path:
     """Train one model and return its run folder.
 
     Args:
@@ -218,6 +232,10 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
             steps, so a continuation follows the schedule of the run it continues). In ``config.json`` only when
             not constant.
         lr_final: the cosine schedule's end, a fraction of ``lr``.
+        lr_scale: ``{"coarse": a, "depth": b, "pose": c}`` (any of the three; the rest 1): each part of the model
+            (:data:`metacomp_lite.method.model.GROUPS`) is stepped at ``lr`` times its factor (and its schedule at the
+            same factor), Adam's parameter groups in that order. None or all 1: one group at ``lr`` (the paper's). In
+            ``config.json`` only when some factor is not 1.
         alpha: inner rate of BML/DML (the paper's SGD: 1e-7; the adam rule: the online rate; ignored by ``lf``).
         first_order: FOMAML instead of second-order MAML (BML/DML).
         inner_rule: the form of BML/DML's inner step (:data:`metacomp_lite.method.meta.INNER_RULES`):
@@ -303,6 +321,9 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
         config["augment"] = {k: float(v) for k, v in sorted(dict(augment).items())}
     if keep_steps:
         config["keep_steps"] = sorted(int(k) for k in keep_steps)
+    scales = _lr_scales(lr_scale)
+    if any(v != 1.0 for v in scales.values()):  # likewise only when on
+        config["lr_scale"] = scales
     if (out / "config.json").exists():
         check_same_run(out, config)
         if (out / "final.json").exists():
@@ -318,12 +339,18 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
     if main:
         atomic.write_json(out / "config.json", config)
     model = build_model(**model_config).to(dev)
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)  # multi-tensor step: faster on CPU
+    if "lr_scale" in config:  # one Adam group per part, each at lr times its factor
+        named = dict(model.named_parameters())
+        parts = model.param_groups()
+        optimizer = torch.optim.Adam([{"params": [named[n] for n in parts[g]], "lr": lr * scales[g], "scale": scales[g]}
+                                      for g in parts if parts[g]], lr=lr, foreach=True)
+    else:
+        optimizer = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)  # multi-tensor step: faster on CPU
     offset = 0
     if init_from and init_continue:  # the checkpoint's weights, Adam state and step: the run goes on from there
         offset = int(checkpoint.load_checkpoint(init_from, model=model, optimizer=optimizer, map_location=dev)["step"])
         for group in optimizer.param_groups:
-            group["lr"] = lr
+            group["lr"] = lr * group.get("scale", 1.0)
     elif init_from:
         model.load_state_dict(checkpoint.load_weights(Path(init_from) / "model.safetensors", map_location=dev))
     if init_jitter:
@@ -371,7 +398,7 @@ def train(*, method: str, data: dict[str, Any], out_dir: str | os.PathLike, mode
                 batch = augment_triplets(batch, seed=seed, step=step, first=lo, total=batch_size, **augment)
             if lr_schedule != "constant":
                 for group in optimizer.param_groups:
-                    group["lr"] = lr_at(step, total, lr, lr_schedule, lr_final)
+                    group["lr"] = lr_at(step, total, lr, lr_schedule, lr_final) * group.get("scale", 1.0)
             info = step_fn(model, optimizer, batch, alpha=alpha, first_order=first_order, kw=kw,
                            inner_rule=inner_rule, inner_floor=inner_floor, **dp)
             if dist_on:

@@ -36,6 +36,11 @@ _MODEL_CPU = {"layers": 18, "width": 0.125, "pose_layers": 18, "pose_width": 0.1
 #: what the quick and full profiles change in ``_MODEL_CPU`` (the smoke profile keeps width 1/8 and the paper's
 #: pose scale 0.01, for speed and so that its tests stay as they are)
 _MODEL_CPU_WIDER = {"width": 0.25, "pose_scale": 0.1}
+#: the quick and full profiles step CoarseNet at 3x the rate of DepthNet and PoseNet: at one rate of 1e-3 the 300
+#: updates under-train CoarseNet's map, and DepthNet spends its correction on that (kitti-like *train* videos, seeds
+#: 0-2: final RMSE / MAE 2535 / 943 -> 2487 / 848 mm, CoarseNet's map 2789 -> 2588; void-like source 2832 -> 2709;
+#: docs/decisions.md, "CoarseNet's rate"). The smoke profile keeps one rate, as it keeps width 1/8.
+_LR_SCALE_CPU = {"coarse": 3.0}
 _MODEL_PAPER = {"layers": 34, "width": 1.0, "pose_layers": 18, "pose_width": 1.0, "norm": "group"}
 
 
@@ -44,7 +49,7 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
            warm_start: int | None = None, curve_every: int | None = None,
            augment: dict[str, float] | None = None, inner_rule: str = D.INNER_RULE,
            inner_floor: float = D.INNER_FLOOR, budget: dict[str, int | None] | None = None,
-           linear_variant: bool = True) -> dict[str, Any]:
+           linear_variant: bool = True, lr_scale: dict[str, float] | None = None) -> dict[str, Any]:
     """Training hyper-parameters of the three methods (baseline L_f, BML, DML).
 
     ``warm_start=N``: meta-training starts from step N of the L_f run of the same cell, and the L_f run lasts
@@ -56,6 +61,8 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
     Adam's first step at ``alpha`` = the profile's online rate gamma, linear below the ``inner_floor`` quantile of
     |g| per group, so that the inner step rehearses the online step (docs/decisions.md, "Inner update rule"); the
     paper's literal rule, SGD at 1e-7, is the variant ``"paper"`` of ``variants`` below.
+    ``lr_scale``: ``{"coarse": a, ...}``, every method steps that part of the model at ``a`` times its rate
+    (:func:`metacomp_lite.method.train.train`'s ``lr_scale``); None: one rate for the whole model (the paper's).
     With ``warm_start``, meta-training *continues* the L_f run's checkpoint (``init_continue``: its Adam state, its
     step count, hence the same batches and augmentation draws as L_f's steps N + 1 ... N + steps_meta), so the L_f
     row is the control of BML/DML: same warm start, optimiser state, batches and number of updates.
@@ -84,6 +91,9 @@ def _train(steps_lf: int, steps_meta: int, batch: int, *, alpha: float, lr: floa
             "inner_floor": inner_floor}
     if augment:
         lf["augment"] = meta["augment"] = dict(augment)
+    if lr_scale:  # every method steps each part at its factor of lr (meta: of beta): BML/DML continue L_f's optimiser
+        lf["lr_scale"] = dict(lr_scale)
+        meta["lr_scale"] = dict(lr_scale)
     variants = {"fo": {"first_order": True}, "paper": {"inner_rule": "paper", "alpha": D.META_ALPHA},
                 # the noise-floor control: L_f itself, from the meta runs' start (or from scratch without a warm
                 # start), its initial weights jittered by NULL_JITTER (relative); "methods": whom a variant applies to
@@ -194,7 +204,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         # meta-training makes 40 % of them (the paper: 10 meta epochs beside 15 baseline ones; docs/decisions.md,
         # "Meta-learning's share"); the meta-budget curve adds 13 % (step 260) and 100 % (from scratch)
         "train": _train(180, 120, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, warm_start=180, curve_every=50,
-                        augment=_AUGMENT, budget={"share13": 260, "share100": None}),
+                        augment=_AUGMENT, budget={"share13": 260, "share100": None}, lr_scale=_LR_SCALE_CPU),
         "curve": {"max_frames": 24},  # notebook 02's learning curve: frames per video scored at each kept step
         # gamma selected on the kitti-like *train* videos with the L_f model (docs/decisions.md). Re-measured with
         # the competent model (docs/decisions.md, "Competent pre-trained models"): RMSE / MAE 2661 / 1062 mm without OA;
@@ -231,7 +241,8 @@ PROFILES: dict[str, dict[str, Any]] = {
             "kitti_source_pattern": "mix",  # as quick
         },
         "train": _train(2100, 1400, 4, alpha=1e-3, lr=1e-3, meta_lr=1e-3, ckpt_every=200, warm_start=2100,
-                        curve_every=500, augment=_AUGMENT, budget={"share13": 3045, "share100": None}),
+                        curve_every=500, augment=_AUGMENT, budget={"share13": 3045, "share100": None},
+                        lr_scale=_LR_SCALE_CPU),
         "curve": {"max_frames": 40},
         "online": {"lr": 1e-3, "steps_per_frame": 1, "max_frames": None},
         "grid": {"train_densities": [0.01, 0.025, 0.05, 0.10], "test_densities": [0.01, 0.025, 0.05],

@@ -292,7 +292,8 @@ def train_arguments(profile: str | dict[str, Any], *, method: str, data: dict[st
                 **({"inner_floor": float(hp["inner_floor"])} if hp.get("inner_rule") == "adam" and "inner_floor" in hp
                    else {}),
                 **({"init_continue": True} if (warm not in (False, None) and hp.get("init_continue")) else {}),
-                **({"init_jitter": float(hp["init_jitter"])} if hp.get("init_jitter") else {}))
+                **({"init_jitter": float(hp["init_jitter"])} if hp.get("init_jitter") else {}),
+                **({"lr_scale": dict(hp["lr_scale"])} if hp.get("lr_scale") else {}))
 
 
 def _portable(ctx: Context, data: dict[str, Any]) -> dict[str, Any]:

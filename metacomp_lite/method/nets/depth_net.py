@@ -33,11 +33,17 @@ from metacomp_lite.method.nets.resnet import (
     zero_init_residual_,
 )
 
-__all__ = ["DEPTH_INPUTS", "DepthNet", "IMAGE_MEAN", "IMAGE_STD"]
+__all__ = ["DEPTH_ENCODINGS", "DEPTH_INPUTS", "DepthNet", "IMAGE_MEAN", "IMAGE_STD"]
 
 #: DepthNet's depth inputs: the dense map (CoarseNet's, or the sparse map without CoarseNet), optionally with the
 #: sparse map (metres / depth_scale) and CoarseNet's confidence ([0, 1]) as further channels of the depth branch.
 DEPTH_INPUTS = ("dense", "dense+sparse", "dense+confidence", "dense+sparse+confidence")
+
+#: How DepthNet's depth channels (the dense map and the sparse one) are encoded before its first layer, for a depth
+#: d in metres and ``depth_scale`` s: ``"linear"`` d / s (Ma's; the default), ``"log"`` log(1 + d / s) (0 stays 0, the
+#: far range compressed) and ``"inverse"`` s / max(d, residual_floor) where d > 0, else 0 (inverse depth, near range
+#: spread out). docs/decisions.md, "What limits DepthNet".
+DEPTH_ENCODINGS = ("linear", "log", "inverse")
 
 #: Image normalisation (monodepth2's): (x - 0.45) / 0.225 for x in [0, 1].
 IMAGE_MEAN = 0.45
@@ -94,6 +100,9 @@ class DepthNet(nn.Module):
             the sparse map), ``"dense+sparse"`` (the sparse map too, as a second depth channel; Ma feeds the
             sparse map), ``"dense+confidence"`` (CoarseNet's confidence in [0, 1] as a second channel) or
             ``"dense+sparse+confidence"`` (both: three channels).
+        depth_encoding: one of :data:`DEPTH_ENCODINGS`: how the depth channels are scaled before the first layer
+            (``"linear"``: d / depth_scale, the default; ``"log"``: log(1 + d / depth_scale); ``"inverse"``:
+            depth_scale / max(d, residual_floor), 0 where d = 0). The confidence channel is never encoded.
     """
 
     def __init__(
@@ -111,6 +120,7 @@ class DepthNet(nn.Module):
         residual_gain: float = 0.1,
         residual_floor: float = 0.5,
         depth_input: str = "dense",
+        depth_encoding: str = "linear",
     ) -> None:
         super().__init__()
         layers = check_layers(layers)
@@ -135,7 +145,9 @@ class DepthNet(nn.Module):
         if not (residual_gain > 0 and math.isfinite(residual_gain)) or not residual_floor > 0:
             raise ValueError(f"DepthNet: residual_gain and residual_floor must be > 0, got "
                              f"{residual_gain!r}, {residual_floor!r}")
-        self.output, self.depth_input = output, depth_input
+        if depth_encoding not in DEPTH_ENCODINGS:
+            raise ValueError(f"DepthNet: depth_encoding must be one of {DEPTH_ENCODINGS}, got {depth_encoding!r}")
+        self.output, self.depth_input, self.depth_encoding = output, depth_input, depth_encoding
         self.residual_gain, self.residual_floor = float(residual_gain), float(residual_floor)
 
         c_d, c_img = scaled(16, width), scaled(48, width)
@@ -179,6 +191,15 @@ class DepthNet(nn.Module):
             nn.init.zeros_(self.convtf.bias)
 
     # ------------------------------------------------------------------ forward
+    def encode_depth(self, depth: torch.Tensor) -> torch.Tensor:
+        """A depth channel (metres, 0 = none) as the first layer sees it (``depth_encoding``; dimensionless)."""
+        if self.depth_encoding == "log":
+            return torch.log1p(depth.clamp_min(0.0) / self.depth_scale)
+        if self.depth_encoding == "inverse":
+            return torch.where(depth > 0, self.depth_scale / depth.clamp_min(self.residual_floor),
+                               torch.zeros_like(depth))
+        return depth / self.depth_scale
+
     def forward(self, image: torch.Tensor, depth: torch.Tensor, sparse: torch.Tensor | None = None,
                 confidence: torch.Tensor | None = None) -> torch.Tensor:
         """Predict dense depth.
@@ -206,12 +227,12 @@ class DepthNet(nn.Module):
         h, w = image.shape[-2:]
         ph, pw = (-h) % self.pad_multiple, (-w) % self.pad_multiple
         x_img = (image - IMAGE_MEAN) / IMAGE_STD
-        x_d = depth / self.depth_scale
+        x_d = self.encode_depth(depth)
         if "sparse" in self.depth_input:
             if sparse is None or sparse.shape != depth.shape:
                 raise ValueError(f"DepthNet(depth_input={self.depth_input!r}) needs sparse (B,1,H,W) of depth's "
                                  f"shape, got {None if sparse is None else tuple(sparse.shape)}")
-            x_d = torch.cat((x_d, sparse / self.depth_scale), 1)
+            x_d = torch.cat((x_d, self.encode_depth(sparse)), 1)
         if "confidence" in self.depth_input:
             if confidence is None or confidence.shape != depth.shape:
                 raise ValueError(f"DepthNet(depth_input={self.depth_input!r}) needs confidence (B,1,H,W) of depth's "
