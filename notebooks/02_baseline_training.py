@@ -98,10 +98,12 @@ curve.pivot_table(index="step", columns=["set", "row"], values="rmse").round(0)
 # (`paper_figures/table_depthnet_gain_seeds`).
 #
 # On the kitti-like train videos the binomial source left the gain at 2-5 % of RMSE for every factor tried (width,
-# source frames, loss terms, schedule); the source's LiDAR-like scan and width 1/4 (the quick recipe) lift it to about
-# 9 %, while giving DepthNet the sparse points beside the map makes it worse (`scripts/depthnet_factors.py`,
-# docs/decisions.md, "Competent pre-trained models"). The capacity curve (`paper_figures/figure_capacity`) sets it
-# against the CPU seconds of training per width.
+# source frames, loss terms, schedule); the source's LiDAR-like scan and width 1/4 lift it to about 9 %, while giving
+# DepthNet the sparse points beside the map makes it worse (`scripts/depthnet_factors.py`, docs/decisions.md,
+# "Competent pre-trained models"). Much of that 9 % corrected an under-trained map: with CoarseNet stepped at 3x the
+# rate (the quick recipe since 2026-12-22, `train.<method>.lr_scale`) the final depth is better and DepthNet adds
+# about 4 % over the better map (docs/decisions.md, "CoarseNet's rate"). The capacity curve
+# (`paper_figures/figure_capacity`) sets the gain against the CPU seconds of training per width.
 
 # %%
 X.evaluate_cells(ctx, X.cells_depthnet_gain(ctx))
