@@ -175,3 +175,31 @@ def test_the_meta_budget_decides_with_the_larger_of_the_null_and_the_rerun_floor
     assert got.loc["DML-100%+OA", "verdict"] == got.loc["DML-100%+OA", "verdict_null_floor"] == "fails"
     fig = B.plot_meta_budget(got.reset_index())
     assert "null and rerun" in fig.axes[0].get_legend_handles_labels()[1][0]
+
+
+def test_the_store_file_script_decides_as_the_in_memory_store_and_names_missing_seeds(tmp_path):
+    """scripts/many_seeds_from_store.py reads a committed store file (a gzipped results.csv) and writes the table that
+    notebook 11's calls give on the same rows in memory: the file's round trip (keys, per-video JSON, NaN densities)
+    changes no difference, interval or verdict. Asking for seeds the file does not hold is refused, naming it."""
+    import importlib.util  # noqa: PLC0415
+
+    from metacomp_lite import experiments as X  # noqa: PLC0415
+
+    spec = importlib.util.spec_from_file_location("many_seeds_from_store",
+                                                  X.REPO_ROOT / "scripts" / "many_seeds_from_store.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    store = _store({"DML+OA": -30.0, "BML": 25.0}, seeds=6, sd_seed=3.0, sd_video=1.0)
+    store.to_csv(tmp_path / "store.csv.gz", index=False)
+    assert mod.main([str(tmp_path / "store.csv.gz"), "--seeds", "6", "--rerun-noise", "none",
+                     "--figures", str(tmp_path / "out")]) == 0
+    written = pd.read_csv(tmp_path / "out" / "table_many_seeds.csv")
+    direct = M.many_seeds_frame(store, list(range(6)))
+    assert list(written["comparison"]) == list(direct["comparison"])
+    assert list(written["verdict"]) == list(direct["verdict"])
+    for col in ("diff", "lo", "hi", "detectable"):
+        np.testing.assert_allclose(written[col].to_numpy(float), direct[col].to_numpy(float), rtol=1e-12)
+    assert written.set_index("comparison").loc["DML+OA - L_f+OA", "verdict"] == "holds"
+    with pytest.raises(SystemExit, match=r"store\.csv\.gz: no rows of seed\(s\) \[6, 7\]"):
+        mod.main([str(tmp_path / "store.csv.gz"), "--seeds", "8", "--rerun-noise", "none",
+                  "--figures", str(tmp_path / "out8")])
