@@ -361,3 +361,45 @@ def test_figures_5_and_6_draw_the_references_as_horizontal_lines(tmp_path):
     got = F.reference_frames_from_store(store, tmp_path)
     assert list(got) == list(F.REFERENCE_LINES)
     assert F.reference_level(got["nearest"], "s") == 1.5
+
+
+def test_a_test_density_that_thins_nothing_copies_its_native_twin_and_one_that_thins_is_evaluated(tmp_path):
+    from fixtures import write_kitti_tree
+
+    from metacomp_lite import experiments as X
+    from metacomp_lite.study import scheduler as S
+
+    write_kitti_tree(tmp_path / "kitti", drives={"2011_09_26_drive_0001_sync": range(5, 9)}, size=(24, 40))
+    roots = {"kitti": tmp_path / "kitti"}
+    native = dict(method="nearest", oa=False, target="kitti")
+    loose, tight = dict(native, test_density=0.9), dict(native, test_density=0.1)  # the maps cover ~30 %
+
+    # the loose density evaluated on its own, in a store without its native twin: the real computation
+    alone_ctx = X.context("smoke", tmp_path / "alone", roots=roots, progress=False)
+    alone = X.evaluate_cells(alone_ctx, [loose]).iloc[0]
+    assert alone["seconds"] > 0
+
+    ctx = X.context("smoke", tmp_path / "out", roots=roots, progress=False)
+    got = X.evaluate_cells(ctx, [native, loose, tight])
+    keys = [X.cell_spec(ctx, **c)["key"] for c in (native, loose, tight)]
+    assert list(got["key"]) == keys and len(set(keys)) == 3  # every cell keeps its own key
+    nat, cop, thin = (got.iloc[i] for i in range(3))
+    assert cop["seconds"] == 0.0 and thin["seconds"] > 0  # the loose cell ran nothing, the tight one was evaluated
+    for m in ("mae", "rmse", "imae", "irmse"):  # the copy is the computation itself, bit for bit
+        assert cop[m] == nat[m] == alone[m]
+    assert thin["rmse"] != nat["rmse"]  # thinning to 10 % changes the input, hence the fill
+    assert cop["test_density"] == 0.9 and cop["label"] == "nearest"
+    frames = (ctx.out / cop["frames_csv"]).read_text()
+    assert cop["frames_csv"].endswith(f"{keys[1]}.csv") and frames == (ctx.out / nat["frames_csv"]).read_text()
+    own = pd.read_csv(alone_ctx.out / alone["frames_csv"]).drop(columns="seconds")  # its wall times differ
+    pd.testing.assert_frame_equal(pd.read_csv(ctx.out / cop["frames_csv"]).drop(columns="seconds"), own)
+
+    # a later batch that asks for the loose cell alone reads it back; one that finds its twin in the store copies it
+    again = X.context("smoke", tmp_path / "again", roots=roots, progress=False)
+    X.evaluate_cells(again, [native])
+    later = X.evaluate_cells(again, [loose]).iloc[0]
+    assert later["seconds"] == 0.0 and later["rmse"] == nat["rmse"]
+    cells = [native, loose, tight]
+    specs = [X.cell_spec(ctx, **c) for c in cells]
+    assert S.thinning_aliases(ctx, cells, specs, {keys[0]}) == {keys[1]: keys[0]}
+    assert S.thinning_aliases(ctx, cells, specs, set()) == {}  # no twin to copy: evaluated

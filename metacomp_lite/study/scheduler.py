@@ -5,6 +5,11 @@ result store (:mod:`metacomp_lite.study.result_store`) with its per-frame table 
 Re-running a notebook therefore skips every finished cell, and a killed run continues where it stopped. With
 ``profile["workers"] > 1`` the jobs go to a pool of spawned worker processes; the store is written by the calling
 process only.
+
+A cell whose test density thins nothing (every frame's sparse map already covers at most that fraction of its
+pixels, so :func:`metacomp_lite.method.sparsify.resample_to_density` keeps every point) computes exactly what the same
+cell at the native density computes; when that cell is in the batch or the store, its row is copied under the cell's
+own key instead of being evaluated again (:func:`thinning_aliases`; docs/decisions.md, "Cells that thin nothing").
 """
 
 from __future__ import annotations
@@ -12,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +30,8 @@ from ..method.evaluation_io import frames_per_second
 from ..method.online import evaluate
 from ..method.runs import load_trained
 from .run_specs import Context, cell_spec, require_data, run_spec
-from .result_store import (check_store_profile, nan_if_none, profile_name, read_store, save_predictions, store_lock,
-                           write_store)
+from .result_store import (STORE_COLUMNS, check_store_profile, nan_if_none, profile_name, read_store,
+                           save_predictions, store_lock, write_store)
 from ..method.train import train
 
 
@@ -257,11 +263,77 @@ def _cached(ctx: Context, store: pd.DataFrame, cell: dict[str, Any]) -> dict[str
     return hit.iloc[-1].to_dict()
 
 
+@lru_cache(maxsize=64)
+def _densest_frame(kind: str, root: str, options_json: str) -> float:
+    """The largest fraction of pixels with a sparse point over every frame of a data spec (its files as read, before
+    any thinning), as :func:`metacomp_lite.method.sparsify.resample_to_density` measures it (float64 mean per map).
+    Cached per spec within a process: a grid asks the same question of many cells."""
+    import numpy as np  # noqa: PLC0415
+
+    densest = 0.0
+    for seq in load_sequences(kind, root, **json.loads(options_json)):
+        for i in range(len(seq)):
+            sparse = seq.load(i, keys=("sparse",))["sparse"].numpy()
+            densest = max(densest, float((sparse > 0).astype(np.float64).mean()))
+    return densest
+
+
+def _same_but_data(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two resolved cells differ in their data spec only (same run, preset, mode, online settings, output)."""
+    def what(s: dict[str, Any]) -> tuple[Any, ...]:
+        return (s["run"]["out_dir"] if s.get("run") else None, s.get("reference"), s["preset"], s.get("mode"),
+                json.dumps(s["online"], sort_keys=True), s.get("output", "depth"),
+                json.dumps(s.get("gate_options"), sort_keys=True))
+    return what(a) == what(b)
+
+
+def thinning_aliases(ctx: Context, cells: list[dict[str, Any]], specs: list[dict[str, Any]],
+                     known: set[str]) -> dict[str, str]:
+    """{key of a cell: key of the native-density cell whose row it may copy}, for the cells whose test density thins
+    nothing.
+
+    A cell qualifies when it asks for a test density (``test_density``) that its target applies by thinning the files'
+    sparse maps (``resample_density``), keeps no predicted frames, and the same cell at the native density
+    (``test_density=None``) reads the same data without any thinning, is in ``known`` (this batch or the store) and
+    differs in nothing else; and every frame's map covers at most that fraction of its pixels
+    (:func:`_densest_frame`). Then :func:`metacomp_lite.method.sparsify.resample_to_density` keeps each point with
+    probability min(1, density / current) = 1, the model sees bit-identical inputs, and the two evaluations are the
+    same computation. A target whose maps are denser (the real KITTI sample, VKITTI's ground truth) never qualifies.
+    """
+    out: dict[str, str] = {}
+    for cell, spec in zip(cells, specs):
+        density = spec["data"]["options"].get("resample_density")
+        if cell.get("test_density") is None or density is None or spec["keep_frames"]:
+            continue
+        native = cell_spec(ctx, **{**cell, "test_density": None})
+        opts = dict(native["data"]["options"])
+        if (native["key"] not in known or native["key"] == spec["key"] or "resample_density" in opts
+                or native["data"]["kind"] != spec["data"]["kind"] or native["data"]["root"] != spec["data"]["root"]
+                or {**opts, "resample_density": density} != spec["data"]["options"]
+                or not _same_but_data(native, spec)):
+            continue
+        densest = _densest_frame(native["data"]["kind"], str(native["data"]["root"]), json.dumps(opts, sort_keys=True))
+        if densest <= float(density):
+            out[spec["key"]] = native["key"]
+    return out
+
+
+def _alias_row(ctx: Context, spec: dict[str, Any], source: dict[str, Any]) -> dict[str, Any]:
+    """The store row of ``spec`` copied from the row ``source`` of the same computation (:func:`thinning_aliases`):
+    its own key and labels, a copy of the per-frame table under its key, ``seconds`` 0 (it ran nothing)."""
+    src = ctx.out / str(source["frames_csv"])
+    dst = ctx.out / "store" / "frames" / f"{spec['key']}.csv"
+    atomic.write_text(dst, src.read_text())
+    row = {k: source[k] for k in STORE_COLUMNS if k in source}
+    return {**row, **spec["row"], "frames_csv": os.path.relpath(dst, ctx.out), "seconds": 0.0}
+
+
 def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
     """Evaluate many cells: train the missing models, run the missing evaluations, store the rows.
 
     Finished cells are read back from the store; an evaluation starts as soon as its model is trained; the store is
-    written by this process only (workers return their rows), atomically once the batch is done.
+    written by this process only (workers return their rows), atomically once the batch is done. A cell that thins
+    nothing copies the row of its native-density twin (:func:`thinning_aliases`).
     """
     specs = [cell_spec(ctx, **c) for c in cells]
     store = read_store(ctx)
@@ -272,8 +344,18 @@ def evaluate_cells(ctx: Context, cells: list[dict[str, Any]]) -> pd.DataFrame:
             prev = todo.get(s["key"])
             keep = tuple(sorted(set(prev["keep_frames"]) | set(s["keep_frames"]))) if prev else s["keep_frames"]
             todo[s["key"]] = {**s, "keep_frames": keep}
+    pending = [(c, s) for c, s in zip(cells, specs) if s["key"] in todo]
+    stored = {k for k in store["key"].astype(str) if (ctx.out / "store" / "frames" / f"{k}.csv").exists()}
+    aliases = thinning_aliases(ctx, [c for c, _ in pending], [s for _, s in pending], set(todo) | stored)
     rows = _schedule(ctx, _train_jobs([s["run"] for s in specs if s["run"] is not None]),
-                     {key: (s, s["run"]["out_dir"] if s["run"] else None) for key, s in todo.items()})
+                     {key: (s, s["run"]["out_dir"] if s["run"] else None) for key, s in todo.items()
+                      if key not in aliases})
+    for alias, native in aliases.items():
+        source = rows.get(native)
+        if source is None:
+            hit = store[store["key"] == native]
+            source = hit.iloc[-1].to_dict()
+        rows[alias] = _alias_row(ctx, todo[alias], source)
     if rows:
         rows = {key: {**row, "profile": profile_name(ctx)} for key, row in rows.items()}
         with store_lock(ctx):  # read, merge and write as one step: another process may be adding its rows
