@@ -61,7 +61,8 @@ many-seeds: setup
 RERUN_ENV ?= ATEN_CPU_CAPABILITY=default
 RERUN_NOTEBOOKS ?=
 # the comparison and the rerun floor it measures (rerun_noise.json), which notebook 09 reads from paper_figures/rerun_check;
-# the check ends by rendering paper_figures from the first run with that floor
+# the check ends by rendering paper_figures from the first run with that floor: the figures notebooks 02-08 drew in that
+# run are copied first (the learning curve, Tables II, III and V's figures), so that every file comes from one store
 RERUN_OUT ?= paper_figures/rerun_check
 # RERUN_HOLDOUT: a rerun_noise.json of another pair (e.g. paper_figures/rerun_check/holdout_floor_binomial_profile.json):
 # the verdicts decided a third time with that floor, an out-of-sample test of the pair's own
@@ -81,6 +82,7 @@ endif
 	env $(RERUN_ENV) $(PY) -m pytest -q -m "not notebooks"
 	$(PY) scripts/rerun_check.py $(or $(RERUN_A),results/$(PROFILE)-kernels-a) results/$(PROFILE)-kernels-b \
 		--profile $(PROFILE) --out $(RERUN_OUT) --env-b "$(RERUN_ENV)" $(if $(RERUN_HOLDOUT),--holdout $(RERUN_HOLDOUT))
+	find $(RERUN_RENDER)/paper_figures -maxdepth 1 -type f -exec cp {} paper_figures/ \;
 	$(VENV)/bin/metacomp reproduce --profile $(PROFILE) --out $(RERUN_RENDER) --figures paper_figures \
 		--notebooks 09_paper_tables_and_figures
 	gzip -n -c $(RERUN_RENDER)/store/results.csv > $(RERUN_OUT)/store.csv.gz
