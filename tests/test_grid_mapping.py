@@ -186,3 +186,35 @@ def test_many_seeds_depthnet_gain_cells_are_table_1s_and_score_the_studys_l_f_mo
     lf = X.cell_spec(ctx, method="lf", use_coarse=True, oa=False, seed=7)
     assert {s["run"]["out_dir"] for s in gain} == {lf["run"]["out_dir"]}  # scoring only: the study's L_f model
     assert all(s["mode"] == "none" for s in gain)
+
+
+def test_tables_3_and_4_copy_table_1_exactly_where_their_test_density_thins_nothing(smoke_worlds, tmp_path):
+    """Model cells of Tables III-IV whose test density is at least every kitti-like val frame's own density map to
+    Table I's cell of the same model and mode (:func:`scheduler.thinning_aliases`); every other cell is evaluated.
+    The smoke world's LiDAR covers ~5.2 % of its densest frame: a 6 % test density thins nothing, Table IV's 5 % does."""
+    import json
+
+    threads = torch.get_num_threads()
+    try:
+        prof = resolve("smoke", **{"grid.test_densities": [0.01, 0.06]})
+        c = X.context(prof, tmp_path / "out", roots={k: smoke_worlds / k for k in ("vkitti2", "kitti", "void")},
+                      progress=False)
+        t1 = X.cells_table_1(c, targets=("kitti",), references=False)
+        cells = t1 + X.cells_table_3(c) + X.cells_table_4(c)
+        specs = [X.cell_spec(c, **cell) for cell in cells]
+        data = X.target_spec(c, "kitti")[0]
+        densest = S._densest_frame(data["kind"], str(data["root"]), json.dumps(data["options"], sort_keys=True))
+        aliases = S.thinning_aliases(c, cells, specs, {s["key"] for s in specs})
+        without_t1 = S.thinning_aliases(c, cells, specs, {s["key"] for s in specs[len(t1):]})
+    finally:
+        torch.set_num_threads(threads)
+    assert 0.05 < densest <= 0.06  # the premise of the expectations below
+    t1_keys = {(s["row"]["label"], s["row"]["seed"]): s["key"] for s in specs[: len(t1)]}
+    expected = {s["key"]: t1_keys[(s["row"]["label"], s["row"]["seed"])] for s in specs[len(t1):]
+                if s["row"]["train_density"] == 0.05 and s["row"]["test_density"] == 0.06}
+    assert len(expected) == 6 and aliases == expected  # L_f, BML, DML with and without OA, trained at 5 %
+    for alias, native in aliases.items():  # the same run and mode: only the (untouched) data differ
+        a, n = (next(s for s in specs if s["key"] == k) for k in (alias, native))
+        assert a["run"]["out_dir"] == n["run"]["out_dir"] and a["mode"] == n["mode"]
+        assert a["data"]["options"] == {**n["data"]["options"], "resample_density": 0.06}
+    assert without_t1 == {}  # no twin in the batch or the store: nothing to copy

@@ -394,7 +394,7 @@ def test_a_test_density_that_thins_nothing_copies_its_native_twin_and_one_that_t
     own = pd.read_csv(alone_ctx.out / alone["frames_csv"]).drop(columns="seconds")  # its wall times differ
     pd.testing.assert_frame_equal(pd.read_csv(ctx.out / cop["frames_csv"]).drop(columns="seconds"), own)
 
-    # a later batch that asks for the loose cell alone reads it back; one that finds its twin in the store copies it
+    # a later batch that asks for the loose cell alone finds its twin in the store and copies it
     again = X.context("smoke", tmp_path / "again", roots=roots, progress=False)
     X.evaluate_cells(again, [native])
     later = X.evaluate_cells(again, [loose]).iloc[0]
