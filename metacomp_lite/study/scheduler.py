@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import os
 import time
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -263,11 +262,11 @@ def _cached(ctx: Context, store: pd.DataFrame, cell: dict[str, Any]) -> dict[str
     return hit.iloc[-1].to_dict()
 
 
-@lru_cache(maxsize=64)
 def _densest_frame(kind: str, root: str, options_json: str) -> float:
     """The largest fraction of pixels with a sparse point over every frame of a data spec (its files as read, before
     any thinning), as :func:`metacomp_lite.method.sparsify.resample_to_density` measures it (float64 mean per map).
-    Cached per spec within a process: a grid asks the same question of many cells."""
+    Read from the files at each call (:func:`thinning_aliases` asks once per spec and batch), so a world written again
+    under the same root is measured again."""
     import numpy as np  # noqa: PLC0415
 
     densest = 0.0
@@ -301,6 +300,7 @@ def thinning_aliases(ctx: Context, cells: list[dict[str, Any]], specs: list[dict
     same computation. A target whose maps are denser (the real KITTI sample, VKITTI's ground truth) never qualifies.
     """
     out: dict[str, str] = {}
+    densest: dict[tuple[str, str, str], float] = {}  # per data spec, within this call
     for cell, spec in zip(cells, specs):
         density = spec["data"]["options"].get("resample_density")
         if cell.get("test_density") is None or density is None or spec["keep_frames"]:
@@ -312,8 +312,10 @@ def thinning_aliases(ctx: Context, cells: list[dict[str, Any]], specs: list[dict
                 or {**opts, "resample_density": density} != spec["data"]["options"]
                 or not _same_but_data(native, spec)):
             continue
-        densest = _densest_frame(native["data"]["kind"], str(native["data"]["root"]), json.dumps(opts, sort_keys=True))
-        if densest <= float(density):
+        what = (native["data"]["kind"], str(native["data"]["root"]), json.dumps(opts, sort_keys=True))
+        if what not in densest:
+            densest[what] = _densest_frame(*what)
+        if densest[what] <= float(density):
             out[spec["key"]] = native["key"]
     return out
 
