@@ -192,8 +192,6 @@ def test_tables_3_and_4_copy_table_1_exactly_where_their_test_density_thins_noth
     """Model cells of Tables III-IV whose test density is at least every kitti-like val frame's own density map to
     Table I's cell of the same model and mode (:func:`scheduler.thinning_aliases`); every other cell is evaluated.
     The smoke world's LiDAR covers ~5.2 % of its densest frame: a 6 % test density thins nothing, Table IV's 5 % does."""
-    import json
-
     threads = torch.get_num_threads()
     try:
         prof = resolve("smoke", **{"grid.test_densities": [0.01, 0.06]})
@@ -203,7 +201,7 @@ def test_tables_3_and_4_copy_table_1_exactly_where_their_test_density_thins_noth
         cells = t1 + X.cells_table_3(c) + X.cells_table_4(c)
         specs = [X.cell_spec(c, **cell) for cell in cells]
         data = X.target_spec(c, "kitti")[0]
-        densest = S._densest_frame(data["kind"], str(data["root"]), json.dumps(data["options"], sort_keys=True))
+        densest = S._densest_frame(data["kind"], str(data["root"]), data["options"])
         aliases = S.thinning_aliases(c, cells, specs, {s["key"] for s in specs})
         without_t1 = S.thinning_aliases(c, cells, specs, {s["key"] for s in specs[len(t1):]})
     finally:

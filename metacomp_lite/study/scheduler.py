@@ -28,6 +28,7 @@ from ..method.defaults import TRAIN_DENSITY
 from ..method.evaluation_io import frames_per_second
 from ..method.online import evaluate
 from ..method.runs import load_trained
+from ..method.sparsify import density_of
 from .run_specs import Context, cell_spec, require_data, run_spec
 from .result_store import (STORE_COLUMNS, check_store_profile, nan_if_none, profile_name, read_store,
                            save_predictions, store_lock, write_store)
@@ -262,19 +263,13 @@ def _cached(ctx: Context, store: pd.DataFrame, cell: dict[str, Any]) -> dict[str
     return hit.iloc[-1].to_dict()
 
 
-def _densest_frame(kind: str, root: str, options_json: str) -> float:
+def _densest_frame(kind: str, root: str, options: dict[str, Any]) -> float:
     """The largest fraction of pixels with a sparse point over every frame of a data spec (its files as read, before
-    any thinning), as :func:`metacomp_lite.method.sparsify.resample_to_density` measures it (float64 mean per map).
-    Read from the files at each call (:func:`thinning_aliases` asks once per spec and batch), so a world written again
-    under the same root is measured again."""
-    import numpy as np  # noqa: PLC0415
-
-    densest = 0.0
-    for seq in load_sequences(kind, root, **json.loads(options_json)):
-        for i in range(len(seq)):
-            sparse = seq.load(i, keys=("sparse",))["sparse"].numpy()
-            densest = max(densest, float((sparse > 0).astype(np.float64).mean()))
-    return densest
+    any thinning), measured as :func:`metacomp_lite.method.sparsify.resample_to_density` measures it
+    (:func:`~metacomp_lite.method.sparsify.density_of`). Read from the files at each call (:func:`thinning_aliases`
+    asks once per spec and batch), so a world written again under the same root is measured again."""
+    return max((float(density_of(seq.load(i, keys=("sparse",))["sparse"]).max())
+                for seq in load_sequences(kind, root, **options) for i in range(len(seq))), default=0.0)
 
 
 def _same_but_data(a: dict[str, Any], b: dict[str, Any]) -> bool:
@@ -300,7 +295,7 @@ def thinning_aliases(ctx: Context, cells: list[dict[str, Any]], specs: list[dict
     same computation. A target whose maps are denser (the real KITTI sample, VKITTI's ground truth) never qualifies.
     """
     out: dict[str, str] = {}
-    densest: dict[tuple[str, str, str], float] = {}  # per data spec, within this call
+    densest: dict[str, float] = {}  # per data spec, within this call
     for cell, spec in zip(cells, specs):
         density = spec["data"]["options"].get("resample_density")
         if cell.get("test_density") is None or density is None or spec["keep_frames"]:
@@ -312,9 +307,9 @@ def thinning_aliases(ctx: Context, cells: list[dict[str, Any]], specs: list[dict
                 or {**opts, "resample_density": density} != spec["data"]["options"]
                 or not _same_but_data(native, spec)):
             continue
-        what = (native["data"]["kind"], str(native["data"]["root"]), json.dumps(opts, sort_keys=True))
+        what = json.dumps(native["data"], sort_keys=True, default=str)
         if what not in densest:
-            densest[what] = _densest_frame(*what)
+            densest[what] = _densest_frame(native["data"]["kind"], str(native["data"]["root"]), opts)
         if densest[what] <= float(density):
             out[spec["key"]] = native["key"]
     return out
