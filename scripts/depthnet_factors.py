@@ -199,6 +199,22 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "recipe+coarse1e-2": ("lr", "1e-3, CoarseNet's 1e-2, quick recipe", {
         "data": {"sparse_pattern": "scan"},
         "profile": {"model.pose_scale": 0.1, "model.width": 0.25}, "train": {"lr_scale": {"coarse": 10.0}}}),
+    # the quick recipe as the profiles train it since 2026-12-22 (scan, pose 0.1, CoarseNet at 3x) at the other
+    # widths: the capacity curve of the recipe in use (2026-12-25, twelfth session; recipe+coarse3e-3 is width 1/4)
+    "recipe+coarse3e-3+width0.125": ("width (quick recipe)", "1/8, quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.125}, "train": {"lr_scale": {"coarse": 3.0}}}),
+    "recipe+coarse3e-3+width0.5": ("width (quick recipe)", "1/2, quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.5}, "train": {"lr_scale": {"coarse": 3.0}}}),
+    # the supervised ceiling (a diagnostic, as scan+gt) of the recipe in use: what a perfect training signal on the
+    # source would let DepthNet add over a map trained at CoarseNet's own rate
+    "recipe+coarse3e-3+gt": ("training signal (diagnostic)", "quick recipe + supervised term", {
+        "data": {"sparse_pattern": "scan"}, "loss": {"w_gt": 1.0},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.25}, "train": {"lr_scale": {"coarse": 3.0}}}),
+    "recipe+coarse3e-3+gt+width0.5": ("training signal (diagnostic)", "quick recipe + supervised term, width 1/2", {
+        "data": {"sparse_pattern": "scan"}, "loss": {"w_gt": 1.0},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.5}, "train": {"lr_scale": {"coarse": 3.0}}}),
     # Table II's source (void-like) with the quick recipe's model, and with CoarseNet's rate x3
     "void+recipe": ("source void (Table II)", "quick recipe", {
         "source": "void", "profile": {"model.pose_scale": 0.1, "model.width": 0.25}}),
@@ -206,6 +222,12 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "source": "void", "profile": {"model.pose_scale": 0.1, "model.width": 0.25},
         "train": {"lr_scale": {"coarse": 3.0}}}),
 }
+#: the networks of the factors' base (the quick profile's until 2026-12-21: DepthNet width 1/8, monodepth2's PoseNet
+#: output scale 0.01); a factor's own profile overrides win
+BASE_MODEL = {"model.width": 0.125, "model.pose_scale": 0.01}
+#: the runs whose kept checkpoints ``--curve`` scores by default: the first factor study's width runs (binomial source,
+#: one rate); ``--curve-runs`` names others (the recipe in use: recipe+coarse3e-3+width0.125, recipe+coarse3e-3,
+#: recipe+coarse3e-3+width0.5)
 WIDTH_RUNS = ("base", "width0.25", "width0.5")
 
 COLUMNS = ["name", "factor", "value", "steps", "train_cpu_s", "train_wall_s", "s_per_step", "rmse_final", "mae_final",
@@ -221,7 +243,9 @@ def _key(overrides: dict[str, Any]) -> str:
 def run_arguments(ctx: specs.Context, name: str, out: Path) -> dict[str, Any]:
     """The keywords of :func:`train` for factor run ``name``: the quick L_f run with the factor's overrides."""
     _, _, ov = FACTORS[name]
-    prof = resolve("quick", **ov.get("profile", {}))
+    # ... and the networks they were measured with (quick has trained width 1/4 with PoseNet's output at 0.1 since
+    # 2026-12-21; the factors measured after that name both), so that every row's name still trains its row's model
+    prof = resolve("quick", **{**BASE_MODEL, **ov.get("profile", {})})
     # the factors' base keeps one rate for the whole model, the recipe they were measured against (quick steps
     # CoarseNet at 3x since 2026-12-22; the "coarse3e-3" factors name it)
     prof["train"]["lf"].pop("lr_scale", None)
@@ -372,6 +396,8 @@ def main() -> None:
     ap.add_argument("--only", nargs="*", help="factor run names (default: all, in priority order)")
     ap.add_argument("--max-frames", type=int, default=24, help="first frames of each kitti-like train video")
     ap.add_argument("--curve", action="store_true", help="also score every kept checkpoint of the width runs")
+    ap.add_argument("--curve-runs", nargs="*", default=list(WIDTH_RUNS),
+                    help=f"the factor runs --curve scores (default: {' '.join(WIDTH_RUNS)})")
     ap.add_argument("--list", action="store_true", help="print the factor runs and exit")
     ap.add_argument("--oa", action="store_true",
                     help="also score the --only runs with L_f's online adaptation (the profile's rate) on the same "
@@ -383,6 +409,9 @@ def main() -> None:
                     help="the runs' seed (initialisation, data order, augmentation); rows are named NAME@sSEED when "
                          "it is not 0 (a seed's spread of a factor's gain)")
     args = ap.parse_args()
+    unknown = [n for n in (args.only or []) + args.curve_runs if n not in FACTORS]
+    if unknown:
+        ap.error(f"unknown factor runs {unknown} (--list prints them)")
     global SEED
     SEED = args.seed
     if args.list:
@@ -441,7 +470,7 @@ def main() -> None:
         _score_oa(ctx, out, args.only or [], seqs, preset, args.max_frames)
     if args.curve:
         rows = []
-        for name in WIDTH_RUNS:
+        for name in args.curve_runs:
             kw = run_arguments(ctx, name, out)
             run = Path(kw["out_dir"])
             if not (run / "final.json").exists():

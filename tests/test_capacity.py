@@ -117,6 +117,10 @@ def test_capacity_figure_writes_png_pdf_and_the_curve_with_its_provenance(tmp_pa
     assert text.startswith("# ") and "depthnet_factors.py" in text.splitlines()[0]
     back = pd.read_csv(tmp_path / "figs" / "figure_capacity.csv", comment="#")
     pd.testing.assert_frame_equal(back, curves)
+    write_capacity_figure(src, tmp_path / "figs", recipe="scan source, CoarseNet at 3x")
+    first = (tmp_path / "figs" / "figure_capacity.csv").read_text().splitlines()[0]
+    assert "depthnet_factors.py" in first and first.endswith("Recipe: scan source, CoarseNet at 3x")
+    pd.testing.assert_frame_equal(pd.read_csv(tmp_path / "figs" / "figure_capacity.csv", comment="#"), curves)
 
 
 def test_the_factor_scripts_seed_option_keeps_seed_zeros_folders_and_names_the_others(tmp_path, monkeypatch):
@@ -135,3 +139,38 @@ def test_the_factor_scripts_seed_option_keeps_seed_zeros_folders_and_names_the_o
     assert other["seed"] == 2 and str(other["out_dir"]) == str(base["out_dir"]) + "-s2"
     assert {k: v for k, v in other.items() if k not in ("seed", "out_dir")} == \
         {k: v for k, v in base.items() if k not in ("seed", "out_dir")}  # nothing else changes with the seed
+
+
+def test_the_factor_scripts_recipe_run_is_the_quick_profiles_l_f_run_and_its_variants_change_one_thing(tmp_path):
+    """``recipe+coarse3e-3`` (the capacity curve's width 1/4) must train what the main job's L_f run trains; the width
+    and supervised variants differ from it only in the width or the loss."""
+    import importlib.util
+
+    from metacomp_lite import experiments as X
+    from metacomp_lite.study import run_specs as specs
+
+    spec = importlib.util.spec_from_file_location("depthnet_factors", X.REPO_ROOT / "scripts" / "depthnet_factors.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    job = X.context("quick", tmp_path, device="cpu", progress=False)
+    main_job = specs.train_arguments(job.profile, method="lf", data=specs.source_spec(job, "vkitti2", None),
+                                     out_dir=tmp_path / "main", seed=0, device="cpu")
+    assert main_job["lr_scale"] == {"coarse": 3.0} and main_job["data"]["options"]["sparse_pattern"] == "scan"
+    ctx = X.context("quick", tmp_path, device="cpu", progress=False)
+    ctx.profile["data"]["vkitti2_source_pattern"] = "binomial"  # as the script's main() sets its base
+    own = ("out_dir", "keep_steps", "progress")
+    recipe = mod.run_arguments(ctx, "recipe+coarse3e-3", tmp_path)
+    assert {k: v for k, v in recipe.items() if k not in own} == {k: v for k, v in main_job.items() if k not in own}
+    scan = mod.run_arguments(ctx, "scan", tmp_path)  # the factors' one-rate base: the comparison can fail
+    assert "lr_scale" not in scan and {k: v for k, v in scan.items() if k not in own} != \
+        {k: v for k, v in main_job.items() if k not in own}
+    # the rows measured before the profile widened still train their own networks: width 1/8, pose scale 0.01
+    assert {k: scan["model_config"][k] for k in ("width", "pose_scale")} == {"width": 0.125, "pose_scale": 0.01}
+    widths = {n: mod.run_arguments(ctx, n, tmp_path)["model_config"]["width"] for n in mod.WIDTH_RUNS}
+    assert widths == {"base": 0.125, "width0.25": 0.25, "width0.5": 0.5}
+    for name, changed in (("recipe+coarse3e-3+width0.125", {"model_config"}), ("recipe+coarse3e-3+width0.5",
+                          {"model_config"}), ("recipe+coarse3e-3+gt", {"loss_kwargs"})):
+        other = mod.run_arguments(ctx, name, tmp_path)
+        differ = {k for k in set(other) | set(recipe) if k not in own and other.get(k) != recipe.get(k)}
+        assert differ == changed, name
+    assert mod.run_arguments(ctx, "recipe+coarse3e-3+width0.5", tmp_path)["model_config"]["width"] == 0.5

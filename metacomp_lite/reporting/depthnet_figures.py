@@ -208,9 +208,10 @@ def figure_capacity(curves: pd.DataFrame, *, metric: str = "rmse") -> Figure:
 
 
 def write_capacity_figure(curves_csv: str | os.PathLike, figures_dir: str | os.PathLike,
-                          name: str = "figure_capacity") -> list[Path]:
+                          name: str = "figure_capacity", *, recipe: str | None = None) -> list[Path]:
     """Write ``name.png`` / ``.pdf`` (:func:`figure_capacity`) and ``name.csv`` (the curve, with its provenance
-    as a first comment line) into ``figures_dir``."""
+    as a first comment line: :data:`CAPACITY_CAPTION`, then ``recipe``, the runs' recipe in words, if given) into
+    ``figures_dir``."""
     from .paper_figures import save_figure  # noqa: PLC0415
 
     curves = pd.read_csv(curves_csv, comment="#")
@@ -218,5 +219,6 @@ def write_capacity_figure(curves_csv: str | os.PathLike, figures_dir: str | os.P
     out.mkdir(parents=True, exist_ok=True)
     paths = save_figure(figure_capacity(curves), out / name, dpi=130)
     path = out / f"{name}.csv"
-    atomic.write_text(path, f"# {CAPACITY_CAPTION}\n" + curves.to_csv(index=False))
+    caption = CAPACITY_CAPTION if recipe is None else f"{CAPACITY_CAPTION} Recipe: {recipe}"
+    atomic.write_text(path, f"# {caption}\n" + curves.to_csv(index=False))
     return [*paths, path]
