@@ -207,6 +207,11 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
     "recipe+coarse3e-3+width0.5": ("width (quick recipe)", "1/2, quick recipe", {
         "data": {"sparse_pattern": "scan"},
         "profile": {"model.pose_scale": 0.1, "model.width": 0.5}, "train": {"lr_scale": {"coarse": 3.0}}}),
+    # the recipe in use trained twice as long: does its CoarseNet map catch up with the final depth?
+    "recipe+coarse3e-3+steps600": ("training steps (quick recipe)", "600, quick recipe", {
+        "data": {"sparse_pattern": "scan"},
+        "profile": {"model.pose_scale": 0.1, "model.width": 0.25, "train.lf.steps": 600},
+        "train": {"lr_scale": {"coarse": 3.0}}}),
     # the supervised ceiling (a diagnostic, as scan+gt) of the recipe in use: what a perfect training signal on the
     # source would let DepthNet add over a map trained at CoarseNet's own rate
     "recipe+coarse3e-3+gt": ("training signal (diagnostic)", "quick recipe + supervised term", {
