@@ -169,7 +169,8 @@ def test_the_factor_scripts_recipe_run_is_the_quick_profiles_l_f_run_and_its_var
     widths = {n: mod.run_arguments(ctx, n, tmp_path)["model_config"]["width"] for n in mod.WIDTH_RUNS}
     assert widths == {"base": 0.125, "width0.25": 0.25, "width0.5": 0.5}
     for name, changed in (("recipe+coarse3e-3+width0.125", {"model_config"}), ("recipe+coarse3e-3+width0.5",
-                          {"model_config"}), ("recipe+coarse3e-3+gt", {"loss_kwargs"})):
+                          {"model_config"}), ("recipe+coarse3e-3+gt", {"loss_kwargs"}),
+                          ("recipe+coarse3e-3+steps600", {"steps"})):
         other = mod.run_arguments(ctx, name, tmp_path)
         differ = {k for k in set(other) | set(recipe) if k not in own and other.get(k) != recipe.get(k)}
         assert differ == changed, name
