@@ -46,6 +46,19 @@ from metacomp_lite.method.train import train  # noqa: E402
 
 SEED = 0
 
+
+def _coarse_rate_recipe(*, width: float = 0.25, profile: dict[str, Any] | None = None,
+                        loss: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The overrides of the quick recipe as the profiles train it since 2026-12-22 (scan source, pose scale 0.1,
+    CoarseNet stepped at 3x) at DepthNet ``width``, with further ``profile`` keys and ``loss`` options."""
+    ov: dict[str, Any] = {"data": {"sparse_pattern": "scan"},
+                          "profile": {"model.pose_scale": 0.1, "model.width": width, **(profile or {})},
+                          "train": {"lr_scale": {"coarse": 3.0}}}
+    if loss:
+        ov["loss"] = dict(loss)
+    return ov
+
+
 # name -> (factor, value, overrides); overrides: {"profile": {dotted: v}, "data": {...}, "loss": {...}, "train": {...},
 # "source": "vkitti2" (default) | "void" | "kitti", "root": a data root relative to OUT}
 # Order = priority: the cheap factors first (300 steps, width 1/8), the wide nets last.
@@ -193,33 +206,23 @@ FACTORS: dict[str, tuple[str, str, dict[str, Any]]] = {
         "data": {"sparse_pattern": "scan"},
         "profile": {"model.pose_scale": 0.1, "model.width": 0.25, "train.lf.lr": 3e-3},
         "train": {"lr_scale": {"coarse": 1 / 3}}}),
-    "recipe+coarse3e-3": ("lr", "1e-3, CoarseNet's 3e-3, quick recipe", {
-        "data": {"sparse_pattern": "scan"},
-        "profile": {"model.pose_scale": 0.1, "model.width": 0.25}, "train": {"lr_scale": {"coarse": 3.0}}}),
+    "recipe+coarse3e-3": ("lr", "1e-3, CoarseNet's 3e-3, quick recipe", _coarse_rate_recipe()),
     "recipe+coarse1e-2": ("lr", "1e-3, CoarseNet's 1e-2, quick recipe", {
         "data": {"sparse_pattern": "scan"},
         "profile": {"model.pose_scale": 0.1, "model.width": 0.25}, "train": {"lr_scale": {"coarse": 10.0}}}),
     # the quick recipe as the profiles train it since 2026-12-22 (scan, pose 0.1, CoarseNet at 3x) at the other
     # widths: the capacity curve of the recipe in use (2026-12-25, twelfth session; recipe+coarse3e-3 is width 1/4)
-    "recipe+coarse3e-3+width0.125": ("width (quick recipe)", "1/8, quick recipe", {
-        "data": {"sparse_pattern": "scan"},
-        "profile": {"model.pose_scale": 0.1, "model.width": 0.125}, "train": {"lr_scale": {"coarse": 3.0}}}),
-    "recipe+coarse3e-3+width0.5": ("width (quick recipe)", "1/2, quick recipe", {
-        "data": {"sparse_pattern": "scan"},
-        "profile": {"model.pose_scale": 0.1, "model.width": 0.5}, "train": {"lr_scale": {"coarse": 3.0}}}),
+    "recipe+coarse3e-3+width0.125": ("width (quick recipe)", "1/8, quick recipe", _coarse_rate_recipe(width=0.125)),
+    "recipe+coarse3e-3+width0.5": ("width (quick recipe)", "1/2, quick recipe", _coarse_rate_recipe(width=0.5)),
     # the recipe in use trained twice as long: does its CoarseNet map catch up with the final depth?
-    "recipe+coarse3e-3+steps600": ("training steps (quick recipe)", "600, quick recipe", {
-        "data": {"sparse_pattern": "scan"},
-        "profile": {"model.pose_scale": 0.1, "model.width": 0.25, "train.lf.steps": 600},
-        "train": {"lr_scale": {"coarse": 3.0}}}),
+    "recipe+coarse3e-3+steps600": ("training steps (quick recipe)", "600, quick recipe",
+                                   _coarse_rate_recipe(profile={"train.lf.steps": 600})),
     # the supervised ceiling (a diagnostic, as scan+gt) of the recipe in use: what a perfect training signal on the
     # source would let DepthNet add over a map trained at CoarseNet's own rate
-    "recipe+coarse3e-3+gt": ("training signal (diagnostic)", "quick recipe + supervised term", {
-        "data": {"sparse_pattern": "scan"}, "loss": {"w_gt": 1.0},
-        "profile": {"model.pose_scale": 0.1, "model.width": 0.25}, "train": {"lr_scale": {"coarse": 3.0}}}),
-    "recipe+coarse3e-3+gt+width0.5": ("training signal (diagnostic)", "quick recipe + supervised term, width 1/2", {
-        "data": {"sparse_pattern": "scan"}, "loss": {"w_gt": 1.0},
-        "profile": {"model.pose_scale": 0.1, "model.width": 0.5}, "train": {"lr_scale": {"coarse": 3.0}}}),
+    "recipe+coarse3e-3+gt": ("training signal (diagnostic)", "quick recipe + supervised term",
+                             _coarse_rate_recipe(loss={"w_gt": 1.0})),
+    "recipe+coarse3e-3+gt+width0.5": ("training signal (diagnostic)", "quick recipe + supervised term, width 1/2",
+                                      _coarse_rate_recipe(width=0.5, loss={"w_gt": 1.0})),
     # Table II's source (void-like) with the quick recipe's model, and with CoarseNet's rate x3
     "void+recipe": ("source void (Table II)", "quick recipe", {
         "source": "void", "profile": {"model.pose_scale": 0.1, "model.width": 0.25}}),
@@ -400,7 +403,7 @@ def main() -> None:
     ap.add_argument("out", help="results folder: its data/ (notebook 01 or `metacomp prepare`) and the runs")
     ap.add_argument("--only", nargs="*", help="factor run names (default: all, in priority order)")
     ap.add_argument("--max-frames", type=int, default=24, help="first frames of each kitti-like train video")
-    ap.add_argument("--curve", action="store_true", help="also score every kept checkpoint of the width runs")
+    ap.add_argument("--curve", action="store_true", help="also score every kept checkpoint of the --curve-runs")
     ap.add_argument("--curve-runs", nargs="*", default=list(WIDTH_RUNS),
                     help=f"the factor runs --curve scores (default: {' '.join(WIDTH_RUNS)})")
     ap.add_argument("--list", action="store_true", help="print the factor runs and exit")
